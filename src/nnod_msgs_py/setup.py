@@ -1,0 +1,15 @@
+"""nnod_msgs_py: pip-installable and an ament_python package (colcon build works from ros_ws/)."""
+from setuptools import find_packages, setup
+
+PKG = "nnod_msgs_py"
+setup(
+    name=PKG,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PKG}"]),
+        (f"share/{PKG}", ["package.xml"]),
+    ],
+    install_requires=["numpy"],
+    python_requires=">=3.10",
+)

@@ -1,0 +1,1 @@
+"""nnod_planner."""
