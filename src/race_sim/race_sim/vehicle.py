@@ -1,0 +1,101 @@
+"""Kinematic bicycle model of a race car, and N cars as one joint state.
+
+Notation (used across race_sim and nnod_planner):
+  car state   q = (x, y, psi, v)   [4]   position (m, map frame), heading (rad), speed (m/s)
+  car control c = (a, delta)       [2]   longitudinal acceleration (m/s^2), steering angle (rad)
+  joint state X = (q^1, ..., q^N)  [N, 4]; joint control U [N, 2]; a horizon adds a leading axis.
+
+The discrete model is the exact integration over one step dt of constant acceleration along a
+heading that turns with the travelled distance (REFERENCE.md, after KLGame):
+  d = v dt + a dt^2 / 2,  x' = x + d cos psi,  y' = y + d sin psi,  psi' = psi + d tan(delta) / L,
+  v' = v + a dt,
+with the acceleration first limited so that v' stays within [v_min, v_max] (a car brakes to a
+stop, it never reverses).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+STATE_FIELDS = ("x", "y", "psi", "v")
+CONTROL_FIELDS = ("a", "delta")
+NX = len(STATE_FIELDS)
+NU = len(CONTROL_FIELDS)
+
+
+class VehicleParams(NamedTuple):
+    """Geometry and limits of one car (REFERENCE.md, KLGame racing parameters)."""
+
+    wheelbase: float = 2.9  # m
+    length: float = 5.0  # m, footprint
+    width: float = 2.0  # m, footprint
+    v_min: float = 0.0  # m/s
+    v_max: float = 40.0  # m/s
+    a_min: float = -15.0  # m/s^2
+    a_max: float = 10.0  # m/s^2
+    delta_max: float = 0.25  # rad
+    a_lat_max: float = 5.0  # m/s^2, |v^2 tan(delta) / L|
+
+
+def step(q: jax.Array, c: jax.Array, dt: float, p: VehicleParams = VehicleParams()) -> jax.Array:
+    """One step of one car. q [..., 4], c [..., 2] -> q' [..., 4]. Controls are used as given
+    except that a is limited so that v' stays in [v_min, v_max]; see `clip_controls`."""
+    x, y, psi, v = jnp.moveaxis(q, -1, 0)
+    a, delta = jnp.moveaxis(c, -1, 0)
+    a = jnp.clip(a, (p.v_min - v) / dt, (p.v_max - v) / dt)
+    d = v * dt + 0.5 * a * dt**2
+    return jnp.stack(
+        [x + d * jnp.cos(psi), y + d * jnp.sin(psi), psi + d * jnp.tan(delta) / p.wheelbase, v + a * dt],
+        axis=-1,
+    )
+
+
+def joint_step(X: jax.Array, U: jax.Array, dt: float, p: VehicleParams = VehicleParams()) -> jax.Array:
+    """All cars at once: X [N, 4], U [N, 2] -> [N, 4]."""
+    return step(X, U, dt, p)
+
+
+def lateral_accel(q: jax.Array, c: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:
+    """v^2 tan(delta) / L (m/s^2). q [..., 4], c [..., 2] -> [...]."""
+    return q[..., 3] ** 2 * jnp.tan(c[..., 1]) / p.wheelbase
+
+
+def clip_controls(q: jax.Array, c: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:
+    """The actuator limits: a in [a_min, a_max], |delta| <= delta_max and |v^2 tan(delta)/L| <=
+    a_lat_max. Non-finite entries become the minimal-risk value (a = a_min, delta = 0).
+    q [..., 4], c [..., 2] -> c [..., 2] within every limit."""
+    a, delta = c[..., 0], c[..., 1]
+    a = jnp.where(jnp.isfinite(a), a, p.a_min)
+    delta = jnp.where(jnp.isfinite(delta), delta, 0.0)
+    v = jnp.where(jnp.isfinite(q[..., 3]), jnp.abs(q[..., 3]), p.v_max)
+    # |tan(delta)| <= a_lat L / v^2  <=>  |delta| <= atan(a_lat L / v^2)
+    d_lat = jnp.arctan(p.a_lat_max * p.wheelbase / jnp.maximum(v, 1e-3) ** 2)
+    d_max = jnp.minimum(p.delta_max, d_lat)
+    return jnp.stack([jnp.clip(a, p.a_min, p.a_max), jnp.clip(delta, -d_max, d_max)], axis=-1)
+
+
+def footprint(q: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:
+    """Corners of the car's rectangle, counter-clockwise from front-left. q [..., 4] -> [..., 4, 2].
+    The reference point (x, y) is the rectangle's centre."""
+    hl, hw = 0.5 * p.length, 0.5 * p.width
+    local = jnp.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+    cs, sn = jnp.cos(q[..., 2]), jnp.sin(q[..., 2])
+    rot = jnp.stack([jnp.stack([cs, -sn], -1), jnp.stack([sn, cs], -1)], -2)  # [..., 2, 2]
+    return q[..., None, :2] + jnp.einsum("...ij,kj->...ki", rot, local)
+
+
+def footprints_overlap(q1: jax.Array, q2: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:
+    """Whether two cars' rectangles overlap (separating-axis test). q1, q2 [..., 4] -> bool [...]."""
+    c1, c2 = footprint(q1, p), footprint(q2, p)
+
+    def axes(q):
+        cs, sn = jnp.cos(q[..., 2]), jnp.sin(q[..., 2])
+        return jnp.stack([jnp.stack([cs, sn], -1), jnp.stack([-sn, cs], -1)], -2)  # [..., 2, 2]
+
+    ax = jnp.concatenate([axes(q1), axes(q2)], axis=-2)  # [..., 4, 2]
+    p1 = jnp.einsum("...kd,...ad->...ak", c1, ax)  # [..., 4 axes, 4 corners]
+    p2 = jnp.einsum("...kd,...ad->...ak", c2, ax)
+    separated = (p1.max(-1) < p2.min(-1)) | (p2.max(-1) < p1.min(-1))
+    return ~separated.any(-1)

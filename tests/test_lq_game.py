@@ -1,0 +1,114 @@
+"""The LQ game's feedback Nash strategies against independent checks.
+
+1. Per step, the strategies solve the coupled first-order conditions (a dense solve built here).
+2. Best response: with the others held at their feedback strategies, player i's problem from a
+   given x0 is a convex QP in its open-loop controls; its dense solution (Hessian and gradient by
+   autodiff of a plain simulation) must equal the equilibrium's own controls, so no unilateral
+   deviation lowers the player's cost.
+"""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nnod_planner.lq_game import solve_lq_game
+
+
+def random_game(key, N, n, m, T):
+    ks = jax.random.split(key, 8)
+    A = jnp.eye(n) + 0.3 * jax.random.normal(ks[0], (T, n, n))
+    B = 0.5 * jax.random.normal(ks[1], (T, N, n, m))
+    Lq = jax.random.normal(ks[2], (T + 1, N, n, n))
+    Q = jnp.einsum("tiab,tiac->tibc", Lq, Lq) / n  # symmetric PSD
+    l = jax.random.normal(ks[3], (T + 1, N, n))
+    Lr = jax.random.normal(ks[4], (T, N, N, m, m))
+    R = jnp.einsum("tijab,tijac->tijbc", Lr, Lr) / m  # PSD for every (i, j)
+    R = R + jnp.eye(N)[None, :, :, None, None] * jnp.eye(m)  # R^{ii} positive definite
+    r = jax.random.normal(ks[5], (T, N, N, m))
+    x0 = jax.random.normal(ks[6], (n,))
+    return A, B, Q, l, R, r, x0
+
+
+def stage_cost(i, x, us, Q, l, R, r):
+    c = 0.5 * x @ Q[i] @ x + l[i] @ x
+    for j in range(len(us)):
+        c += 0.5 * us[j] @ R[i, j] @ us[j] + r[i, j] @ us[j]
+    return c
+
+
+def cost_of_player(i, Ui, x0, game, P, alpha):
+    """J^i when player i plays the open-loop sequence Ui [T, m] and the others their strategies."""
+    A, B, Q, l, R, r, _ = game
+    T, N = B.shape[0], B.shape[1]
+    x, J = x0, 0.0
+    for t in range(T):
+        us = [Ui[t] if j == i else -P[t, j] @ x - alpha[t, j] for j in range(N)]
+        J += stage_cost(i, x, us, Q[t], l[t], R[t], r[t])
+        x = A[t] @ x + sum(B[t, j] @ us[j] for j in range(N))
+    return J + 0.5 * x @ Q[T, i] @ x + l[T, i] @ x
+
+
+def equilibrium_controls(x0, game, P, alpha):
+    A, B, *_ = game
+    T, N = B.shape[0], B.shape[1]
+    x, out = x0, []
+    for t in range(T):
+        us = jnp.stack([-P[t, j] @ x - alpha[t, j] for j in range(N)])
+        out.append(us)
+        x = A[t] @ x + jnp.einsum("jab,jb->a", B[t], us)
+    return jnp.stack(out)  # [T, N, m]
+
+
+@pytest.mark.parametrize("N,n,m,T,seed", [(2, 4, 2, 6, 0), (3, 5, 2, 5, 1), (3, 6, 1, 8, 2)])
+def test_strategies_solve_the_coupled_first_order_conditions(N, n, m, T, seed):
+    game = random_game(jax.random.PRNGKey(seed), N, n, m, T)
+    A, B, Q, l, R, r, _ = game
+    P, alpha, Z, zeta = solve_lq_game(A, B, Q, l, R, r, return_value=True)
+    assert P.shape == (T, N, m, n) and alpha.shape == (T, N, m)
+    for t in range(T):
+        # Dense block system, player by player: (R^ii + B^i'Z^i B^i) P^i + sum_{j!=i} B^i'Z^i B^j P^j = B^i'Z^i A
+        Zn, zn = Z[t + 1], zeta[t + 1]
+        S = np.zeros((N * m, N * m))
+        Y = np.zeros((N * m, n + 1))
+        for i in range(N):
+            for j in range(N):
+                S[i * m:(i + 1) * m, j * m:(j + 1) * m] = B[t, i].T @ Zn[i] @ B[t, j] + (R[t, i, i] if i == j else 0)
+            Y[i * m:(i + 1) * m, :n] = B[t, i].T @ Zn[i] @ A[t]
+            Y[i * m:(i + 1) * m, n] = B[t, i].T @ zn[i] + r[t, i, i]
+        sol = np.linalg.solve(S, Y)
+        np.testing.assert_allclose(P[t], sol[:, :n].reshape(N, m, n), rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(alpha[t], sol[:, n].reshape(N, m), rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("N,n,m,T,seed", [(2, 4, 2, 6, 3), (3, 5, 2, 5, 4)])
+def test_no_player_gains_by_a_unilateral_deviation(N, n, m, T, seed):
+    game = random_game(jax.random.PRNGKey(seed), N, n, m, T)
+    A, B, Q, l, R, r, x0 = game
+    P, alpha = solve_lq_game(A, B, Q, l, R, r)
+    U_eq = equilibrium_controls(x0, game, P, alpha)
+    for i in range(N):
+        f = lambda Ui, i=i: cost_of_player(i, Ui.reshape(T, m), x0, game, P, alpha)
+        z = jnp.zeros(T * m)
+        H, g = jax.hessian(f)(z), jax.grad(f)(z)
+        assert np.linalg.eigvalsh(H).min() > 0, "best-response QP must be strictly convex"
+        U_best = jnp.linalg.solve(H, -g).reshape(T, m)
+        np.testing.assert_allclose(U_eq[:, i], U_best, rtol=1e-7, atol=1e-9)
+        J_eq = f(U_eq[:, i].reshape(-1))
+        devs = 0.1 * jax.random.normal(jax.random.PRNGKey(10 + i), (20, T * m))
+        J_dev = jax.vmap(lambda d: f(U_eq[:, i].reshape(-1) + d))(devs)
+        assert (J_dev >= J_eq - 1e-9).all()
+
+
+def test_regularisation_moves_the_solution_only_slightly_and_a_wrong_gain_fails_the_check():
+    game = random_game(jax.random.PRNGKey(7), 2, 4, 2, 5)
+    A, B, Q, l, R, r, x0 = game
+    P, alpha = solve_lq_game(A, B, Q, l, R, r)
+    P2, alpha2 = solve_lq_game(A, B, Q, l, R, r, reg=1e-6)
+    np.testing.assert_allclose(P, P2, atol=1e-4)
+    # The checker can fail: perturbing one gain breaks the best-response property.
+    bad = P.at[2, 0, 0, 0].add(0.2)
+    f = lambda U0: cost_of_player(0, U0.reshape(5, 2), x0, game, bad, alpha)
+    H, g = jax.hessian(f)(jnp.zeros(10)), jax.grad(f)(jnp.zeros(10))
+    U_best = jnp.linalg.solve(H, -g).reshape(5, 2)
+    U_eq = equilibrium_controls(x0, game, bad, alpha)
+    assert np.abs(U_eq[:, 0] - U_best).max() > 1e-4
