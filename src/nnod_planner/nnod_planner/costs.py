@@ -1,0 +1,195 @@
+"""Racing costs of the opinion-guided game: residual terms and option (basis) terms.
+
+Car 0 is the ego, cars 1..N-1 its rivals. Player i's stage cost is
+  c^i = cbar^i(x, u) + sum_l theta^i_l c^i_l(x, u),
+with the residual cost cbar^i (progress, racing-line tracking, speed, control effort, soft
+limits on track edges, lateral acceleration and speed, and for the ego only collision
+avoidance) and the basis costs c^i_l >= 0 whose weights theta^i_l are the opinion states z^i_l
+(paper eq. opn_stage_cost). Options (slot order in z [N, K], K = 4):
+  ego:   overtake, follow, inside, outside
+  rival: block, inside, outside, (unused)
+Basis terms, with ds = s_ego - s_rival (m, wrapped on the lap) after KLGame (REFERENCE.md):
+  overtake  20 - clip(ds, -40, 20)             (linear: rewards getting ahead, up to 20 m)
+  follow    max(ds + 5, 0)                      (penalises not staying 5 m behind)
+  inside    lane * (e - e_in(s))^2,  e_in  = midpoint of racing line and left (inner) edge
+  outside   lane * (e - e_out(s))^2, e_out = midpoint of racing line and right (outer) edge
+  block     gate(-ds) * (e_rival - e_ego)^2,  gate = sigmoid((-ds + 5)/2) sigmoid((20 + ds)/2):
+            the rival matches the ego's lateral position while the ego is up to 20 m behind.
+All terms are `ilq_game.ResidualCost` residuals, so the solver's Gauss-Newton quadratisation
+applies; a negative opinion weight keeps its gradient but adds no curvature.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from race_sim import track as trk
+from race_sim.vehicle import VehicleParams, lateral_accel
+
+from .ilq_game import EXP, HINGE_SQ, LINEAR, SQUARE, ResidualCost
+
+EGO_OPTIONS = ("overtake", "follow", "inside", "outside")
+RIVAL_OPTIONS = ("block", "inside", "outside")
+K_OPTIONS = 4
+
+
+def option_mask(n_cars: int) -> np.ndarray:
+    """[N, K] bool: which opinion slots exist (ego 4 options, each rival 3)."""
+    mask = np.zeros((n_cars, K_OPTIONS), bool)
+    mask[0, :4] = True
+    mask[1:, :3] = True
+    return mask
+
+
+def option_labels(cars) -> tuple:
+    """Labels 'car/option' of the active opinion slots, in row-major [N, K] order."""
+    return tuple(f"{c}/{o}" for i, c in enumerate(cars) for o in (EGO_OPTIONS if i == 0 else RIVAL_OPTIONS))
+
+
+def default_weights(n_cars: int, block: float = 30.0) -> np.ndarray:
+    """Default option weights theta [N, K] (REFERENCE.md): rival block 30, ego inside 1."""
+    theta = np.zeros((n_cars, K_OPTIONS))
+    theta[0, 2] = 1.0
+    theta[1:, 0] = block
+    return theta
+
+
+class CostParams(NamedTuple):
+    """Weights and shapes of the residual costs (floats; a traced pytree)."""
+
+    contour: float = 50.0  # on (e - e_race)^2
+    speed: float = 2.0  # on (v - v_scale v_ref)^2
+    v_scale: float = 0.7
+    progress: float = 1.0  # on -(s - s0)
+    accel: float = 1.0  # on a^2
+    steer: float = 1.0  # on delta^2
+    barrier: float = 1.0  # q1 of every exp barrier
+    edge_rate: float = 5.0  # q2 (1/m) of the track-edge barrier
+    edge_margin: float = 1.0  # m kept between the car's centre line and an edge
+    alat_rate: float = 2.0  # q2 (s^2/m) of the lateral-acceleration barrier
+    speed_rate: float = 2.0  # q2 (s/m) of the top-speed barrier
+    prox: float = 200.0  # ego's collision penalty on hinge(d_safe - d)^2
+    prox_radius: float = 1.25  # m, two circles per car at +-prox_offset along the heading
+    prox_offset: float = 1.25  # m
+    prox_margin: float = 0.5  # m
+    lane: float = 100.0  # scale of the inside / outside terms
+    overtake_cap: float = 20.0  # m
+    follow_gap: float = 5.0  # m
+
+
+class GameArgs(NamedTuple):
+    """Traced data of one racing game solve."""
+
+    track: trk.Track
+    s0: jax.Array  # [N] each car's arc length at the start of the plan (progress origin)
+    cost: CostParams
+    nod: object = None  # NODParams with a leading time axis [T, ...] in opinion mode "nod"
+
+
+def _circles(q, p: CostParams):
+    """Centres of a car's two collision circles. q [4] -> [2, 2]."""
+    h = jnp.stack([jnp.cos(q[2]), jnp.sin(q[2])])
+    return q[None, :2] + jnp.array([[1.0], [-1.0]]) * p.prox_offset * h[None]
+
+
+def _term_layout(n_cars: int):
+    """Static layout of the residual vector: per-car blocks, then ego-vs-rival terms.
+    Returns (names, kinds) tuples of the K residuals."""
+    names, kinds = [], []
+    per_car = [("contour", SQUARE), ("speed", SQUARE), ("progress", LINEAR), ("accel", SQUARE),
+               ("steer", SQUARE), ("alat_hi", EXP), ("alat_lo", EXP), ("edge_left", EXP),
+               ("edge_right", EXP), ("v_hi", EXP), ("inside", SQUARE), ("outside", SQUARE)]
+    for c in range(n_cars):
+        for nm, kd in per_car:
+            names.append(f"{c}.{nm}")
+            kinds.append(kd)
+    for j in range(1, n_cars):
+        names += [f"0-{j}.overtake", f"0-{j}.follow", f"{j}-0.block"] + [f"0-{j}.prox{k}" for k in range(4)]
+        kinds += [LINEAR, LINEAR, SQUARE] + [HINGE_SQ] * 4
+    return tuple(names), tuple(kinds)
+
+
+N_PER_CAR = 12
+N_PER_PAIR = 7
+
+
+def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCost:
+    """The racing game's ResidualCost for n_cars cars.
+
+    The game state is x = (physical states [N*4], opinions z [N*K]); controls u [N, 2];
+    args is a GameArgs. Player i's option weights are read from z[i], so they follow the plan.
+    """
+    names, kinds = _term_layout(n_cars)
+    N = n_cars
+    nx = 4 * N
+
+    def residuals(x, u, t, args: GameArgs):
+        p = args.cost
+        q = x[:nx].reshape(N, 4)
+        s, e = trk.frenet(args.track, q[:, :2])
+        tp = trk.lookup(args.track, s)
+        prog = trk.wrap_ds(args.track, s - args.s0)
+        alat = lateral_accel(q, u, vp)
+        e_in = 0.5 * (tp.e_race + tp.w_left)
+        e_out = 0.5 * (tp.e_race - tp.w_right)
+        car = jnp.stack([
+            e - tp.e_race,
+            q[:, 3] - p.v_scale * tp.v_ref,
+            -prog,
+            u[:, 0],
+            u[:, 1],
+            p.alat_rate * (alat - vp.a_lat_max),
+            p.alat_rate * (-alat - vp.a_lat_max),
+            p.edge_rate * (e - (tp.w_left - p.edge_margin)),
+            p.edge_rate * (-(tp.w_right - p.edge_margin) - e),
+            p.speed_rate * (q[:, 3] - vp.v_max),
+            e - e_in,
+            e - e_out,
+        ], axis=1)  # [N, 12]
+        pairs = []
+        c0 = _circles(q[0], p)
+        d_safe = 2 * p.prox_radius + p.prox_margin
+        for j in range(1, N):
+            ds = trk.wrap_ds(args.track, s[0] - s[j])
+            gate = jax.nn.sigmoid((-ds + 5.0) / 2.0) * jax.nn.sigmoid((20.0 + ds) / 2.0)
+            cj = _circles(q[j], p)
+            diff = c0[:, None, :] - cj[None, :, :]
+            dist = jnp.sqrt(jnp.sum(diff**2, -1) + 1e-6).reshape(4)
+            pairs.append(jnp.concatenate([
+                jnp.stack([
+                    p.overtake_cap - jnp.clip(ds, -2 * p.overtake_cap, p.overtake_cap),
+                    jnp.maximum(ds + p.follow_gap, 0.0),
+                    jnp.sqrt(gate) * (e[j] - e[0]),
+                ]),
+                d_safe - dist,
+            ]))
+        return jnp.concatenate([car.reshape(-1)] + pairs)
+
+    def weights(x, t, args: GameArgs):
+        p = args.cost
+        z = x[nx:].reshape(N, K_OPTIONS)
+        w = jnp.zeros((N, len(kinds)), x.dtype)
+        res = jnp.array([p.contour, p.speed, p.progress, p.accel, p.steer] + [p.barrier] * 5)
+        for c in range(N):
+            o = c * N_PER_CAR
+            w = w.at[c, o:o + 10].set(res)
+            lane_idx = (2, 3) if c == 0 else (1, 2)
+            w = w.at[c, o + 10].set(p.lane * z[c, lane_idx[0]])
+            w = w.at[c, o + 11].set(p.lane * z[c, lane_idx[1]])
+        for j in range(1, N):
+            o = N * N_PER_CAR + (j - 1) * N_PER_PAIR
+            w = w.at[0, o].set(z[0, 0])
+            w = w.at[0, o + 1].set(z[0, 1])
+            w = w.at[j, o + 2].set(z[j, 0])
+            w = w.at[0, o + 3:o + 7].set(p.prox)
+        return w
+
+    return ResidualCost(residuals, weights, kinds)
+
+
+def term_names(n_cars: int) -> tuple:
+    """Names of the residual vector's entries (for plots and debugging)."""
+    return _term_layout(n_cars)[0]

@@ -1,0 +1,220 @@
+"""Iterative LQ (ILQ) feedback-Nash game solver in one jit: no host round trip per iteration.
+
+Notation (as trajax): x is the joint game state [n], u the joint control [N, m] (player i owns
+u[i]), t a time index; a horizon of T steps gives X [T+1, n] and U [T, N, m].
+The problem is given by pure functions, all static arguments of the solve:
+  dynamics(x, u, t, args) -> x' [n]
+  cost = ResidualCost(residuals, weights, kinds):
+      residuals(x, u, t, args) -> r [K]     (scalar residual terms shared by all players)
+      weights(x, t, args)      -> w [N, K]  (player i's weight on term k; may read opinion
+                                             states stored in x, so weights change along a plan)
+      kinds: K penalty codes, player i's stage cost c^i = sum_k w[i, k] * rho_k(r_k).
+The terminal stage T is the stage cost at u = 0.
+
+Quadratisation is Gauss-Newton: the gradient is exact, the Hessian keeps
+  sum_k max(w_ik rho_k''(r_k), 0) grad(r_k) grad(r_k)'
+so every Q^i and R^{ii} is positive semi-definite even where a term's exact Hessian is
+indefinite (collision penalties, negative opinion weights), which is what keeps the coupled
+Riccati recursion finite. Each iteration: linearise the dynamics and quadratise the costs along
+the current trajectory (vmap over the horizon), solve the LQ game (`lq_game`), and search the
+step eps in ls_base^(-k^2), k < ls_steps, accepting the first whose rollout is finite and does
+not raise the players' summed cost; stop when that cost changes by less than `tol` (relative).
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .lq_game import solve_lq_game
+
+# Penalty codes for ResidualCost.kinds.
+SQUARE, LINEAR, EXP, HINGE_SQ = 0, 1, 2, 3
+_EXP_CAP = 20.0  # exp barriers grow linearly beyond exp(_EXP_CAP): no overflow, same direction
+
+
+def penalty(kinds: jax.Array, r: jax.Array):
+    """rho, rho', rho'' of each residual. kinds [K] int, r [K] -> three arrays [K]."""
+    e = jnp.exp(jnp.minimum(r, _EXP_CAP))
+    over = jnp.maximum(r - _EXP_CAP, 0.0)
+    h = jnp.maximum(r, 0.0)
+    rho = jnp.select([kinds == SQUARE, kinds == LINEAR, kinds == EXP], [r * r, r, e * (1 + over)], h * h)
+    d1 = jnp.select([kinds == SQUARE, kinds == LINEAR, kinds == EXP], [2 * r, jnp.ones_like(r), e], 2 * h)
+    d2 = jnp.select(
+        [kinds == SQUARE, kinds == LINEAR, kinds == EXP],
+        [2 * jnp.ones_like(r), jnp.zeros_like(r), e * (r <= _EXP_CAP)],
+        2.0 * (r > 0),
+    )
+    return rho, d1, d2
+
+
+class ResidualCost(NamedTuple):
+    """Per-player stage costs c^i = sum_k w[i, k] rho_k(r_k); see the module docstring."""
+
+    residuals: Callable  # (x, u, t, args) -> [K]
+    weights: Callable  # (x, t, args) -> [N, K]
+    kinds: tuple  # K ints (SQUARE, LINEAR, EXP, HINGE_SQ)
+
+    def stage(self, x, u, t, args):
+        """Every player's stage cost. -> [N]."""
+        rho, _, _ = penalty(jnp.asarray(self.kinds), self.residuals(x, u, t, args))
+        return self.weights(x, t, args) @ rho
+
+
+class GameSolution(NamedTuple):
+    X: jax.Array  # [T+1, n] states of the equilibrium trajectory
+    U: jax.Array  # [T, N, m] controls
+    P: jax.Array  # [T, N, m, n] feedback gains: u^i_t = U^i_t - P^i_t (x_t - X_t)
+    alpha: jax.Array  # [T, N, m] feed-forward terms of the last LQ step
+    costs: jax.Array  # [N] each player's total cost along (X, U)
+    iterations: jax.Array  # [] int, ILQ iterations taken
+    converged: jax.Array  # [] bool, relative change of the summed cost below tol
+
+
+def rollout(dynamics, x0, U, args, project_u=None):
+    """Open-loop rollout. x0 [n], U [T, N, m] -> X [T+1, n] (U projected if project_u given)."""
+
+    def body(x, tu):
+        t, u = tu
+        u = u if project_u is None else project_u(x, u)
+        return dynamics(x, u, t, args), x
+
+    T = U.shape[0]
+    xT, X = jax.lax.scan(body, x0, (jnp.arange(T), U))
+    return jnp.concatenate([X, xT[None]], 0)
+
+
+def trajectory_costs(cost: ResidualCost, X, U, args):
+    """Each player's total cost. X [T+1, n], U [T, N, m] -> [N]."""
+    T = U.shape[0]
+    stage = jax.vmap(cost.stage, in_axes=(0, 0, 0, None))(X[:-1], U, jnp.arange(T), args).sum(0)
+    return stage + cost.stage(X[-1], jnp.zeros_like(U[0]), T, args)
+
+
+def quadratize(cost: ResidualCost, x, u, t, args):
+    """Gauss-Newton quadratisation of every player's stage cost at (x, u).
+
+    Returns Q [N, n, n], l [N, n], R [N, N, m, m], r [N, N, m] (player i's curvature and
+    gradient in player j's control)."""
+    kinds = jnp.asarray(cost.kinds)
+    res = cost.residuals(x, u, t, args)
+    Jx, Ju = jax.jacfwd(cost.residuals, argnums=(0, 1))(x, u, t, args)  # [K, n], [K, N, m]
+    w = cost.weights(x, t, args)  # [N, K]
+    dw = jax.jacfwd(cost.weights)(x, t, args)  # [N, K, n]
+    rho, d1, d2 = penalty(kinds, res)
+    g = w * d1  # [N, K]
+    h = jnp.maximum(w * d2, 0.0)
+    l = g @ Jx + jnp.einsum("ikn,k->in", dw, rho)
+    r = jnp.einsum("ik,kjm->ijm", g, Ju)
+    Q = jnp.einsum("ik,ka,kb->iab", h, Jx, Jx)
+    R = jnp.einsum("ik,kja,kjb->ijab", h, Ju, Ju)
+    return Q, l, R, r
+
+
+def linearize(dynamics, x, u, t, args):
+    """A [n, n], B [N, n, m] of the dynamics at (x, u)."""
+    A, B = jax.jacfwd(dynamics, argnums=(0, 1))(x, u, t, args)
+    return A, jnp.moveaxis(B, 1, 0)
+
+
+def solve_game(
+    dynamics: Callable,
+    cost: ResidualCost,
+    x0: jax.Array,
+    U0: jax.Array,
+    args=(),
+    *,
+    project_u: Callable | None = None,
+    max_iter: int = 15,
+    tol: float = 5e-3,
+    ls_steps: int = 15,
+    ls_base: float = 1.1,
+    reg: float = 1e-6,
+    r_reg: float = 1e-3,
+) -> GameSolution:
+    """Feedback-Nash ILQ game from x0 [n], starting from controls U0 [T, N, m].
+
+    `dynamics`, `cost`, `project_u` (x, u) -> u (e.g. actuator limits) and the keyword options are
+    static: wrap calls in jax.jit with them bound (functools.partial) or via `make_solver`.
+    `args` is any pytree of traced data (track, opinions, weights). `r_reg` is added to every
+    R^{ii} and `reg` to the coupled matrix of each LQ step.
+    Returns a GameSolution.
+    """
+    T, N, m = U0.shape
+    ts = jnp.arange(T)
+    steps = jnp.asarray(ls_base, x0.dtype) ** (-(jnp.arange(ls_steps, dtype=x0.dtype) ** 2))
+    eye_R = r_reg * jnp.eye(N)[:, :, None, None] * jnp.eye(m)
+
+    def total(X, U):
+        c = trajectory_costs(cost, X, U, args)
+        return c, jnp.sum(c)
+
+    def forward(X, U, P, alpha, eps):
+        def body(x, inp):
+            t, xh, uh, Pt, at = inp
+            u = uh - jnp.einsum("imn,n->im", Pt, x - xh) - eps * at
+            u = u if project_u is None else project_u(x, u)
+            return dynamics(x, u, t, args), (x, u)
+
+        xT, (Xn, Un) = jax.lax.scan(body, x0, (ts, X[:-1], U, P, alpha))
+        return jnp.concatenate([Xn, xT[None]], 0), Un
+
+    def lq_step(X, U):
+        A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(dynamics, X[:-1], U, ts, args)
+        Q, l, R, r = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(cost, X[:-1], U, ts, args)
+        QT, lT, _, _ = quadratize(cost, X[-1], jnp.zeros_like(U[0]), T, args)
+        Q = jnp.concatenate([Q, QT[None]], 0)
+        l = jnp.concatenate([l, lT[None]], 0)
+        return solve_lq_game(A, B, Q, l, R + eye_R, r, reg=reg)
+
+    def line_search(X, U, J, P, alpha):
+        def cond(s):
+            k, ok = s[0], s[1]
+            return (k < ls_steps) & ~ok
+
+        def body(s):
+            k = s[0]
+            Xn, Un = forward(X, U, P, alpha, steps[k])
+            c, Jn = total(Xn, Un)
+            ok = jnp.isfinite(Jn) & jnp.all(jnp.isfinite(Xn)) & (Jn <= J)
+            return k + 1, ok, Xn, Un, c, Jn
+
+        c0 = jnp.zeros((N,), x0.dtype)
+        k, ok, Xn, Un, c, Jn = jax.lax.while_loop(cond, body, (0, False, X, U, c0, J))
+        return ok, Xn, Un, c, Jn
+
+    X = rollout(dynamics, x0, U0, args, project_u)
+    U0 = U0 if project_u is None else jax.vmap(project_u)(X[:-1], U0)
+    X = rollout(dynamics, x0, U0, args, project_u)
+    c, J = total(X, U0)
+    P0 = jnp.zeros((T, N, m, x0.shape[0]), x0.dtype)
+    a0 = jnp.zeros((T, N, m), x0.dtype)
+
+    def it_cond(s):
+        return (s["it"] < max_iter) & ~s["done"]
+
+    def it_body(s):
+        P, alpha = lq_step(s["X"], s["U"])
+        ok, Xn, Un, cn, Jn = line_search(s["X"], s["U"], s["J"], P, alpha)
+        conv = ok & (jnp.abs(Jn - s["J"]) <= tol * jnp.maximum(jnp.abs(s["J"]), 1.0))
+        keep = lambda new, old: jnp.where(ok, new, old)
+        return dict(
+            X=keep(Xn, s["X"]), U=keep(Un, s["U"]), c=keep(cn, s["c"]), J=keep(Jn, s["J"]),
+            P=P, alpha=alpha, it=s["it"] + 1, done=conv | ~ok, conv=conv,
+        )
+
+    s0 = dict(X=X, U=U0, c=c, J=J, P=P0, alpha=a0, it=jnp.array(0), done=jnp.array(False), conv=jnp.array(False))
+    s = jax.lax.while_loop(it_cond, it_body, s0)
+    return GameSolution(s["X"], s["U"], s["P"], s["alpha"], s["c"], s["it"], s["conv"])
+
+
+def shift_controls(U: jax.Array, steps: int = 1) -> jax.Array:
+    """Warm start for the next receding-horizon solve: U [T, N, m] advanced by `steps`, the last
+    control repeated at the end."""
+    return jnp.concatenate([U[steps:], jnp.repeat(U[-1:], steps, axis=0)], 0)
+
+
+def feedback_control(sol: GameSolution, x: jax.Array, t: int = 0) -> jax.Array:
+    """The equilibrium strategy at step t applied to a (possibly perturbed) state x [n] -> [N, m]."""
+    return sol.U[t] - jnp.einsum("imn,n->im", sol.P[t], x - sol.X[t])

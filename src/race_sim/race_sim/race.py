@@ -1,0 +1,112 @@
+"""Race bookkeeping for N cars on a track: one pure step, vmappable over many races.
+
+RaceState (all arrays; car 0 is the ego):
+  q [N, 4]        physical states (x, y, psi, v)
+  progress [N]    arc length driven since the start (m, laps included)
+  s [N]           arc length on the centre line (m, in [0, length))
+  collided [N]    bool, ever in a footprint overlap with another car
+  off_track [N]   bool, ever completely off the track (no wheel inside the limits)
+  overtakes [N]   int, times the ego passed this car (ego's own entry is 0)
+  t [] int        tick count
+The track position of a car is s_init + progress; "ahead" compares those.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import track as trk
+from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap, joint_step
+
+
+class RaceState(NamedTuple):
+    q: jax.Array
+    progress: jax.Array
+    s: jax.Array
+    s_init: jax.Array
+    collided: jax.Array
+    off_track: jax.Array
+    overtakes: jax.Array
+    t: jax.Array
+
+    @property
+    def position(self):
+        """Track position s_init + progress [N] (m)."""
+        return self.s_init + self.progress
+
+
+class StepEvents(NamedTuple):
+    """What happened in one step (each [N] bool unless noted)."""
+
+    collision: jax.Array  # in overlap now
+    off_track: jax.Array  # completely off now
+    overtake: jax.Array  # the ego just passed this car
+    lap: jax.Array  # crossed the start/finish line forwards
+
+
+def init_race(track: trk.Track, q0: jax.Array) -> RaceState:
+    """Race state at t = 0 from physical states q0 [N, 4]."""
+    s, _ = trk.frenet(track, q0[:, :2])
+    N = q0.shape[0]
+    z = jnp.zeros((N,), bool)
+    return RaceState(q0, jnp.zeros((N,), q0.dtype), s, s, z, z, jnp.zeros((N,), jnp.int32), jnp.array(0))
+
+
+def wheels_outside(track: trk.Track, q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
+    """Whether each of a car's four corners is beyond the track limits. q [..., 4] -> [..., 4]."""
+    corners = footprint(q, vp)
+    s, e = trk.frenet(track, corners)
+    tp = trk.lookup(track, s)
+    return (e > tp.w_left) | (e < -tp.w_right)
+
+
+def collisions(q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
+    """[N] bool: car overlaps any other car. q [N, 4]."""
+    N = q.shape[0]
+    ov = footprints_overlap(q[:, None], q[None, :], vp) & ~jnp.eye(N, dtype=bool)
+    return ov.any(1)
+
+
+def race_step(track: trk.Track, state: RaceState, u: jax.Array, dt: float,
+              vp: VehicleParams = VehicleParams()):
+    """Advance every car by one step with controls u [N, 2] (clipped to the actuator limits).
+    Returns (new RaceState, StepEvents)."""
+    u = clip_controls(state.q, u, vp)
+    q = joint_step(state.q, u, dt, vp)
+    s, _ = trk.frenet(track, q[:, :2])
+    ds = trk.wrap_ds(track, s - state.s)
+    progress = state.progress + ds
+    lap = (s < 0.25 * track.length) & (state.s > 0.75 * track.length)
+    pos_old = state.s_init + state.progress
+    pos = state.s_init + progress
+    ahead_old = pos_old[0] > pos_old
+    ahead = pos[0] > pos
+    overtake = ahead & ~ahead_old & (jnp.arange(q.shape[0]) > 0)
+    coll = collisions(q, vp)
+    off = wheels_outside(track, q, vp).all(-1)
+    new = RaceState(q, progress, s, state.s_init, state.collided | coll, state.off_track | off,
+                    state.overtakes + overtake.astype(jnp.int32), state.t + 1)
+    return new, StepEvents(coll, off, overtake, lap)
+
+
+class RaceOutcome(NamedTuple):
+    """The paper's per-race outcomes (for the ego against rival 1, and any rival)."""
+
+    safe: jax.Array  # [] bool: the ego never collided and never left the track
+    overtook: jax.Array  # [] bool: safe, started behind rival 1 and leads it at the end
+    leading_distance: jax.Array  # [] m: ego minus rival-1 track position at the end
+    collided: jax.Array  # [] bool
+    off_track: jax.Array  # [] bool
+    overtakes: jax.Array  # [] int: passes of any rival
+
+
+def outcome(first: RaceState, last: RaceState) -> RaceOutcome:
+    """Outcomes of a race from its first and last states (definitions of the paper's SR, OR,
+    AELD: an overtake counts when the ego, behind at the start, leads at the end, safely)."""
+    safe = ~(last.collided[0] | last.off_track[0])
+    lead_end = last.position[0] - last.position[1]
+    behind_start = first.position[0] < first.position[1]
+    return RaceOutcome(safe, safe & behind_start & (lead_end > 0), lead_end, last.collided[0],
+                       last.off_track[0], last.overtakes[1:].sum())
