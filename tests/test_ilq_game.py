@@ -72,7 +72,7 @@ def test_gauss_newton_quadratisation_gradient_is_exact_and_hessian_psd():
 
     cost = ResidualCost(res, wts, (SQUARE, EXP, SQUARE, LINEAR, HINGE_SQ))
     x, u = jnp.array([0.3, 1.2, -0.4, 0.8]), jnp.array([[0.5, -0.1], [0.2, 0.9]])
-    Q, l, R, r = quadratize(cost, x, u, 0, ())
+    Q, l, R, r, H = quadratize(cost, x, u, 0, ())
     gx = jax.jacfwd(lambda x: cost.stage(x, u, 0, ()))(x)
     gu = jax.jacfwd(lambda u: cost.stage(x, u, 0, ()))(u)
     np.testing.assert_allclose(l, gx, rtol=1e-10, atol=1e-12)

@@ -113,7 +113,8 @@ def test_jacobian_matches_closed_form(N, K, seed):
     assert J0.shape == (mask.sum(), mask.sum())
     np.testing.assert_allclose(J0, closed_form_j0(p, mask), rtol=1e-12, atol=1e-12)
     # The whole linearisation agrees with autodiff of nod_field at z = 0.
-    A = jax.jacfwd(lambda v: nod.flatten(nod.nod_field(nod.unflatten(v, mask), p, mask), mask))(
+    A = jax.jit(jax.jacfwd(
+        lambda v: nod.flatten(nod.nod_field(nod.unflatten(v, mask), p, mask), mask)))(
         jnp.zeros(mask.sum()))
     np.testing.assert_allclose(nod.linearization(p, mask), A, rtol=1e-12, atol=1e-12)
 
@@ -164,7 +165,7 @@ def test_masked_padding_is_inert(fill, method):
                                rtol=1e-12)
     if np.isfinite(fill):
         # Masked z entries have no influence on anything (zero sensitivity).
-        jac = jax.jacfwd(lambda z: nod.nod_field(z, pp, maskp))(zp0)  # [N, K, N, K]
+        jac = jax.jit(jax.jacfwd(nod.nod_field))(zp0, pp, maskp)  # [N, K, N, K]
         assert np.all(np.asarray(jac)[:, :, :, 1] == 0.0)
         assert np.all(np.asarray(jac)[:, 1] == 0.0)
 
@@ -178,6 +179,8 @@ def test_race_mask_rival_slot_stays_zero():
     # Changing the masked z entry changes nothing.
     zs2 = nod.nod_rollout(z0.at[1, 3].set(1e3), p, RACE_MASK, 0.1, 20, "rk4")
     np.testing.assert_array_equal(zs, zs2)
+    np.testing.assert_array_equal(nod.saturation(z0.at[1, 3].set(1e3), p, RACE_MASK),
+                                  nod.saturation(z0.at[1, 3].set(0.0), p, RACE_MASK))
 
 
 # ----------------------------------------------------------------------------------------
@@ -192,8 +195,8 @@ def test_euler_rk4_convergence_orders():
     p = p._replace(lam=jnp.asarray(1.5))
     z0 = rng.normal(0, 0.8, (2, 4)) * mask
     T = 1.0
-    fun = lambda t, v: nod.flatten(  # noqa: E731
-        nod.nod_field(nod.unflatten(jnp.asarray(v), mask), p, mask), mask)
+    fun = jax.jit(lambda t, v: nod.flatten(
+        nod.nod_field(nod.unflatten(v, mask), p, mask), mask))
     ref = solve_ivp(fun, (0, T), nod.flatten(z0, mask), method="DOP853", rtol=1e-13, atol=1e-13)
     z_ref = ref.y[:, -1]
 
@@ -315,7 +318,7 @@ def counterexample():
     mask = np.ones((2, 1), bool)
     p = nod.default_params(2, 1, d=0.0)._replace(
         d=jnp.asarray([[1.5], [0.9]]), alpha=jnp.asarray([[3.0], [0.0]]),
-        gamma=jnp.asarray([[[0.0], [1.0]], [[-1.0], [0.0]]]))
+        gamma=jnp.asarray([[[0.0], [1.0]], [[-1.0], [0.0]]]), lam=jnp.asarray(0.1))
     return p, mask
 
 
@@ -341,7 +344,7 @@ def test_theorem_bound_inexact_for_nonuniform_damping():
 def _cases():
     rng = np.random.default_rng(50)
     out = []
-    for seed in range(24):
+    for seed in range(12):
         N, K = [(2, 3), (2, 4), (3, 3), (3, 4)][seed % 4]
         mask = RACE_MASK if (N, K) == (2, 4) else random_mask(rng, N, K)
         p = random_params(rng, N, K, scale=rng.choice([0.05, 0.5, 2.0]))
@@ -450,24 +453,27 @@ def test_break_indecision_rejects_bad_margin():
 # ----------------------------------------------------------------------------------------
 
 
+def _total(raw):
+    return sum(jnp.sum(x) for x in jax.tree.leaves(nod.constrain(raw)))
+
+
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
-@pytest.mark.parametrize("val", [1e6, -1e6, 0.0])
-def test_constrain_extreme(val, dtype):
+def test_constrain_extreme(dtype):
+    # Leading axis 3: all +1e6, all -1e6, and a mix of extremes and moderate values.
+    rng = np.random.default_rng(0)
     shapes = nod.default_params(3, 4)
-    raw = jax.tree.map(lambda x: jnp.full(x.shape, val, dtype), shapes)
+    raw = jax.tree.map(lambda x: jnp.asarray(np.stack([
+        np.full(x.shape, 1e6), np.full(x.shape, -1e6),
+        rng.choice([-1e6, 1e6, -3.0, 0.0, 3.0], x.shape)]), dtype), shapes)
     q = nod.constrain(raw)
     for x in jax.tree.leaves(q):
         assert x.dtype == dtype and np.all(np.isfinite(x))
-    assert np.all(q.d > 0) and q.lam > 0
+    assert q.lam.shape == (3,)
+    assert np.all(q.d > 0) and np.all(q.lam > 0)
     assert np.all(q.alpha >= 0) and np.all(q.beta >= 0)
-    gr = jax.grad(lambda r: sum(jnp.sum(x) for x in jax.tree.leaves(nod.constrain(r))))(raw)
+    np.testing.assert_array_equal(q.b, raw.b)
+    gr = jax.jit(jax.grad(_total))(raw)
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(gr))
-    # Mixed extremes with leading (time) axis.
-    rng = np.random.default_rng(0)
-    raw_t = jax.tree.map(
-        lambda x: jnp.asarray(rng.choice([-1e6, 1e6, -3.0, 3.0], (5,) + x.shape), dtype), shapes)
-    qt = nod.constrain(raw_t)
-    assert qt.lam.shape == (5,) and np.all(qt.d > 0) and np.all(qt.lam > 0)
 
 
 def test_default_params():

@@ -11,5 +11,11 @@ setup(
         (f"share/{PKG}", ["package.xml"]),
     ],
     install_requires=["numpy"],
+    entry_points={"console_scripts": [
+        "nnod-record = nnod_msgs_py.record_node:main",
+        "nnod-replay = nnod_msgs_py.replay_node:main",
+        "nnod-viz = nnod_msgs_py.viz_node:main",
+        "nnod-bag2rerun = nnod_msgs_py.bag2rerun:main",
+    ]},
     python_requires=">=3.10",
 )

@@ -13,5 +13,9 @@ setup(
     ],
     install_requires=["jax", "numpy", "race_sim"],
     python_requires=">=3.10",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "nnod-headless-race = nnod_planner.headless:main",
+        "nnod-planner = nnod_planner.planner_node:main",
+        "nnod-race = nnod_planner.launch:main",
+    ]},
 )

@@ -195,7 +195,9 @@ def qos_profile(spec: TopicSpec | str):
 def markdown_table() -> str:
     """The README's topic table (one row per topic) followed by the service table."""
     def cell(text: str) -> str:
-        return text.replace("|", "\\|").replace("\n", " ")
+        # '<car>' would render as an HTML tag; '|' would split the cell.
+        return (text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+                .replace("\n", " "))
 
     def shown(template: str) -> str:
         return template.replace("{agent}", "<agent>")

@@ -1,6 +1,8 @@
 """Racing costs of the opinion-guided game: residual terms and option (basis) terms.
 
-Car 0 is the ego, cars 1..N-1 its rivals. Player i's stage cost is
+Car 0 is the ego, cars 1..N-1 its rivals. Limits (track edges with a margin, lateral
+acceleration, speed) are one-sided quadratic penalties: better conditioned for the Gauss-Newton
+game solver than the exponential barriers of KLGame, which overflow from infeasible starts. Player i's stage cost is
   c^i = cbar^i(x, u) + sum_l theta^i_l c^i_l(x, u),
 with the residual cost cbar^i (progress, racing-line tracking, speed, control effort, soft
 limits on track edges, lateral acceleration and speed, and for the ego only collision
@@ -29,7 +31,7 @@ import numpy as np
 from race_sim import track as trk
 from race_sim.vehicle import VehicleParams, lateral_accel
 
-from .ilq_game import EXP, HINGE_SQ, LINEAR, SQUARE, ResidualCost
+from .ilq_game import HINGE_SQ, LINEAR, SQUARE, ResidualCost
 
 EGO_OPTIONS = ("overtake", "follow", "inside", "outside")
 RIVAL_OPTIONS = ("block", "inside", "outside")
@@ -61,20 +63,21 @@ class CostParams(NamedTuple):
     """Weights and shapes of the residual costs (floats; a traced pytree)."""
 
     contour: float = 50.0  # on (e - e_race)^2
-    speed: float = 2.0  # on (v - v_scale v_ref)^2
-    v_scale: float = 0.7
+    speed: float = 2.0  # on (v - v_target)^2, v_target = min(v_scale v_ref, sqrt(corner_alat/|kappa|))
+    v_scale: float = 0.7  # scalar or [N], per car
+    corner_alat: float = 4.5  # m/s^2: the speed target respects the lateral-acceleration limit
     progress: float = 1.0  # on -(s - s0)
     accel: float = 1.0  # on a^2
     steer: float = 1.0  # on delta^2
-    barrier: float = 1.0  # q1 of every exp barrier
-    edge_rate: float = 5.0  # q2 (1/m) of the track-edge barrier
+    edge: float = 100.0  # on hinge(|e| beyond the edge minus the margin)^2 (1/m^2)
     edge_margin: float = 1.0  # m kept between the car's centre line and an edge
-    alat_rate: float = 2.0  # q2 (s^2/m) of the lateral-acceleration barrier
-    speed_rate: float = 2.0  # q2 (s/m) of the top-speed barrier
-    prox: float = 200.0  # ego's collision penalty on hinge(d_safe - d)^2
-    prox_radius: float = 1.25  # m, two circles per car at +-prox_offset along the heading
+    alat: float = 500.0  # on hinge(|a_lat| - (a_lat_max - alat_margin))^2
+    alat_margin: float = 0.5  # m/s^2
+    speed_limit: float = 10.0  # on hinge(v - v_max)^2 and hinge(v_min - v)^2
+    prox: float = 2000.0  # ego's collision penalty on hinge(d_safe - d)^2
+    prox_radius: float = 1.6  # m, two circles per car at +-prox_offset along the heading (cover the 5 x 2 m footprint)
     prox_offset: float = 1.25  # m
-    prox_margin: float = 0.5  # m
+    prox_margin: float = 0.6  # m
     lane: float = 100.0  # scale of the inside / outside terms
     overtake_cap: float = 20.0  # m
     follow_gap: float = 5.0  # m
@@ -100,8 +103,8 @@ def _term_layout(n_cars: int):
     Returns (names, kinds) tuples of the K residuals."""
     names, kinds = [], []
     per_car = [("contour", SQUARE), ("speed", SQUARE), ("progress", LINEAR), ("accel", SQUARE),
-               ("steer", SQUARE), ("alat_hi", EXP), ("alat_lo", EXP), ("edge_left", EXP),
-               ("edge_right", EXP), ("v_hi", EXP), ("inside", SQUARE), ("outside", SQUARE)]
+               ("steer", SQUARE), ("alat_hi", HINGE_SQ), ("alat_lo", HINGE_SQ), ("edge_left", HINGE_SQ),
+               ("edge_right", HINGE_SQ), ("v_hi", HINGE_SQ), ("v_lo", HINGE_SQ), ("inside", SQUARE), ("outside", SQUARE)]
     for c in range(n_cars):
         for nm, kd in per_car:
             names.append(f"{c}.{nm}")
@@ -112,7 +115,7 @@ def _term_layout(n_cars: int):
     return tuple(names), tuple(kinds)
 
 
-N_PER_CAR = 12
+N_PER_CAR = 13
 N_PER_PAIR = 7
 
 
@@ -137,18 +140,19 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
         e_out = 0.5 * (tp.e_race - tp.w_right)
         car = jnp.stack([
             e - tp.e_race,
-            q[:, 3] - p.v_scale * tp.v_ref,
+            q[:, 3] - jnp.minimum(p.v_scale * tp.v_ref, jnp.sqrt(p.corner_alat / jnp.maximum(jnp.abs(tp.kappa), 1e-4))),
             -prog,
             u[:, 0],
             u[:, 1],
-            p.alat_rate * (alat - vp.a_lat_max),
-            p.alat_rate * (-alat - vp.a_lat_max),
-            p.edge_rate * (e - (tp.w_left - p.edge_margin)),
-            p.edge_rate * (-(tp.w_right - p.edge_margin) - e),
-            p.speed_rate * (q[:, 3] - vp.v_max),
+            alat - (vp.a_lat_max - p.alat_margin),
+            -alat - (vp.a_lat_max - p.alat_margin),
+            e - (tp.w_left - p.edge_margin),
+            -(tp.w_right - p.edge_margin) - e,
+            q[:, 3] - vp.v_max,
+            vp.v_min - q[:, 3],
             e - e_in,
             e - e_out,
-        ], axis=1)  # [N, 12]
+        ], axis=1)  # [N, N_PER_CAR]
         pairs = []
         c0 = _circles(q[0], p)
         d_safe = 2 * p.prox_radius + p.prox_margin
@@ -172,13 +176,14 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
         p = args.cost
         z = x[nx:].reshape(N, K_OPTIONS)
         w = jnp.zeros((N, len(kinds)), x.dtype)
-        res = jnp.array([p.contour, p.speed, p.progress, p.accel, p.steer] + [p.barrier] * 5)
+        res = jnp.array([p.contour, p.speed, p.progress, p.accel, p.steer, p.alat, p.alat, p.edge, p.edge,
+                         p.speed_limit, p.speed_limit])
         for c in range(N):
             o = c * N_PER_CAR
-            w = w.at[c, o:o + 10].set(res)
+            w = w.at[c, o:o + 11].set(res)
             lane_idx = (2, 3) if c == 0 else (1, 2)
-            w = w.at[c, o + 10].set(p.lane * z[c, lane_idx[0]])
-            w = w.at[c, o + 11].set(p.lane * z[c, lane_idx[1]])
+            w = w.at[c, o + 11].set(p.lane * z[c, lane_idx[0]])
+            w = w.at[c, o + 12].set(p.lane * z[c, lane_idx[1]])
         for j in range(1, N):
             o = N * N_PER_CAR + (j - 1) * N_PER_PAIR
             w = w.at[0, o].set(z[0, 0])

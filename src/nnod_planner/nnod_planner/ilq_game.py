@@ -11,14 +11,17 @@ The problem is given by pure functions, all static arguments of the solve:
       kinds: K penalty codes, player i's stage cost c^i = sum_k w[i, k] * rho_k(r_k).
 The terminal stage T is the stage cost at u = 0.
 
-Quadratisation is Gauss-Newton: the gradient is exact, the Hessian keeps
+Quadratisation is Gauss-Newton: the gradient is exact, the Hessian in (x, u) keeps
   sum_k max(w_ik rho_k''(r_k), 0) grad(r_k) grad(r_k)'
-so every Q^i and R^{ii} is positive semi-definite even where a term's exact Hessian is
+including its state-control cross blocks, so every player's quadratic model is positive
+semi-definite even where a term's exact Hessian is
 indefinite (collision penalties, negative opinion weights), which is what keeps the coupled
 Riccati recursion finite. Each iteration: linearise the dynamics and quadratise the costs along
 the current trajectory (vmap over the horizon), solve the LQ game (`lq_game`), and search the
 step eps in ls_base^(-k^2), k < ls_steps, accepting the first whose rollout is finite and does
-not raise the players' summed cost; stop when that cost changes by less than `tol` (relative).
+not raise the players' summed cost by more than `tol` (relative); stop when that cost changes by
+less than `tol`. (A Nash step may raise the summed cost; the allowance lets such a step end the
+iteration as converged instead of stalling the line search.)
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ from .lq_game import solve_lq_game
 
 # Penalty codes for ResidualCost.kinds.
 SQUARE, LINEAR, EXP, HINGE_SQ = 0, 1, 2, 3
-_EXP_CAP = 20.0  # exp barriers grow linearly beyond exp(_EXP_CAP): no overflow, same direction
+_EXP_CAP = 10.0  # exp barriers grow linearly beyond exp(_EXP_CAP): bounded conditioning, same direction
 
 
 def penalty(kinds: jax.Array, r: jax.Array):
@@ -95,8 +98,8 @@ def trajectory_costs(cost: ResidualCost, X, U, args):
 def quadratize(cost: ResidualCost, x, u, t, args):
     """Gauss-Newton quadratisation of every player's stage cost at (x, u).
 
-    Returns Q [N, n, n], l [N, n], R [N, N, m, m], r [N, N, m] (player i's curvature and
-    gradient in player j's control)."""
+    Returns Q [N, n, n], l [N, n], R [N, N, m, m], r [N, N, m], H [N, N, m, n] (player i's
+    curvature and gradient in player j's control, and its control-state cross curvature)."""
     kinds = jnp.asarray(cost.kinds)
     res = cost.residuals(x, u, t, args)
     Jx, Ju = jax.jacfwd(cost.residuals, argnums=(0, 1))(x, u, t, args)  # [K, n], [K, N, m]
@@ -109,7 +112,8 @@ def quadratize(cost: ResidualCost, x, u, t, args):
     r = jnp.einsum("ik,kjm->ijm", g, Ju)
     Q = jnp.einsum("ik,ka,kb->iab", h, Jx, Jx)
     R = jnp.einsum("ik,kja,kjb->ijab", h, Ju, Ju)
-    return Q, l, R, r
+    H = jnp.einsum("ik,kja,kb->ijab", h, Ju, Jx)
+    return Q, l, R, r, H
 
 
 def linearize(dynamics, x, u, t, args):
@@ -162,11 +166,11 @@ def solve_game(
 
     def lq_step(X, U):
         A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(dynamics, X[:-1], U, ts, args)
-        Q, l, R, r = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(cost, X[:-1], U, ts, args)
-        QT, lT, _, _ = quadratize(cost, X[-1], jnp.zeros_like(U[0]), T, args)
+        Q, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(cost, X[:-1], U, ts, args)
+        QT, lT, _, _, _ = quadratize(cost, X[-1], jnp.zeros_like(U[0]), T, args)
         Q = jnp.concatenate([Q, QT[None]], 0)
         l = jnp.concatenate([l, lT[None]], 0)
-        return solve_lq_game(A, B, Q, l, R + eye_R, r, reg=reg)
+        return solve_lq_game(A, B, Q, l, R + eye_R, r, H, reg=reg)
 
     def line_search(X, U, J, P, alpha):
         def cond(s):
@@ -177,7 +181,9 @@ def solve_game(
             k = s[0]
             Xn, Un = forward(X, U, P, alpha, steps[k])
             c, Jn = total(Xn, Un)
-            ok = jnp.isfinite(Jn) & jnp.all(jnp.isfinite(Xn)) & (Jn <= J)
+            # A Nash step need not lower the summed cost: allow a rise within the convergence
+            # tolerance, which then ends the iteration as converged.
+            ok = jnp.isfinite(Jn) & jnp.all(jnp.isfinite(Xn)) & (Jn <= J + tol * jnp.maximum(jnp.abs(J), 1.0))
             return k + 1, ok, Xn, Un, c, Jn
 
         c0 = jnp.zeros((N,), x0.dtype)

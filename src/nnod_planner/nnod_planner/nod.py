@@ -15,12 +15,14 @@ with S1(0) = S2(0) = 0 and S1'(0) = S2'(0) = 1 (tanh by default).
 
 Functions that act on the active entries only (``flatten``, ``unflatten``,
 ``saturation_jacobian`` and everything built on it) need ``opt_mask`` concrete (a numpy array
-or a Python nested list, closed over rather than traced under ``jit``). The field, step and
-rollout functions also accept a traced mask. All functions are pure and work in float32 and
-float64; none is jitted here, so jit them at the call site (``method``/``steps`` static).
+or a Python nested list, closed over rather than traced under ``jit``); they jit themselves with the mask
+static, compiling once per mask. The field, step and rollout functions are jitted with the
+mask traced (static: ``method``, ``steps``, ``s1``, ``s2``). All functions are pure, work in
+float32 and float64, and inline into an enclosing jit.
 """
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -92,6 +94,7 @@ def default_params(
     )
 
 
+@jax.jit
 def constrain(raw: NODParams, eps: float = 1e-3) -> NODParams:
     """Maps unconstrained (network) outputs to valid parameters, elementwise.
 
@@ -111,6 +114,7 @@ def constrain(raw: NODParams, eps: float = 1e-3) -> NODParams:
     )
 
 
+@functools.partial(jax.jit, static_argnames=("s1", "s2"))
 def saturation(
     z: Array,
     p: NODParams,
@@ -143,6 +147,7 @@ def saturation(
     return jnp.where(mask, s, 0.0)
 
 
+@functools.partial(jax.jit, static_argnames=("s1", "s2"))
 def nod_field(
     z: Array,
     p: NODParams,
@@ -164,6 +169,7 @@ def nod_field(
     return jnp.where(mask, zdot, 0.0)
 
 
+@functools.partial(jax.jit, static_argnames=("method", "s1", "s2"))
 def nod_step(
     z: Array,
     p: NODParams,
@@ -202,6 +208,7 @@ def nod_step(
     return jnp.where(mask, z_next, jnp.zeros((), z.dtype))
 
 
+@functools.partial(jax.jit, static_argnames=("steps", "method", "s1", "s2"))
 def nod_rollout(
     z0: Array,
     p: NODParams,
@@ -277,6 +284,70 @@ def unflatten(v: Array, opt_mask) -> Array:
     return out.at[..., ii, ll].set(v)
 
 
+class _Mask:
+    """A concrete opt_mask made hashable, so that it can be a static jit argument."""
+
+    def __init__(self, opt_mask):
+        self.array = np.asarray(opt_mask, dtype=bool)
+        self._key = (self.array.shape, self.array.tobytes())
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Mask) and self._key == other._key
+
+
+def _max_real_eig(a: Array) -> Array:
+    """max Re sigma(a) for a square matrix (jnp.linalg.eigvals; jit-able on CPU)."""
+    return jnp.max(jnp.real(jnp.linalg.eigvals(a)))
+
+
+def _j0(p, mask, s1, s2):
+    n = int(mask.sum())
+
+    def s_flat(v):
+        return flatten(saturation(unflatten(v, mask), p, mask, s1, s2), mask)
+
+    return jax.jacfwd(s_flat)(jnp.zeros((n,), jnp.result_type(p.alpha)))
+
+
+def _linearization(p, mask, s1, s2):
+    return -jnp.diag(flatten(p.d, mask)) + p.lam * _j0(p, mask, s1, s2)
+
+
+def _critical_attention(p, mask, s1, s2):
+    d_inf = jnp.max(jnp.abs(flatten(p.d, mask)))
+    r = _max_real_eig(_j0(p, mask, s1, s2))
+    pos = r > 0
+    return jnp.where(pos, d_inf / jnp.where(pos, r, 1.0), jnp.inf)
+
+
+# The public functions below jit themselves with the mask static (cached per mask, shape,
+# dtype and saturation): eager calls would otherwise compile op by op. Inside an outer jit
+# they are simply inlined.
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _saturation_jacobian_jit(p, m: _Mask, s1, s2):
+    return _j0(p, m.array, s1, s2)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _linearization_jit(p, m: _Mask, s1, s2):
+    return _linearization(p, m.array, s1, s2)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _growth_jit(p, m: _Mask, s1, s2):
+    return _max_real_eig(_linearization(p, m.array, s1, s2))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _critical_attention_jit(p, m: _Mask, s1, s2):
+    return _critical_attention(p, m.array, s1, s2)
+
+
 def saturation_jacobian(
     p: NODParams,
     opt_mask,
@@ -286,22 +357,11 @@ def saturation_jacobian(
     """J0 [n, n]: Jacobian of the stacked saturation terms S (without lam) at z = 0.
 
     Computed by autodiff of ``saturation`` over the active entries (agent-major order, as
-    ``flatten``). With S'(0) = 1 it equals the closed form: alpha^i_l on the diagonal,
-    gamma^{ij}_l at ((i,l),(j,l)), beta^i_{lp} at ((i,l),(i,p)), delta^{ij}_{lp} at
-    ((i,l),(j,p)), for p an option of agent i.
+    ``flatten``; n = opt_mask.sum(), mask concrete). With S'(0) = 1 it equals the closed
+    form: alpha^i_l on the diagonal, gamma^{ij}_l at ((i,l),(j,l)), beta^i_{lp} at
+    ((i,l),(i,p)), delta^{ij}_{lp} at ((i,l),(j,p)), for p an option of agent i.
     """
-    mask = np.asarray(opt_mask, dtype=bool)
-    n = int(mask.sum())
-
-    def s_flat(v):
-        return flatten(saturation(unflatten(v, mask), p, mask, s1, s2), mask)
-
-    return jax.jacfwd(s_flat)(jnp.zeros((n,), jnp.result_type(p.alpha)))
-
-
-def _max_real_eig(a: Array) -> Array:
-    """max Re sigma(a) for a square matrix (jnp.linalg.eigvals; jit-able on CPU)."""
-    return jnp.max(jnp.real(jnp.linalg.eigvals(a)))
+    return _saturation_jacobian_jit(p, _Mask(opt_mask), s1, s2)
 
 
 def linearization(
@@ -311,8 +371,7 @@ def linearization(
     s2: Saturation = jnp.tanh,
 ) -> Array:
     """A = -D + lam J0 [n, n]: the field's Jacobian at z = 0 over the active entries."""
-    d = flatten(p.d, opt_mask)
-    return -jnp.diag(d) + p.lam * saturation_jacobian(p, opt_mask, s1, s2)
+    return _linearization_jit(p, _Mask(opt_mask), s1, s2)
 
 
 def neutral_growth_rate(
@@ -322,7 +381,7 @@ def neutral_growth_rate(
     s2: Saturation = jnp.tanh,
 ) -> Array:
     """max Re sigma(-D + lam J0) []: the exponential rate at which opinions leave z = 0."""
-    return _max_real_eig(linearization(p, opt_mask, s1, s2))
+    return _growth_jit(p, _Mask(opt_mask), s1, s2)
 
 
 def critical_attention(
@@ -337,10 +396,7 @@ def critical_attention(
     For non-uniform d it is only a heuristic: lam > lam* neither guarantees nor is needed for
     instability (see ``break_indecision``).
     """
-    d_inf = jnp.max(jnp.abs(flatten(p.d, opt_mask)))
-    r = _max_real_eig(saturation_jacobian(p, opt_mask, s1, s2))
-    pos = r > 0
-    return jnp.where(pos, d_inf / jnp.where(pos, r, 1.0), jnp.inf)
+    return _critical_attention_jit(p, _Mask(opt_mask), s1, s2)
 
 
 def is_neutral_unstable(
@@ -376,11 +432,13 @@ def break_indecision(
     Step 3 exists because the paper's bound is exact only for D = d I, where
     sigma(-D + lam J0) = -d + lam sigma(J0). For non-uniform d the eigenvalues of -D + lam J0
     are not shifted copies of lam sigma(J0), and lam > ||d||_inf / max Re sigma(J0) can leave
-    z = 0 stable when J0 is non-normal (tests/test_nod.py has a 2x2 counterexample).
+    z = 0 stable when J0 is non-normal (tests/test_nod.py has a 2x2 counterexample). Even
+    for D = d I, lam = (1 + margin) lam* only gives a growth rate of margin * d, so lam is
+    doubled whenever d < 1.
 
-    lam and alpha never decrease; the other fields are returned unchanged. Jit-able (no host
-    round trip; ``opt_mask`` concrete, ``margin > 0``). Gradients flow through lam* and the
-    alpha shift; the doubling count is treated as a constant.
+    lam and alpha never decrease; the other fields are returned unchanged. Jit-able, no host
+    round trip (``opt_mask`` concrete; ``margin`` and ``max_doublings`` static). Gradients
+    flow through lam* and the alpha shift; the doubling count is treated as a constant.
 
     Args:
       p: NODParams (no leading axes; vmap for batches).
@@ -390,23 +448,28 @@ def break_indecision(
       max_doublings: cap on the doublings of step 3.
       s1, s2: saturations.
     """
-    if isinstance(margin, (int, float)) and margin <= 0:
+    if not margin > 0:
         raise ValueError(f"margin must be > 0, got {margin}")
-    mask = np.asarray(opt_mask, dtype=bool)
+    return _break_indecision_jit(p, _Mask(opt_mask), float(margin), int(max_doublings), s1, s2)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4, 5))
+def _break_indecision_jit(p, m: _Mask, margin, max_doublings, s1, s2):
+    mask = m.array
 
     # 1. Self-reinforcement shift.
-    r0 = _max_real_eig(saturation_jacobian(p, mask, s1, s2))
+    r0 = _max_real_eig(_j0(p, mask, s1, s2))
     c = jnp.maximum(margin - r0, 0.0).astype(p.alpha.dtype)
     p = p._replace(alpha=p.alpha + jnp.where(mask, c, 0.0))
 
     # 2. Attention above the critical value.
-    lam_star = critical_attention(p, mask, s1, s2)
+    lam_star = _critical_attention(p, mask, s1, s2)
     lam = jnp.maximum(p.lam, (1.0 + margin) * lam_star).astype(p.lam.dtype)
 
     # 3. Verification: double lam until the linearisation grows at rate >= margin.
     p_sg = jax.lax.stop_gradient(p)
     neg_d = -jnp.diag(flatten(p_sg.d, mask))
-    j0 = saturation_jacobian(p_sg, mask, s1, s2)
+    j0 = _j0(p_sg, mask, s1, s2)
 
     def short(lam_k):
         return _max_real_eig(neg_d + lam_k * j0) < margin

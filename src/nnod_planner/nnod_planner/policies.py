@@ -59,7 +59,7 @@ def game_policy(game: RacingGame, car: int, theta: jax.Array, cost: CostParams =
     nod_T = None if nod_params is None else constant_nod(nod_params, game.horizon)
 
     def init(q0, track):
-        return GameMemory(game.zero_controls(q0.dtype), theta.astype(q0.dtype), jnp.array(0), jnp.array(False))
+        return GameMemory(game.initial_controls(track, q0), theta.astype(q0.dtype), jnp.array(0), jnp.array(False))
 
     def act(mem: GameMemory, state, track):
         sol = game.solve(track, state.q, mem.z, mem.U, cost, nod_T)
@@ -67,7 +67,8 @@ def game_policy(game: RacingGame, car: int, theta: jax.Array, cost: CostParams =
         _, z_plan = game.unpack(sol.X)
         z_next = z_plan[1] if game.opinion == "nod" else mem.z
         z_next = jnp.where(jnp.isfinite(z_next), z_next, mem.z)
-        U_next = jnp.where(fb, jnp.zeros_like(mem.U), shift_controls(sol.U))
+        U_next = jnp.where(fb, game.initial_controls(track, jnp.where(jnp.isfinite(state.q), state.q, 0.0)),
+                           shift_controls(sol.U))
         return u, GameMemory(U_next, jnp.where(option_mask(game.n_cars), z_next, 0.0), sol.iterations, fb)
 
     return Policy(init, act)

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from race_sim import track as trk
-from race_sim.vehicle import VehicleParams, clip_controls, joint_step
+from race_sim.vehicle import VehicleParams, clip_box, joint_step
 
 from . import nod as nodm
 from .costs import K_OPTIONS, CostParams, GameArgs, option_mask, racing_cost
@@ -46,15 +46,16 @@ class RacingGame(NamedTuple):
         N = self.n_cars
         q = x[: 4 * N].reshape(N, 4)
         z = x[4 * N:].reshape(N, K_OPTIONS)
-        q_next = joint_step(q, u, self.dt, self.vehicle)
+        q_next = joint_step(q, u, self.dt, self.vehicle, clip_speed=False)
         if self.opinion == "nod":
             eta = jax.tree_util.tree_map(lambda a: a[jnp.minimum(t, a.shape[0] - 1)], args.nod)
             z = nodm.nod_step(z, eta, option_mask(N), self.dt, self.nod_method)
         return jnp.concatenate([q_next.reshape(-1), z.reshape(-1)])
 
     def project_u(self, x, u):
-        q = x[: 4 * self.n_cars].reshape(self.n_cars, 4)
-        return clip_controls(q, u, self.vehicle)
+        # Box limits only. The lateral-acceleration limit stays a cost barrier: clipping it here
+        # would hide from the solver that it must slow down to turn.
+        return clip_box(u, self.vehicle)
 
     def pack(self, q, z):
         """Game state from physical states q [N, 4] and opinions z [N, K] -> [nx]."""
@@ -73,6 +74,11 @@ class RacingGame(NamedTuple):
     def zero_controls(self, dtype=jnp.float64):
         return jnp.zeros((self.horizon, self.n_cars, 2), dtype)
 
+    def initial_controls(self, track: trk.Track, q) -> jax.Array:
+        """Cold-start controls [T, N, 2]: every car follows the centre line at constant speed
+        (steering = curvature feed-forward with heading and offset feedback)."""
+        return _initial_controls(self, track, q)
+
 
 @functools.partial(jax.jit, static_argnums=0)
 def _solve(game: RacingGame, track, q, z, U0, cost, nod):
@@ -83,6 +89,20 @@ def _solve(game: RacingGame, track, q, z, U0, cost, nod):
         game.dynamics, racing_cost(game.n_cars, game.vehicle), game.pack(q, z), U0, args,
         project_u=game.project_u, max_iter=game.max_iter, tol=game.tol,
     )
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _initial_controls(game: RacingGame, track, q):
+    L = game.vehicle.wheelbase
+
+    def body(q, t):
+        s, e, dpsi = trk.frenet_pose(track, q[:, :2], q[:, 2])
+        kappa = trk.lookup(track, s).kappa
+        u = clip_box(jnp.stack([jnp.zeros_like(s), jnp.arctan(L * kappa) - 0.5 * dpsi - 0.05 * e], -1), game.vehicle)
+        return joint_step(q, u, game.dt, game.vehicle), u
+
+    _, U = jax.lax.scan(body, q, jnp.arange(game.horizon))
+    return U
 
 
 def constant_nod(p: nodm.NODParams, horizon: int) -> nodm.NODParams:

@@ -65,7 +65,9 @@ def wheels_outside(track: trk.Track, q: jax.Array, vp: VehicleParams = VehiclePa
 def collisions(q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
     """[N] bool: car overlaps any other car. q [N, 4]."""
     N = q.shape[0]
-    ov = footprints_overlap(q[:, None], q[None, :], vp) & ~jnp.eye(N, dtype=bool)
+    qa = jnp.broadcast_to(q[:, None], (N, N, 4))
+    qb = jnp.broadcast_to(q[None, :], (N, N, 4))
+    ov = footprints_overlap(qa, qb, vp) & ~jnp.eye(N, dtype=bool)
     return ov.any(1)
 
 

@@ -39,12 +39,16 @@ class VehicleParams(NamedTuple):
     a_lat_max: float = 5.0  # m/s^2, |v^2 tan(delta) / L|
 
 
-def step(q: jax.Array, c: jax.Array, dt: float, p: VehicleParams = VehicleParams()) -> jax.Array:
+def step(q: jax.Array, c: jax.Array, dt: float, p: VehicleParams = VehicleParams(),
+         clip_speed: bool = True) -> jax.Array:
     """One step of one car. q [..., 4], c [..., 2] -> q' [..., 4]. Controls are used as given
-    except that a is limited so that v' stays in [v_min, v_max]; see `clip_controls`."""
+    except that (with clip_speed) a is limited so that v' stays in [v_min, v_max]; see
+    `clip_controls`. Planners use clip_speed=False: a stopped car keeps a control gradient, and a
+    cost barrier keeps the plan's speed in range."""
     x, y, psi, v = jnp.moveaxis(q, -1, 0)
     a, delta = jnp.moveaxis(c, -1, 0)
-    a = jnp.clip(a, (p.v_min - v) / dt, (p.v_max - v) / dt)
+    if clip_speed:
+        a = jnp.clip(a, (p.v_min - v) / dt, (p.v_max - v) / dt)
     d = v * dt + 0.5 * a * dt**2
     return jnp.stack(
         [x + d * jnp.cos(psi), y + d * jnp.sin(psi), psi + d * jnp.tan(delta) / p.wheelbase, v + a * dt],
@@ -52,14 +56,20 @@ def step(q: jax.Array, c: jax.Array, dt: float, p: VehicleParams = VehicleParams
     )
 
 
-def joint_step(X: jax.Array, U: jax.Array, dt: float, p: VehicleParams = VehicleParams()) -> jax.Array:
+def joint_step(X: jax.Array, U: jax.Array, dt: float, p: VehicleParams = VehicleParams(),
+               clip_speed: bool = True) -> jax.Array:
     """All cars at once: X [N, 4], U [N, 2] -> [N, 4]."""
-    return step(X, U, dt, p)
+    return step(X, U, dt, p, clip_speed)
 
 
 def lateral_accel(q: jax.Array, c: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:
     """v^2 tan(delta) / L (m/s^2). q [..., 4], c [..., 2] -> [...]."""
     return q[..., 3] ** 2 * jnp.tan(c[..., 1]) / p.wheelbase
+
+
+def clip_box(c: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:
+    """Box limits only: a in [a_min, a_max], |delta| <= delta_max. c [..., 2] -> [..., 2]."""
+    return jnp.stack([jnp.clip(c[..., 0], p.a_min, p.a_max), jnp.clip(c[..., 1], -p.delta_max, p.delta_max)], -1)
 
 
 def clip_controls(q: jax.Array, c: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:

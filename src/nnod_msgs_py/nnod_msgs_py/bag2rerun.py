@@ -1,0 +1,73 @@
+"""nnod-bag2rerun: convert a race bag to a rerun recording, offline (no ROS graph).
+
+    nnod-bag2rerun BAG OUT.rrd [--track SPEC]
+
+Reads the bag with ``BagReader`` (a truncated bag up to its last complete chunk), logs every
+registry topic it can draw with ``viz.RaceViz`` (plans on their bag log time, everything else
+on its header stamp; timeline ``sim_time``) and the track of ``--track`` (a
+``race_sim.track.load_track`` spec), and writes OUT.rrd with ``viz.default_blueprint()``.
+Deterministic: no wall-clock timelines, recording id derived from the bag's file name.
+Exit 0, or 1 with a message for a missing/corrupt bag or an unknown track.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+from typing import Sequence
+
+from .bag import BagError, BagReader, BagTruncatedWarning
+from .topics import find_topic
+
+
+def convert(bag: Path | str, out: Path | str, track: str | None = None) -> dict[str, int]:
+    """Write ``out`` (.rrd) from ``bag``; returns {topic: messages logged}. Raises BagError."""
+    import rerun as rr
+
+    from .viz import RaceViz, default_blueprint, log_track_spec, make_recording
+
+    reader = BagReader(bag)
+    agents = sorted({found[2] for t in reader.topics() if (found := find_topic(t)) and found[0] == "opinion"})
+    rec = make_recording(recording_id=f"bag:{Path(bag).name}", wall_timelines=False)
+    rec.set_sinks(rr.FileSink(str(out)), default_blueprint=default_blueprint(agents))
+    viz = RaceViz(rec)
+    logged: dict[str, int] = {}
+    try:
+        if track is not None:
+            log_track_spec(viz, track)
+        for m in reader.messages():
+            if viz.log_message(m.topic, m.msg, m.log_time_ns):
+                logged[m.topic] = logged.get(m.topic, 0) + 1
+    finally:
+        rec.flush()
+        rec.disconnect()
+    if viz.errors:
+        print(viz.error_summary(), file=sys.stderr)
+    return logged
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="nnod-bag2rerun",
+                                description="Convert a race bag (MCAP) to a rerun .rrd recording.")
+    p.add_argument("bag", metavar="BAG", help="MCAP bag (e.g. from nnod-record)")
+    p.add_argument("out", metavar="OUT.rrd", help="rerun recording to write (overwritten)")
+    p.add_argument("--track", metavar="SPEC", help="track to draw: default, thunderhill, a TUMFTM name or a CSV")
+    a = p.parse_args(argv)
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", BagTruncatedWarning)
+            logged = convert(a.bag, a.out, a.track)
+        for text in dict.fromkeys(str(w.message) for w in caught):
+            print(f"nnod-bag2rerun: warning: {text}", file=sys.stderr)
+    except (BagError, ValueError) as exc:  # TrackError is a ValueError
+        print(f"nnod-bag2rerun: error: {exc}", file=sys.stderr)
+        return 1
+    per = ", ".join(f"{t} {n}" for t, n in sorted(logged.items())) or "nothing drawable"
+    print(f"nnod-bag2rerun: {sum(logged.values())} messages to {a.out} ({per})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

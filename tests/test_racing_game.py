@@ -1,0 +1,86 @@
+"""The racing game on Thunderhill: solves converge within limits, and a faster ego overtakes."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nnod_planner import nod as nodm
+from nnod_planner.costs import CostParams, default_weights, option_mask, racing_cost
+from nnod_planner.policies import game_policy, safe_first_control
+from nnod_planner.racing_game import RacingGame, constant_nod
+from race_sim import track as trk
+from race_sim.runner import grid_start, run_race
+from race_sim.vehicle import VehicleParams, lateral_accel
+
+VP = VehicleParams()
+COST = CostParams(v_scale=jnp.array([0.7, 0.35]))
+
+
+@pytest.fixture(scope="module")
+def thunderhill(shared_tracks):
+    return trk.load_track("thunderhill")
+
+
+def within_limits(U, Q, alat_tol=1e-6):
+    """Box limits exactly; the lateral-acceleration limit within alat_tol (a soft cost in plans)."""
+    a, d = U[..., 0], U[..., 1]
+    alat = lateral_accel(Q, U)
+    return bool((a >= VP.a_min - 1e-9).all() & (a <= VP.a_max + 1e-9).all() & (jnp.abs(d) <= VP.delta_max + 1e-9).all()
+                & (jnp.abs(alat) <= VP.a_lat_max + alat_tol).all())
+
+
+@pytest.mark.parametrize("opinion", ["fixed", "nod"])
+def test_solve_converges_without_nan_and_within_limits(thunderhill, opinion):
+    game = RacingGame(n_cars=2, opinion=opinion)
+    q = grid_start(thunderhill, 600.0, jnp.array([0.0, 10.0]), jnp.array([0.5, -0.5]), jnp.array([18.0, 15.0]))
+    z = jnp.asarray(default_weights(2))
+    nod = None
+    if opinion == "nod":
+        p = nodm.default_params(2, 4)
+        p = p._replace(b=jnp.asarray(default_weights(2)) * p.d)  # equilibrium near the default weights
+        nod = constant_nod(p, game.horizon)
+    U = game.initial_controls(thunderhill, q)
+    for _ in range(5):  # a few receding-horizon steps with warm starts
+        sol = game.solve(thunderhill, q, z, U, COST, nod)
+        assert np.isfinite(np.asarray(sol.X)).all() and np.isfinite(np.asarray(sol.U)).all()
+        assert int(sol.iterations) <= game.max_iter
+        Q, _ = game.unpack(sol.X)
+        assert within_limits(sol.U, Q[:-1], alat_tol=2.5)  # a soft cost inside the plan
+        u, fallback = safe_first_control(game, thunderhill, q, sol, 0)
+        assert not bool(fallback) and within_limits(u, q[0])
+        q = Q[1]
+        U = jnp.concatenate([sol.U[1:], sol.U[-1:]])
+    assert bool(sol.converged)
+    if opinion == "nod":
+        _, Z = game.unpack(sol.X)
+        assert float(jnp.abs(Z[-1] - Z[0]).max()) > 0, "opinions evolve along the plan"
+
+
+def test_collision_penalty_gradient_matches_finite_differences(thunderhill):
+    cost = racing_cost(2)
+    from nnod_planner.costs import GameArgs
+
+    q = grid_start(thunderhill, 500.0, jnp.array([0.0, 3.5]), jnp.array([0.4, -0.3]), jnp.array([15.0, 14.0]))
+    x = jnp.concatenate([q.reshape(-1), jnp.asarray(default_weights(2)).reshape(-1)])
+    u = jnp.array([[1.0, 0.02], [-0.5, -0.01]])
+    s0, _ = trk.frenet(thunderhill, q[:, :2])
+    args = GameArgs(thunderhill, s0, CostParams())
+    f = lambda x: cost.stage(x, u, 0, args)
+    g = jax.jacfwd(f)(x)
+    h = 1e-6
+    fd = np.stack([(f(x.at[k].add(h)) - f(x.at[k].add(-h))) / (2 * h) for k in range(8)], 1)
+    np.testing.assert_allclose(g[:, :8], fd, rtol=1e-5, atol=1e-5)
+
+
+def test_faster_ego_passes_slower_rival_safely_in_a_20s_race(thunderhill):
+    game = RacingGame(n_cars=2)
+    theta = jnp.asarray(default_weights(2, block=0.0))
+    theta = theta.at[0, 0].set(5.0).at[0, 2].set(0.0)  # the ego wants to overtake; the slow rival does not block
+    pols = (game_policy(game, 0, theta, COST), game_policy(game, 1, theta, COST))
+    # 15 m behind, entering the straight after turn 5
+    q0 = grid_start(thunderhill, 560.0, jnp.array([0.0, 15.0]), jnp.array([1.0, -1.5]), jnp.array([22.0, 14.0]))
+    res = run_race(thunderhill, q0, pols, 200)
+    o = res.outcome
+    assert np.isfinite(np.asarray(res.q)).all()
+    assert not bool(o.collided) and not bool(o.off_track), "safe"
+    assert bool(o.overtook) and float(o.leading_distance) > 0
