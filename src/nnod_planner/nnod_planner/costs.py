@@ -172,27 +172,44 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
             ]))
         return jnp.concatenate([car.reshape(-1)] + pairs)
 
-    def weights(x, t, args: GameArgs):
-        p = args.cost
-        z = x[nx:].reshape(N, K_OPTIONS)
-        w = jnp.zeros((N, len(kinds)), x.dtype)
-        res = jnp.array([p.contour, p.speed, p.progress, p.accel, p.steer, p.alat, p.alat, p.edge, p.edge,
-                         p.speed_limit, p.speed_limit])
-        for c in range(N):
-            o = c * N_PER_CAR
-            w = w.at[c, o:o + 11].set(res)
-            lane_idx = (2, 3) if c == 0 else (1, 2)
-            w = w.at[c, o + 11].set(p.lane * z[c, lane_idx[0]])
-            w = w.at[c, o + 12].set(p.lane * z[c, lane_idx[1]])
-        for j in range(1, N):
-            o = N * N_PER_CAR + (j - 1) * N_PER_PAIR
-            w = w.at[0, o].set(z[0, 0])
-            w = w.at[0, o + 1].set(z[0, 1])
-            w = w.at[j, o + 2].set(z[j, 0])
-            w = w.at[0, o + 3:o + 7].set(p.prox)
-        return w
+    fixed_sel, z_sel = _weight_selectors(N, len(kinds))
 
-    return ResidualCost(residuals, weights, kinds)
+    def weights(x, t, args: GameArgs):
+        # w[i, k] = sum_j fixed_sel[j, i, k] * fixed_j + sum_o z_sel[i, k, o] * scale_o * z_o:
+        # two constant selection tensors instead of scattered updates (smaller program, and
+        # the Jacobian in z is a constant).
+        p = args.cost
+        fixed = jnp.stack([jnp.asarray(v, x.dtype) for v in (p.contour, p.speed, p.progress, p.accel, p.steer,
+                                                             p.alat, p.edge, p.speed_limit, p.prox)])
+        scale = jnp.asarray(z_sel[1], x.dtype) * p.lane + jnp.asarray(z_sel[2], x.dtype)
+        return jnp.einsum("jik,j->ik", jnp.asarray(fixed_sel, x.dtype), fixed) + jnp.einsum("iko,o->ik", scale, x[nx:])
+
+    return ResidualCost(residuals, weights, kinds, n_res=nx)
+
+
+def _weight_selectors(N: int, K: int):
+    """Constant tensors mapping cost parameters and opinions to the weight matrix [N, K].
+    Returns fixed_sel [9, N, K] (contour, speed, progress, accel, steer, alat, edge,
+    speed_limit, prox) and (unused, lane_sel, option_sel), each [N, K, N*K_OPTIONS]: lane terms
+    are scaled by CostParams.lane, option terms taken as they are."""
+    fixed = np.zeros((9, N, K))
+    lane = np.zeros((N, K, N * K_OPTIONS))
+    opt = np.zeros((N, K, N * K_OPTIONS))
+    per_car_param = [0, 1, 2, 3, 4, 5, 5, 6, 6, 7, 7]  # residual slot -> fixed parameter index
+    for c in range(N):
+        o = c * N_PER_CAR
+        for slot, j in enumerate(per_car_param):
+            fixed[j, c, o + slot] = 1.0
+        inside, outside = (2, 3) if c == 0 else (1, 2)
+        lane[c, o + 11, c * K_OPTIONS + inside] = 1.0
+        lane[c, o + 12, c * K_OPTIONS + outside] = 1.0
+    for j in range(1, N):
+        o = N * N_PER_CAR + (j - 1) * N_PER_PAIR
+        opt[0, o, 0] = 1.0  # ego overtake
+        opt[0, o + 1, 1] = 1.0  # ego follow
+        opt[j, o + 2, j * K_OPTIONS + 0] = 1.0  # rival j block
+        fixed[8, 0, o + 3:o + 7] = 1.0  # ego proximity
+    return fixed, (None, lane, opt)
 
 
 def term_names(n_cars: int) -> tuple:

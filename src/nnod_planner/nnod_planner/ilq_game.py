@@ -58,6 +58,7 @@ class ResidualCost(NamedTuple):
     residuals: Callable  # (x, u, t, args) -> [K]
     weights: Callable  # (x, t, args) -> [N, K]
     kinds: tuple  # K ints (SQUARE, LINEAR, EXP, HINGE_SQ)
+    n_res: int | None = None  # residuals read only x[:n_res] (None: all of x); saves Jacobian work
 
     def stage(self, x, u, t, args):
         """Every player's stage cost. -> [N]."""
@@ -101,18 +102,23 @@ def quadratize(cost: ResidualCost, x, u, t, args):
     Returns Q [N, n, n], l [N, n], R [N, N, m, m], r [N, N, m], H [N, N, m, n] (player i's
     curvature and gradient in player j's control, and its control-state cross curvature)."""
     kinds = jnp.asarray(cost.kinds)
-    res = cost.residuals(x, u, t, args)
-    Jx, Ju = jax.jacfwd(cost.residuals, argnums=(0, 1))(x, u, t, args)  # [K, n], [K, N, m]
+    n = x.shape[0]
+    k = n if cost.n_res is None else cost.n_res
+    res_of = lambda xa, u: cost.residuals(jnp.concatenate([xa, x[k:]]), u, t, args)
+    res = res_of(x[:k], u)
+    Jx, Ju = jax.jacfwd(res_of, argnums=(0, 1))(x[:k], u)  # [K, k], [K, N, m]
     w = cost.weights(x, t, args)  # [N, K]
     dw = jax.jacfwd(cost.weights)(x, t, args)  # [N, K, n]
     rho, d1, d2 = penalty(kinds, res)
     g = w * d1  # [N, K]
     h = jnp.maximum(w * d2, 0.0)
-    l = g @ Jx + jnp.einsum("ikn,k->in", dw, rho)
+    pad = lambda a: jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, n - k)])
+    l = pad(g @ Jx) + jnp.einsum("ikn,k->in", dw, rho)
     r = jnp.einsum("ik,kjm->ijm", g, Ju)
     Q = jnp.einsum("ik,ka,kb->iab", h, Jx, Jx)
+    Q = jnp.pad(Q, [(0, 0), (0, n - k), (0, n - k)])
     R = jnp.einsum("ik,kja,kjb->ijab", h, Ju, Ju)
-    H = jnp.einsum("ik,kja,kb->ijab", h, Ju, Jx)
+    H = pad(jnp.einsum("ik,kja,kb->ijab", h, Ju, Jx))
     return Q, l, R, r, H
 
 

@@ -1,0 +1,91 @@
+"""Race bookkeeping on hand-made situations: off track, collisions, laps, overtakes, outcomes."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from race_sim import track as trk
+from race_sim.race import init_race, outcome, race_step, wheels_outside
+from race_sim.runner import Policy, grid_start, run_race
+
+
+@pytest.fixture(scope="module")
+def default_track():
+    return trk.load_track("default")
+
+
+def car_at(track, s, e, v=0.0):
+    xy = trk.to_xy(track, jnp.array(s), jnp.array(e))
+    return jnp.array([xy[0], xy[1], float(trk.lookup(track, s).heading), v])
+
+
+def test_off_track_needs_every_wheel_outside(default_track):
+    w = float(trk.lookup(default_track, 100.0).w_left)
+    inside = car_at(default_track, 100.0, w - 0.5)  # left wheels 0.5 m beyond the edge
+    assert wheels_outside(default_track, inside).any() and not wheels_outside(default_track, inside).all()
+    out = car_at(default_track, 100.0, w + 1.2)
+    assert wheels_outside(default_track, out).all()
+    st = init_race(default_track, jnp.stack([inside, car_at(default_track, 150.0, 0.0)]))
+    new, ev = race_step(default_track, st, jnp.zeros((2, 2)), 0.1)
+    assert not bool(ev.off_track[0])
+    st = init_race(default_track, jnp.stack([out, car_at(default_track, 150.0, 0.0)]))
+    new, ev = race_step(default_track, st, jnp.zeros((2, 2)), 0.1)
+    assert bool(ev.off_track[0]) and bool(new.off_track[0])
+
+
+def test_collision_is_a_footprint_overlap(default_track):
+    a, b = car_at(default_track, 100.0, 0.0), car_at(default_track, 104.0, 0.0)
+    _, ev = race_step(default_track, init_race(default_track, jnp.stack([a, b])), jnp.zeros((2, 2)), 0.1)
+    assert bool(ev.collision[0]) and bool(ev.collision[1])
+    b = car_at(default_track, 106.0, 0.0)
+    _, ev = race_step(default_track, init_race(default_track, jnp.stack([a, b])), jnp.zeros((2, 2)), 0.1)
+    assert not bool(ev.collision.any())
+
+
+def test_progress_counts_laps_across_the_start_line(default_track):
+    L = float(default_track.length)
+    q = jnp.stack([car_at(default_track, L - 1.0, 0.0, 20.0), car_at(default_track, 50.0, 0.0, 0.0)])
+    st = init_race(default_track, q)
+    st, ev = race_step(default_track, st, jnp.zeros((2, 2)), 0.1)
+    assert bool(ev.lap[0]) and not bool(ev.lap[1])
+    np.testing.assert_allclose(st.progress[0], 2.0, atol=0.05)
+    assert float(st.position[0]) > L  # the ego's track position keeps growing past the line
+
+
+def test_overtake_event_and_the_papers_outcomes(default_track):
+    # ego 10 m behind at 30 m/s, rival at 10 m/s in the other lane: the ego passes
+    q = jnp.stack([car_at(default_track, 200.0, 2.5, 30.0), car_at(default_track, 210.0, -2.5, 10.0)])
+    first = st = init_race(default_track, q)
+    passed = []
+    for _ in range(10):
+        st, ev = race_step(default_track, st, jnp.zeros((2, 2)), 0.1)
+        passed.append(bool(ev.overtake[1]))
+    assert sum(passed) == 1 and int(st.overtakes[1]) == 1
+    o = outcome(first, st)
+    assert bool(o.safe) and bool(o.overtook) and float(o.leading_distance) > 0
+    # no overtake: the ego never catches up, AELD is negative
+    q = jnp.stack([car_at(default_track, 200.0, 0.0, 10.0), car_at(default_track, 230.0, 0.0, 10.0)])
+    first = st = init_race(default_track, q)
+    for _ in range(5):
+        st, _ = race_step(default_track, st, jnp.zeros((2, 2)), 0.1)
+    o = outcome(first, st)
+    assert not bool(o.overtook) and float(o.leading_distance) == pytest.approx(-30.0, abs=0.2)
+    # unsafe: a crash voids the overtake even when the ego ends ahead
+    q = jnp.stack([car_at(default_track, 200.0, 0.0, 30.0), car_at(default_track, 204.0, 0.0, 10.0)])
+    first = st = init_race(default_track, q)
+    for _ in range(10):
+        st, _ = race_step(default_track, st, jnp.zeros((2, 2)), 0.1)
+    o = outcome(first, st)
+    assert not bool(o.safe) and not bool(o.overtook) and float(o.leading_distance) > 0
+
+
+def test_headless_races_vmap_over_starts(default_track):
+    coast = Policy(lambda q0, track: (), lambda mem, state, track: (jnp.zeros(2, state.q.dtype), mem))
+    starts = jnp.stack([
+        grid_start(default_track, s, jnp.array([0.0, 12.0]), jnp.array([0.0, 0.0]), jnp.array([12.0, 10.0]))
+        for s in (100.0, 900.0, 2000.0)])
+    batched = jax.vmap(lambda q0: run_race(default_track, q0, (coast, coast), 20))(starts)
+    assert batched.q.shape == (3, 21, 2, 4)
+    single = run_race(default_track, starts[1], (coast, coast), 20)
+    np.testing.assert_allclose(batched.q[1], single.q, atol=1e-9)
+    np.testing.assert_allclose(batched.outcome.leading_distance[1], single.outcome.leading_distance, atol=1e-9)
