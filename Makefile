@@ -21,7 +21,8 @@ $(STAMP): requirements/requirements.in requirements/constraints.txt $(addsuffix 
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/nnod-headless-race --track default --duration 20 --seed 0
+	mkdir -p bags
+	$(VENV)/bin/nnod-race --ego neural_nod --rival game --track default --duration 20 --seed 0 --lockstep --record bags/demo.mcap --rerun bags/demo.rrd
 
 test: $(STAMP)
 	$(VPY) -m pytest -q tests

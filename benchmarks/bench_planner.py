@@ -24,7 +24,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 FIRST_SOLVE = r"""
 import sys, time, os
 t0 = time.perf_counter()
-from nnod_planner.jax_setup import configure
+from race_sim.jax_setup import configure
 configure(float64=True)
 import jax, jax.numpy as jnp
 from race_sim import track as trk
@@ -147,7 +147,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.precision_only:
         f64 = args.precision_only == "float64"
-        from nnod_planner.jax_setup import configure
+        from race_sim.jax_setup import configure
 
         configure(float64=f64)
         from race_sim import track as trk
@@ -159,7 +159,7 @@ def main(argv=None):
         cold = first_solve_seconds(cache, args.track)
         cached = first_solve_seconds(cache, args.track)
 
-    from nnod_planner.jax_setup import configure
+    from race_sim.jax_setup import configure
 
     configure(float64=True)
     import numpy as np

@@ -14,6 +14,6 @@ setup(
     install_requires=["jax", "numpy", "pyyaml"],
     python_requires=">=3.10",
     entry_points={"console_scripts": [
-        "nnod-headless-race = race_sim.cli:main",
+        "nnod-sim = race_sim.sim_node:main",
     ]},
 )

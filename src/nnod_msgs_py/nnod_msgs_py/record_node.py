@@ -26,6 +26,8 @@ counts per topic and exit 0.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import argparse
 import re
 import signal
@@ -71,6 +73,9 @@ def is_hidden(topic: str) -> bool:
     return any(tok.startswith("_") for tok in topic.split("/"))
 
 
+SUB_DEPTH = 1000  # the recorder's own queue: a burst never drops messages (recorded QoS unchanged)
+
+
 def selected_topics(names_and_types: Iterable[tuple[str, Sequence[str]]], wanted: Sequence[str] | None,
                     record_all: bool) -> dict[str, tuple[str, QosSpec | None]]:
     """The topics of a graph scan to record: {topic: (ros_type, registry QoS or None)}.
@@ -79,6 +84,10 @@ def selected_topics(names_and_types: Iterable[tuple[str, Sequence[str]]], wanted
     discovered topic except hidden and ``EXCLUDED`` ones. The first advertised type wins.
     """
     out = {}
+    for topic in wanted or ():  # named registry topics: subscribe at once, before discovery
+        found = find_topic(topic)
+        if found is not None:
+            out[topic] = (found[1].ros_type, found[1].qos)
     for topic, types in names_and_types:
         if not types:
             continue
@@ -87,7 +96,7 @@ def selected_topics(names_and_types: Iterable[tuple[str, Sequence[str]]], wanted
             take = topic in wanted
         else:
             take = found is not None or (record_all and not is_hidden(topic) and topic not in EXCLUDED)
-        if take:
+        if take and topic not in out:
             out[topic] = (types[0], found[1].qos if found else None)
     return out
 
@@ -179,7 +188,8 @@ class Recorder:
                 sub_qos, recorded = qos, [qos]
             self._subs[topic] = self.node.create_subscription(
                 cls, topic, lambda data, t=topic, r=ros_type, q=recorded: self._on_message(t, r, q, data),
-                qos_profile_of(sub_qos), raw=True)
+                qos_profile_of(dataclasses.replace(sub_qos, depth=max(sub_qos.depth, SUB_DEPTH))
+                               if sub_qos.history == "keep_last" else sub_qos), raw=True)
             self.counts.setdefault(topic, 0)
             self.node.get_logger().info(f"recording {topic} [{ros_type}] ({sub_qos.describe()})")
 

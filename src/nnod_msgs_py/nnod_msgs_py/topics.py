@@ -136,7 +136,7 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType({
     "events": TopicSpec(
         "/race/events", "std_msgs/msg/String", EVENTS_QOS, "stamp_ns: ns (sim time)",
         "JSON object {stamp_ns, type, cars, detail}; type in (collision, off_track, overtake, "
-        "lap, respawn, stale_control, planner_fallback, node_died)."),
+        "lap, respawn, stale_control, planner_fallback, node_died, summary)."),
     "diagnostics": TopicSpec(
         "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT_QOS, "solve_ms: ms",
         "Planner health: one DiagnosticStatus nnod_planner/<agent> with key-values solve_ms, "

@@ -48,7 +48,7 @@ STATE_FIELDS = ("x", "y", "psi", "v", "s", "e", "progress", "status")
 CONTROL_NAMES = ("accel", "steer")
 PLAN_FIELDS = 4  # (x, y, psi, v)
 EVENT_TYPES = ("collision", "off_track", "overtake", "lap", "respawn", "stale_control",
-               "planner_fallback", "node_died")
+               "planner_fallback", "node_died", "summary")
 _MAX_STAMP_NS = (2**31) * 10**9  # builtin_interfaces/Time.sec is int32
 _LV_WHERE = "/{agent}/opinion|cost_weights|nod_params"
 

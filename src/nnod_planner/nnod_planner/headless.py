@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from .jax_setup import configure
+    from race_sim.jax_setup import configure
 
     configure(float64=not args.float32)
     import jax

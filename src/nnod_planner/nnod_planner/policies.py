@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from race_sim import track as trk
+from race_sim.race import minimal_risk_control
 from race_sim.runner import Policy
 from race_sim.vehicle import VehicleParams, clip_controls
 
@@ -19,19 +20,6 @@ from . import nod as nodm
 from .costs import CostParams, option_mask
 from .ilq_game import shift_controls
 from .racing_game import RacingGame, constant_nod
-
-BRAKE = -6.0  # m/s^2 of the minimal-risk manoeuvre
-
-
-def minimal_risk_control(track: trk.Track, q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
-    """Brake and hold the lane: steer along the centre line's curvature, correcting the heading
-    error. q [4] (non-finite entries tolerated) -> u [2] within every limit."""
-    qf = jnp.where(jnp.isfinite(q), q, 0.0)
-    s, e, dpsi = trk.frenet_pose(track, qf[:2], qf[2])
-    kappa = trk.lookup(track, s).kappa
-    delta = jnp.arctan(vp.wheelbase * kappa) - 0.5 * dpsi
-    return clip_controls(qf, jnp.stack([jnp.asarray(BRAKE, q.dtype), delta]), vp)
-
 
 class GameMemory(NamedTuple):
     U: jax.Array  # [T, N, 2] warm start (previous plan shifted by one step)

@@ -7,6 +7,8 @@ player's basis costs (costs.py). Opinion modes (static):
            parameters eta_t [T, ...] supplied per step (Neural NOD predicts them from the
            physical states of the warm-start plan, once per solve, and holds them over the
            ILQ iterations), so the cost weights change along the plan.
+  "schedule": z_t = theta_t is given per step (MLP-IG's per-step weights): pass
+           theta [T+1, N, K] as `nod` (and theta[0] as z); the step sets z_{t+1} = theta_{t+1}.
 A solve is one jitted function (`RacingGame.solve`), compiled once per (game, shapes).
 """
 from __future__ import annotations
@@ -32,7 +34,7 @@ class RacingGame(NamedTuple):
     n_cars: int = 2
     horizon: int = 21  # control steps T; the plan has T+1 states
     dt: float = 0.1  # s
-    opinion: str = "fixed"  # "fixed" | "nod"
+    opinion: str = "fixed"  # "fixed" | "nod" | "schedule"
     nod_method: str = "euler"
     max_iter: int = 15
     tol: float = 5e-3
@@ -50,6 +52,9 @@ class RacingGame(NamedTuple):
         if self.opinion == "nod":
             eta = jax.tree_util.tree_map(lambda a: a[jnp.minimum(t, a.shape[0] - 1)], args.nod)
             z = nodm.nod_step(z, eta, option_mask(N), self.dt, self.nod_method)
+        elif self.opinion == "schedule":
+            theta = args.nod[jnp.minimum(t + 1, args.nod.shape[0] - 1)]
+            z = jnp.where(option_mask(N), theta, 0.0).astype(z.dtype)
         return jnp.concatenate([q_next.reshape(-1), z.reshape(-1)])
 
     def project_u(self, x, u):
@@ -68,7 +73,8 @@ class RacingGame(NamedTuple):
 
     def solve(self, track: trk.Track, q, z, U0, cost: CostParams = CostParams(), nod=None) -> GameSolution:
         """Solve from physical states q [N, 4], opinions z [N, K], warm start U0 [T, N, 2].
-        nod: NODParams with leading axis [T] (opinion "nod") or None."""
+        nod: NODParams with leading axis [T] (opinion "nod"), weights theta [T+1, N, K]
+        (opinion "schedule") or None."""
         return _solve(self, track, q, z, U0, cost, nod)
 
     def zero_controls(self, dtype=jnp.float64):

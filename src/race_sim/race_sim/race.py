@@ -20,6 +20,18 @@ import jax.numpy as jnp
 from . import track as trk
 from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap, joint_step
 
+BRAKE = -6.0  # m/s^2 of the minimal-risk manoeuvre
+
+
+def minimal_risk_control(track: trk.Track, q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
+    """Brake and hold the lane: steer along the centre line's curvature, correcting the heading
+    error. q [4] (non-finite entries tolerated) -> u [2] within every limit."""
+    qf = jnp.where(jnp.isfinite(q), q, 0.0)
+    s, e, dpsi = trk.frenet_pose(track, qf[:2], qf[2])
+    kappa = trk.lookup(track, s).kappa
+    delta = jnp.arctan(vp.wheelbase * kappa) - 0.5 * dpsi
+    return clip_controls(qf, jnp.stack([jnp.asarray(BRAKE, q.dtype), delta]), vp)
+
 
 class RaceState(NamedTuple):
     q: jax.Array

@@ -1,0 +1,33 @@
+# Defaults of nnod-planner (nnod_planner/planner_node.py). The node loads this file first, so
+# any --params-file or -p given on the command line overrides it.
+/**:
+  ros__parameters:
+    use_sim_time: true         # the sim owns /clock
+    agent: ego                 # this planner's car (one of cars)
+    cars: [ego, rival]         # all cars, car 0 = the ego; the game is N = len(cars) players
+    policy: game               # game | neural_nod | mlp_ig | e2e_bc | replay | idle
+    track: default
+    horizon: 21                # control steps T of the game (dt = 0.1 s)
+    max_iter: 15               # ILQ iterations per solve
+    tol: 0.005                 # relative change of the summed cost that ends a solve
+    block_weight: 30.0         # game: the rivals' block weight theta_bl (in this agent's game)
+    # weights: [...]           # game: override theta, N*K values (row-major [N, K]) or one
+    #                          # per option label (costs.option_labels order)
+    checkpoint: ""             # neural_nod / mlp_ig / e2e_bc: trained network (learning issue)
+    nod:                       # neural_nod until checkpoints exist: NOD parameters, held
+      d: 1.0                   # constant over the horizon (scalars broadcast to every slot)
+      b: 0.0
+      alpha: 1.0
+      gamma: 0.0
+      beta: 0.0
+      delta: 0.0
+      lam: 1.0
+      method: euler            # euler | rk4
+      break_indecision: true   # nod.break_indecision on the parameters (Theorem 1 guard)
+    bag: ""                    # replay: MCAP bag with /race/state
+    replay_car: ""             # replay: whose recorded trajectory to follow ("" = agent)
+    replay_lookahead: 0.6      # s, pure-pursuit look-ahead along the recording
+    lockstep: false            # true: no deadline (the sim waits for this planner)
+    deadline_ms: 100.0         # real time: a slower cycle publishes the minimal-risk control
+    diverge_margin: 2.0        # m: an unconverged plan this far beyond the track edge = diverged
+    float32: false             # default float64

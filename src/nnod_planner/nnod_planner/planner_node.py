@@ -1,0 +1,653 @@
+"""nnod-planner: one agent's planner as a ROS 2 node, a thin adapter around `PlannerCore`.
+
+`PlannerCore` (no ROS) is the per-cycle pure function the node calls: policy step of one car
+from the joint physical state, with its memory (warm start, opinions) carried explicitly, so
+it can be jitted, vmapped and fuzzed. The node only translates messages.
+
+Subscribes
+  /race/state             sensor_msgs/JointState   acts on stamps on the 10 Hz grid only; a
+                                                   repeated stamp gets the same control again;
+                                                   the newest queued state is solved (a backlog
+                                                   is skipped); sim time going back > 1 s = a
+                                                   new race (memory reset)
+Publishes (stamp = the answered state's stamp)
+  /<agent>/control        sensor_msgs/JointState   (accel, steer), always finite and within limits
+  /<agent>/opinion        sensor_msgs/JointState   opinions z of every player (game policies)
+  /<agent>/cost_weights   sensor_msgs/JointState   weights theta used by this solve
+  /<agent>/nod_params     sensor_msgs/JointState   NOD parameters (neural_nod)
+  /<agent>/plan           std_msgs/Float64MultiArray  planned joint trajectory [N, T+1, 4]
+  /diagnostics            diagnostic_msgs/DiagnosticArray  nnod_planner/<agent>: solve_ms,
+                                                   iterations, converged, fallback_used,
+                                                   deadline_misses, policy
+  /race/events            std_msgs/String          planner_fallback (first cycle of a streak)
+
+Policies: game (fixed weights theta = costs.default_weights(N, block_weight) or `weights`),
+neural_nod (until trained checkpoints exist: opinion mode "nod" with the NOD parameters `nod.*`
+held constant, opinions start at theta; a `checkpoint` is refused: learning issue), mlp_ig
+and e2e_bc (refused: they need checkpoints from the learning issue), replay (pure pursuit of
+car `replay_car`'s recorded /race/state in `bag`, by sim time; brakes outside the recording),
+idle (the minimal-risk control: brake to a stop holding the lane). Car 0 is the ego; every
+planner solves the joint game from its own perspective and applies its own row U[0, car].
+
+Safety: a non-finite state, a non-finite solution, an unconverged plan that leaves the track
+by more than `diverge_margin` m, or (real time only) a cycle longer than `deadline_ms` gives
+the minimal-risk control in the same cycle (reported in diagnostics and as an event). After a
+fallback, and when the sim flags a respawn, the warm start and opinions are reset.
+
+Parameters (defaults in nnod_planner/config/planner.yaml): agent, cars, policy, track, horizon,
+max_iter, tol, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
+break_indecision}, bag, replay_car, replay_lookahead, lockstep, deadline_ms, diverge_margin,
+float32, and cost.<field> for every costs.CostParams field. The solve is compiled (warm-up)
+before subscribing; JAX's persistent cache ($JAX_COMPILATION_CACHE_DIR, default
+<repo>/.cache/jax or ~/.cache/nnod/jax) makes the next start fast.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from race_sim.sim_node import (configure_jax, declare_params, overrides_from, ros_args_with_defaults,
+                               split_cli, yaml_defaults)
+
+CONFIG = Path(__file__).resolve().parent / "config" / "planner.yaml"
+POLICIES = ("game", "neural_nod", "mlp_ig", "e2e_bc", "replay", "idle")
+REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
+           "idle", "outside_recording")
+CONTROL_PERIOD_NS = 10**8  # 10 Hz control grid
+RESTART_NS = 10**9  # a state this much older than the last one: the sim restarted
+DT = 0.1
+
+
+class PlannerConfigError(ValueError):
+    """A parameter combination the planner refuses (bad policy, missing checkpoint, ...)."""
+
+
+def check_policy(policy: str, checkpoint: str = "") -> None:
+    """Raise PlannerConfigError for policies that cannot run yet."""
+    if policy not in POLICIES:
+        raise PlannerConfigError(f"policy must be one of {POLICIES}, got {policy!r}")
+    if policy in ("mlp_ig", "e2e_bc"):
+        raise PlannerConfigError(
+            f"policy {policy!r} needs a trained checkpoint: not implemented yet (learning issue); "
+            "use game, neural_nod, replay or idle")
+    if policy == "neural_nod" and checkpoint:
+        raise PlannerConfigError(
+            f"neural_nod checkpoint {checkpoint!r}: loading trained networks is not implemented "
+            "yet: learning issue. Leave checkpoint empty to run NOD with the nod.* parameters.")
+
+
+# ------------------------------------------------------------------ pure core (no ROS)
+
+class Memory(NamedTuple):
+    """What a planner carries from one cycle to the next."""
+
+    U: Any  # [T, N, 2] warm start (previous plan shifted)
+    z: Any  # [N, K] opinions (mode "nod") or the fixed weights theta
+    cold: Any  # [] bool: no usable warm start; start from RacingGame.initial_controls
+
+
+class StepArgs(NamedTuple):
+    """Traced data of a planner step (so one compiled step serves every car and weight)."""
+
+    car: Any  # [] int, this planner's car
+    cost: Any  # costs.CostParams
+    nod: Any  # NODParams with a leading [T] axis, or None
+    z0: Any  # [N, K] initial opinions / fixed weights
+    margin: Any  # [] m beyond a track edge at which an unconverged plan counts as diverged
+
+
+class StepInfo(NamedTuple):
+    plan: Any  # [N, T+1, 4] planned physical states
+    z: Any  # [N, K] opinions (= cost weights) used by this solve
+    iterations: Any  # [] int
+    converged: Any  # [] bool
+    fallback: Any  # [] bool, the control is the minimal-risk one
+    reason: Any  # [] int, index into REASONS
+
+
+def game_step(game, track, args: StepArgs, mem: Memory, q, t):
+    """One game-planner cycle. q [N, 4] joint physical state, t [] sim time (unused).
+    Returns (u [2] this car's control within every limit, Memory, StepInfo)."""
+    import jax.numpy as jnp
+
+    from race_sim import track as trk
+    from race_sim.vehicle import clip_controls
+
+    from .costs import option_mask
+    from .ilq_game import shift_controls
+    from race_sim.race import minimal_risk_control
+
+    vp = game.vehicle
+    car = args.car
+    state_ok = jnp.all(jnp.isfinite(q))
+    U0 = jnp.where(mem.cold, game.initial_controls(track, jnp.where(jnp.isfinite(q), q, 0.0)), mem.U)
+    sol = game.solve(track, q, mem.z, U0, args.cost, args.nod)
+    sol_ok = jnp.all(jnp.isfinite(sol.X)) & jnp.all(jnp.isfinite(sol.U))
+    qp, zp = game.unpack(sol.X)  # [T+1, N, 4], [T+1, N, K]
+    own = qp[:, car]
+    s, e = trk.frenet(track, own[:, :2])
+    tp = trk.lookup(track, s)
+    off = (e > tp.w_left + args.margin) | (e < -(tp.w_right + args.margin))
+    diverged = ~sol.converged & jnp.any(off)
+    reason = jnp.where(~state_ok, 1, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
+    fallback = reason > 0
+    u = jnp.where(fallback, minimal_risk_control(track, q[car], vp), sol.U[0, car])
+    u = clip_controls(q[car], u, vp)
+    mask = option_mask(game.n_cars)
+    if game.opinion == "nod":
+        z_next = jnp.where(jnp.isfinite(zp[1]), zp[1], mem.z)
+    else:
+        z_next = mem.z
+    z_next = jnp.where(fallback, args.z0, jnp.where(mask, z_next, 0.0))
+    U_next = jnp.where(fallback, jnp.zeros_like(mem.U), shift_controls(sol.U))
+    info = StepInfo(jnp.moveaxis(qp, 1, 0), mem.z, sol.iterations, sol.converged, fallback, reason)
+    return u, Memory(U_next, z_next, fallback), info
+
+
+def idle_step(game, track, args: StepArgs, mem: Memory, q, t):
+    """Minimal-risk control (brake to a stop, hold the lane)."""
+    import jax.numpy as jnp
+
+    from race_sim.vehicle import clip_controls
+
+    from race_sim.race import minimal_risk_control
+
+    car = args.car
+    u = clip_controls(q[car], minimal_risk_control(track, q[car], game.vehicle), game.vehicle)
+    N, T = game.n_cars, game.horizon
+    plan = jnp.broadcast_to(q[:, None, :], (N, T + 1, 4)) * jnp.nan
+    info = StepInfo(plan, mem.z, jnp.array(0), jnp.array(True), jnp.array(False), jnp.array(5))
+    return u, mem, info
+
+
+def replay_step(game, track, args: StepArgs, mem: Memory, q, t, rec_t, rec_q, lookahead):
+    """Pure pursuit of a recorded trajectory rec_q [M, 4] at times rec_t [M] (s): steer toward
+    the recorded position `lookahead` s ahead, accelerate to the recorded speed one step
+    ahead. Outside the recording (or for a non-finite state): the minimal-risk control."""
+    import jax.numpy as jnp
+
+    from race_sim.vehicle import clip_controls
+
+    from race_sim.race import minimal_risk_control
+
+    vp = game.vehicle
+    qc = q[args.car]
+    interp = lambda tt, k: jnp.interp(tt, rec_t, rec_q[:, k])
+    ok = jnp.all(jnp.isfinite(qc)) & (t >= rec_t[0]) & (t <= rec_t[-1])
+    ta = t + lookahead
+    dx, dy = interp(ta, 0) - qc[0], interp(ta, 1) - qc[1]
+    c, s = jnp.cos(qc[2]), jnp.sin(qc[2])
+    lx, ly = c * dx + s * dy, -s * dx + c * dy
+    kappa = 2.0 * ly / jnp.maximum(lx * lx + ly * ly, 1.0)
+    a = (interp(t + DT, 3) - qc[3]) / DT
+    u = jnp.stack([a, jnp.arctan(vp.wheelbase * kappa)])
+    u = jnp.where(ok, u, minimal_risk_control(track, qc, vp))
+    N, T = game.n_cars, game.horizon
+    plan = jnp.broadcast_to(q[:, None, :], (N, T + 1, 4)) * jnp.nan
+    info = StepInfo(plan, mem.z, jnp.array(0), jnp.array(True), ~ok, jnp.where(ok, 0, 6))
+    return clip_controls(qc, u, vp), mem, info
+
+
+class PlannerCore:
+    """Host side of one agent's planner: builds the game and the jitted step, holds Memory.
+
+    step(q [N, 4], t) -> (u [2] numpy, info dict); `fn(track, args, mem, q, t)` is the pure
+    step (jit/vmap it: `batch_fn`)."""
+
+    def __init__(self, track, cars, agent, policy="game", *, horizon=21, max_iter=15, tol=5e-3,
+                 block_weight=30.0, weights=None, cost=None, nod_params=None, nod_method="euler",
+                 break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0):
+        import jax
+        import jax.numpy as jnp
+
+        from . import nod as nodm
+        from .costs import K_OPTIONS, CostParams, default_weights, option_labels, option_mask
+        from .racing_game import RacingGame, constant_nod
+
+        check_policy(policy)
+        cars = tuple(cars)
+        if agent not in cars:
+            raise PlannerConfigError(f"agent {agent!r} is not one of cars {list(cars)}")
+        if int(horizon) < 1:
+            raise PlannerConfigError(f"horizon must be >= 1, got {horizon}")
+        self.track, self.cars, self.agent, self.policy = track, cars, agent, policy
+        self.car = cars.index(agent)
+        N = len(cars)
+        dtype = track.xy.dtype
+        self.mask = option_mask(N)
+        self.labels = option_labels(cars)
+        theta = default_weights(N, float(block_weight))
+        if weights is not None and len(weights):
+            w = np.asarray(weights, float)
+            if w.size == N * K_OPTIONS:
+                theta = w.reshape(N, K_OPTIONS)
+            elif w.size == int(self.mask.sum()):
+                theta = np.zeros((N, K_OPTIONS))
+                theta[self.mask] = w
+            else:
+                raise PlannerConfigError(
+                    f"weights needs {N * K_OPTIONS} values ([N, K] row-major) or {int(self.mask.sum())} "
+                    f"(one per option {list(self.labels)}), got {w.size}")
+        theta = np.where(self.mask, theta, 0.0)
+        opinion = "nod" if policy == "neural_nod" else "fixed"
+        self.game = RacingGame(n_cars=N, horizon=int(horizon), dt=DT, opinion=opinion, nod_method=nod_method,
+                               max_iter=int(max_iter), tol=float(tol))
+        self.nod_params = None
+        nod_T = None
+        if opinion == "nod":
+            p = nod_params or {}
+            eta = nodm.default_params(N, K_OPTIONS, dtype=dtype, **{k: _nod_value(p[k], k, N) for k in p})
+            if break_indecision:
+                eta = jax.jit(functools.partial(nodm.break_indecision, opt_mask=self.mask))(eta)
+            self.nod_params = eta
+            nod_T = constant_nod(eta, int(horizon))
+        cost = CostParams() if cost is None else cost
+        cost = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), cost)
+        self.theta = theta
+        self.args = StepArgs(jnp.asarray(self.car), cost, nod_T, jnp.asarray(theta, dtype),
+                             jnp.asarray(float(diverge_margin), dtype))
+        if policy in ("game", "neural_nod"):
+            fn = functools.partial(game_step, self.game)
+        elif policy == "idle":
+            fn = functools.partial(idle_step, self.game)
+        else:  # replay
+            if replay is None:
+                raise PlannerConfigError("policy replay needs a recording (param bag)")
+            rec_t, rec_q = replay
+            fn = functools.partial(_replay_fn, self.game, jnp.asarray(rec_t, dtype), jnp.asarray(rec_q, dtype),
+                                   float(replay_lookahead))
+        self.fn = fn  # (track, args, mem, q, t) -> (u, mem, info)
+        self._step = jax.jit(fn)
+        self._mrc = jax.jit(lambda track, q: _mrc(track, q))
+        self.dtype = dtype
+        self.reset()
+
+    def init_memory(self) -> Memory:
+        import jax.numpy as jnp
+
+        return Memory(self.game.zero_controls(self.dtype), jnp.asarray(self.theta, self.dtype), jnp.asarray(True))
+
+    def reset(self) -> None:
+        """Forget the warm start and reset the opinions (new race, respawned rival)."""
+        self.mem = self.init_memory()
+
+    def step(self, q, t: float):
+        """One cycle from joint state q [N, 4] (numpy, may be non-finite) at sim time t (s).
+        Returns (u [2] numpy, info dict with numpy values)."""
+        import jax
+
+        q = np.asarray(q, np.float64).astype(self.dtype)
+        u, self.mem, info = self._step(self.track, self.args, self.mem, q, np.asarray(t, self.dtype))
+        u, info = jax.device_get((u, info))
+        return np.asarray(u, np.float64), info._asdict()
+
+    def minimal_risk(self, q_car) -> np.ndarray:
+        """The bounded minimal-risk control of this car, q_car [4]."""
+        return np.asarray(self._mrc(self.track, np.asarray(q_car, np.float64).astype(self.dtype)), np.float64)
+
+    def warm_up(self, q0=None) -> float:
+        """Compile the step on a plausible state (a grid start unless q0 [N, 4] is given), then
+        reset the memory. Returns the seconds it took."""
+        import jax
+
+        from race_sim.runner import grid_start
+
+        t0 = time.perf_counter()
+        N = len(self.cars)
+        if q0 is None:
+            q0 = jax.jit(grid_start)(self.track, 0.0, np.arange(N) * 12.0, np.zeros(N), np.full(N, 15.0))
+        for _ in range(2):
+            self.step(np.asarray(q0), 0.0)
+        self.minimal_risk(np.asarray(q0)[self.car])
+        self.reset()
+        return time.perf_counter() - t0
+
+    def batch_fn(self):
+        """jit(vmap) of the pure step over (mem, q, t): for fuzzing many states at once."""
+        import jax
+
+        return jax.jit(jax.vmap(self.fn, in_axes=(None, None, 0, 0, 0)))
+
+    # -- message layouts
+    def nod_vector(self):
+        """(labels, values) of the active NOD parameters (neural_nod), or None."""
+        if self.nod_params is None:
+            return None
+        from .costs import EGO_OPTIONS, RIVAL_OPTIONS
+
+        p = {k: np.asarray(v) for k, v in self.nod_params._asdict().items()}
+        cars, m = self.cars, self.mask
+        opt = lambda i, l: (EGO_OPTIONS if i == 0 else RIVAL_OPTIONS)[l]
+        labels, values = [], []
+        N, K = m.shape
+        for i in range(N):
+            for l in range(K):
+                if not m[i, l]:
+                    continue
+                for f in ("d", "b", "alpha"):
+                    labels.append(f"{f}/{cars[i]}/{opt(i, l)}")
+                    values.append(p[f][i, l])
+                for j in range(N):
+                    if j != i and m[j, l]:
+                        labels.append(f"gamma/{cars[i]}/{cars[j]}/{opt(i, l)}")
+                        values.append(p["gamma"][i, j, l])
+                for pp in range(K):
+                    if pp != l and m[i, pp]:
+                        labels.append(f"beta/{cars[i]}/{opt(i, l)}/{opt(i, pp)}")
+                        values.append(p["beta"][i, l, pp])
+                        for j in range(N):
+                            if j != i and m[j, pp]:
+                                labels.append(f"delta/{cars[i]}/{cars[j]}/{opt(i, l)}/{opt(j, pp)}")
+                                values.append(p["delta"][i, j, l, pp])
+        labels.append("lam")
+        values.append(p["lam"])
+        return tuple(labels), np.asarray(values, np.float64)
+
+
+def _nod_value(v, name, N):
+    """A NOD parameter from YAML: a scalar (broadcast) or a flat list reshaped to its leaf."""
+    from .costs import K_OPTIONS
+
+    shapes = {"d": (N, K_OPTIONS), "b": (N, K_OPTIONS), "alpha": (N, K_OPTIONS), "gamma": (N, N, K_OPTIONS),
+              "beta": (N, K_OPTIONS, K_OPTIONS), "delta": (N, N, K_OPTIONS, K_OPTIONS), "lam": ()}
+    a = np.asarray(v, float)
+    if a.size == 1:
+        return float(a.reshape(()))
+    shape = shapes[name]
+    if a.size != int(np.prod(shape)):
+        raise PlannerConfigError(f"nod.{name}: a scalar or {int(np.prod(shape))} values for shape {shape}, got {a.size}")
+    return a.reshape(shape)
+
+
+def _replay_fn(game, rec_t, rec_q, lookahead, track, args, mem, q, t):
+    return replay_step(game, track, args, mem, q, t, rec_t, rec_q, lookahead)
+
+
+def _mrc(track, q_car):
+    from race_sim.vehicle import clip_controls
+
+    from race_sim.race import minimal_risk_control
+
+    return clip_controls(q_car, minimal_risk_control(track, q_car))
+
+
+def load_recording(bag: str, car: str):
+    """(t [M] s, q [M, 4]) of `car` from the /race/state messages of an MCAP bag."""
+    from nnod_msgs_py.bag import BagReader
+    from nnod_msgs_py.topics import topic_name
+    from nnod_msgs_py.wrappers import RaceState
+
+    by_stamp = {}
+    for m in BagReader(bag).messages(topics=topic_name("race_state")):
+        try:
+            st = RaceState.from_msg(m.msg)
+        except ValueError:
+            continue
+        if car in st.cars:
+            by_stamp[st.stamp_ns] = st.x[st.cars.index(car)]
+    if len(by_stamp) < 2:
+        raise PlannerConfigError(f"{bag}: fewer than two /race/state messages with car {car!r}")
+    stamps = sorted(by_stamp)
+    return np.asarray(stamps, np.float64) / 1e9, np.stack([by_stamp[s] for s in stamps])
+
+
+def parse_state(msg, cars):
+    """(stamp_ns, q [N, 4], status [N]) for `cars` from a /race/state message. A message that
+    breaks the layout is read leniently: what cannot be read becomes NaN (the core then
+    answers with the minimal-risk control). Returns (..., error or None)."""
+    from nnod_msgs_py.wrappers import STATE_FIELDS, RaceState, ns_from_stamp
+
+    N = len(cars)
+    try:
+        st = RaceState.from_msg(msg)
+        idx = [st.cars.index(c) for c in cars]
+        return st.stamp_ns, np.asarray(st.x)[idx], np.asarray(st.status)[idx], None
+    except (ValueError, KeyError) as exc:
+        err = exc
+    q = np.full((N, 4), np.nan)
+    status = np.zeros(N, np.int64)
+    try:
+        stamp = ns_from_stamp(msg.header.stamp)
+        vals = dict(zip(msg.name, msg.position))
+        for i, c in enumerate(cars):
+            for k, f in enumerate(STATE_FIELDS[:4]):
+                q[i, k] = float(vals.get(f"{c}/{f}", np.nan))
+            s = vals.get(f"{c}/status", 0.0)
+            status[i] = int(s) if np.isfinite(s) and 0 <= s <= 15 else 0
+    except Exception as exc:  # noqa: BLE001 - anything unreadable
+        return None, q, status, exc
+    return stamp, q, status, err
+
+
+# ------------------------------------------------------------------ the node
+
+class PlannerNode:
+    def __init__(self, node_name: str):
+        import rclpy  # noqa: F401
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+
+        from .costs import CostParams
+
+        self.node = n = Node(node_name)
+        defaults = yaml_defaults(CONFIG)
+        defaults.update({f"cost.{f}": float(v) for f, v in CostParams()._asdict().items()})
+        p = declare_params(n, defaults, flexible=("nod.d", "nod.b", "nod.alpha", "nod.gamma", "nod.beta",
+                                                  "nod.delta", "nod.lam"))
+        weights = n.declare_parameter("weights", Parameter.Type.DOUBLE_ARRAY).value  # None: defaults
+        get = lambda k: n.get_parameter(k).value
+        self.p = p
+        check_policy(p["policy"], p["checkpoint"])
+        if not get("use_sim_time"):
+            n.get_logger().warn("use_sim_time is false: the planner's clock is not the sim's")
+        cache = configure_jax(bool(p["float32"]))
+
+        from race_sim import track as trk
+
+        self.agent = p["agent"]
+        self.cars = tuple(p["cars"])
+        log = n.get_logger()
+        track = trk.load_track(p["track"])
+        replay = None
+        if p["policy"] == "replay":
+            if not p["bag"]:
+                raise PlannerConfigError("policy replay needs param bag (an MCAP file with /race/state)")
+            replay = load_recording(p["bag"], p["replay_car"] or self.agent)
+        cost = CostParams(**{f: p[f"cost.{f}"] for f in CostParams._fields})
+        nod = {k: p[f"nod.{k}"] for k in ("d", "b", "alpha", "gamma", "beta", "delta", "lam")}
+        self.core = PlannerCore(
+            track, self.cars, self.agent, p["policy"], horizon=p["horizon"], max_iter=p["max_iter"],
+            tol=p["tol"], block_weight=p["block_weight"], weights=weights, cost=cost,
+            nod_params=nod, nod_method=p["nod.method"], break_indecision=p["nod.break_indecision"],
+            replay=replay, replay_lookahead=p["replay_lookahead"], diverge_margin=p["diverge_margin"])
+        self.deadline_ms = 0.0 if p["lockstep"] else float(p["deadline_ms"])
+        self._setup_publishers()
+        log.info(f"{self.agent}: policy {p['policy']}, {len(self.cars)} cars, horizon {p['horizon']}, "
+                 f"{np.dtype(self.core.dtype).name}; compiling (cache {cache}) ...")
+        self.warmup_s = self.core.warm_up()
+        log.info(f"{self.agent}: compiled in {self.warmup_s:.2f} s; subscribing to /race/state")
+        self.last_stamp = -1
+        self.cached = None  # control message of the last answered stamp
+        self.deadline_misses = 0
+        self.fallbacks = 0
+        self.cycles = 0
+        self.prev_reason = 0
+        self.first_solve_ms = None
+        self.pending = None  # (stamp, q, status, parse error, receive time) of the newest grid state
+        self.received = 0
+        self._setup_subscription()
+
+    def _setup_publishers(self):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray, String
+
+        from nnod_msgs_py.topics import qos_profile, topic_name
+
+        n, a = self.node, self.agent
+        js = lambda key: n.create_publisher(JointState, topic_name(key, a), qos_profile(key))
+        self.pub_control = js("control")
+        self.pub_opinion = js("opinion")
+        self.pub_weights = js("cost_weights")
+        self.pub_nod = js("nod_params")
+        self.pub_plan = n.create_publisher(Float64MultiArray, topic_name("plan", a), qos_profile("plan"))
+        self.pub_diag = n.create_publisher(DiagnosticArray, topic_name("diagnostics"), qos_profile("diagnostics"))
+        self.pub_events = n.create_publisher(String, topic_name("events"), qos_profile("events"))
+
+    def _setup_subscription(self):
+        from sensor_msgs.msg import JointState
+
+        from nnod_msgs_py.topics import qos_profile, topic_name
+
+        self.sub = self.node.create_subscription(JointState, topic_name("race_state"), self._on_state,
+                                                 qos_profile("race_state"))
+
+    def _on_state(self, msg):
+        """Sort a state: sub-steps are ignored, a re-sent state gets the cached control again,
+        a new grid state becomes `pending` (the newest wins; `process_pending` solves it)."""
+        self.received += 1
+        try:
+            stamp, q, status, err = parse_state(msg, self.cars)
+            if stamp is None:
+                self.node.get_logger().warn(f"unreadable /race/state ignored: {err}", throttle_duration_sec=5.0)
+                return
+            if stamp % CONTROL_PERIOD_NS:
+                return  # a sim sub-step: planners act at 10 Hz
+            if stamp == self.last_stamp:  # the sim re-sent the state it waits on
+                if self.cached is not None:
+                    self.pub_control.publish(self.cached)
+                return
+            if stamp < self.last_stamp:
+                if self.last_stamp - stamp < RESTART_NS:
+                    self.node.get_logger().warn(f"state at {stamp / 1e9:.1f} s is older than "
+                                                f"{self.last_stamp / 1e9:.1f} s; ignored", throttle_duration_sec=5.0)
+                    return
+                self.node.get_logger().warn(f"sim time went back to {stamp / 1e9:.1f} s: a new race")
+                self.core.reset()
+                self.last_stamp = -1
+            if self.pending is not None and self.pending[0] > stamp:
+                return
+            self.pending = (stamp, q, status, err, time.perf_counter())
+        except Exception as exc:  # noqa: BLE001 - never die on one message
+            self.node.get_logger().error(f"{self.agent}: bad state message: {exc!r}")
+
+    def spin(self, ex) -> None:
+        """Main loop: take every queued callback, then solve the newest pending state (in real
+        time a planner that fell behind skips the states it can no longer answer in time)."""
+        import rclpy
+
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
+            for _ in range(100):  # drain what arrived meanwhile
+                before = self.received
+                ex.spin_once(timeout_sec=0.0)
+                if self.received == before:
+                    break
+            if self.pending is not None:
+                pending, self.pending = self.pending, None
+                try:
+                    self._cycle(*pending)
+                except Exception as exc:  # noqa: BLE001 - never die on one state
+                    self.node.get_logger().error(f"{self.agent}: cycle failed: {exc!r}")
+
+    def _cycle(self, stamp, q, status, err, t_recv):
+        from nnod_msgs_py.wrappers import CarStatus, Control, LabelledVector, Plan, PlannerDiagnostics, RaceEvent
+
+        log = self.node.get_logger()
+        if stamp <= self.last_stamp:
+            return
+        if err is not None:
+            log.warn(f"malformed /race/state at {stamp / 1e9:.1f} s ({err}); unreadable values are NaN",
+                     throttle_duration_sec=5.0)
+        if np.any(status.astype(np.int64) & int(CarStatus.RESPAWNED)):
+            self.core.reset()
+        t0 = time.perf_counter()
+        u, info = self.core.step(q, stamp / 1e9)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        reason = int(info["reason"])
+        fallback = bool(info["fallback"])
+        if self.deadline_ms > 0 and (time.perf_counter() - t_recv) * 1e3 > self.deadline_ms:
+            self.deadline_misses += 1
+            u = self.core.minimal_risk(q[self.core.car])
+            fallback, reason = True, REASONS.index("deadline")
+        ctrl = Control(stamp, float(u[0]), float(u[1])).to_msg()
+        self.pub_control.publish(ctrl)
+        self.cached, self.last_stamp = ctrl, stamp
+        self.cycles += 1
+        if self.first_solve_ms is None:
+            self.first_solve_ms = solve_ms
+            log.info(f"{self.agent}: first solve {solve_ms:.1f} ms")
+        if fallback:
+            self.fallbacks += 1
+            if reason != self.prev_reason:
+                log.warn(f"{self.agent}: minimal-risk fallback at {stamp / 1e9:.1f} s ({REASONS[reason]})")
+                self.pub_events.publish(RaceEvent(stamp, "planner_fallback", (self.agent,),
+                                                  {"reason": REASONS[reason], "solve_ms": round(solve_ms, 3)}).to_msg())
+        self.prev_reason = reason if fallback else 0
+        if self.p["policy"] in ("game", "neural_nod"):
+            z = np.asarray(info["z"], np.float64)[self.core.mask]
+            if np.all(np.isfinite(z)):
+                self.pub_opinion.publish(LabelledVector(stamp, self.core.labels, z).to_msg())
+                self.pub_weights.publish(LabelledVector(stamp, self.core.labels, z).to_msg())
+            nv = self.core.nod_vector()
+            if nv is not None:
+                self.pub_nod.publish(LabelledVector(stamp, *nv).to_msg())
+            plan = np.asarray(info["plan"], np.float64)
+            if np.all(np.isfinite(plan)):
+                self.pub_plan.publish(Plan(self.cars, plan).to_msg())
+        self.pub_diag.publish(PlannerDiagnostics(
+            stamp, self.agent, max(solve_ms, 0.0), int(info["iterations"]), bool(info["converged"]),
+            fallback, self.deadline_misses, self.p["policy"]).to_msg())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="nnod-planner", description=__doc__.split("\n\n")[0],
+        epilog="Other arguments go to ROS (e.g. --ros-args --params-file F.yaml -p horizon:=15). "
+               f"Defaults: {CONFIG}")
+    parser.add_argument("--agent", help="this planner's car name (also names the node <agent>_planner)")
+    parser.add_argument("--policy", choices=POLICIES)
+    parser.add_argument("--params", help="parameter YAML file (keys /** or /<agent>_planner)")
+    parser.add_argument("--track")
+    parser.add_argument("--lockstep", action="store_true", default=None)
+    ns, ros = split_cli(parser, argv)
+    extra = (["--params-file", ns.params] if ns.params else []) + overrides_from(
+        ns, {"agent": "agent", "policy": "policy", "track": "track", "lockstep": "lockstep"})
+    if extra:
+        ros = ros + (["--ros-args"] if "--ros-args" not in ros else []) + extra
+    name = f"{ns.agent}_planner" if ns.agent else "nnod_planner"
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=ros_args_with_defaults(ros, CONFIG))
+    node = None
+    try:
+        node = PlannerNode(name)
+        ex = SingleThreadedExecutor()
+        ex.add_node(node.node)
+        node.spin(ex)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except ValueError as exc:  # PlannerConfigError, bad track, bad names
+        print(f"nnod-planner: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            n = node
+            print(f"[{n.node.get_name()}] {n.agent}: {n.cycles} cycles, {n.fallbacks} fallbacks, "
+                  f"{n.deadline_misses} deadline misses", file=sys.stderr)
+            n.node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,32 @@
+"""Process-wide JAX settings for entry points: precision and the persistent compilation cache.
+
+Call `configure()` before the first JAX computation. The cache lives in
+$JAX_COMPILATION_CACHE_DIR, else <repo>/.cache/jax inside a checkout, else ~/.cache/nnod/jax,
+so a second start of any node or tool skips compilation.
+"""
+from __future__ import annotations
+
+import os
+import pathlib
+
+
+def cache_dir() -> pathlib.Path:
+    env = os.environ.get("JAX_COMPILATION_CACHE_DIR")
+    if env:
+        return pathlib.Path(env)
+    here = pathlib.Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "Makefile").exists() and (parent / "src" / "race_sim").is_dir():
+            return parent / ".cache" / "jax"
+    return pathlib.Path.home() / ".cache" / "nnod" / "jax"
+
+
+def configure(float64: bool = True) -> None:
+    import jax
+
+    jax.config.update("jax_enable_x64", float64)
+    d = cache_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(d))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
