@@ -6,6 +6,7 @@ both exit 0 and print the summary, and the two /race/state streams are bit-ident
 from __future__ import annotations
 
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -61,8 +62,8 @@ def test_lockstep_race_is_deterministic(tmp_path):
     assert not diff, f"{len(diff)} states differ, first at {min(diff) / 1e9} s"
     assert s0["leading_distance_m"] == s1["leading_distance_m"]
     if record:
-        # The bags agree where both hold a state. The recorder may drop a few of the ~1000
-        # messages/s of a lockstep race on 2 cores (reported), so coverage is checked loosely.
+        # Both bags hold every tick, agree with each other and with the live stream, and an
+        # independent reader (rosbags) sees every topic with the expected count and ordered stamps.
         from nnod_msgs_py.bag import BagReader
 
         bags = []
@@ -71,9 +72,33 @@ def test_lockstep_race_is_deterministic(tmp_path):
             for m in BagReader(tmp_path / f"race{i}.mcap").messages(topics="/race/state"):
                 by_stamp[_stamp_of(m.msg)] = np.asarray(m.msg.position).tobytes()
             bags.append(by_stamp)
-        common = bags[0].keys() & bags[1].keys()
-        assert len(common) >= 0.9 * 201, [len(b) for b in bags]
-        assert all(bags[0][k] == bags[1][k] == st0[k][1] for k in common)
+        assert sorted(bags[0]) == sorted(bags[1]) == [k * 10**8 for k in range(201)], [len(b) for b in bags]
+        assert all(bags[0][k] == bags[1][k] == st0[k][1] for k in bags[0])
+        _check_bag_with_rosbags(tmp_path / "race0.mcap")
+
+
+def _check_bag_with_rosbags(path):
+    from rosbags.highlevel import AnyReader
+
+    expected = {"/clock", "/race/state", "/race/events", "/diagnostics"}
+    for car in ("ego", "rival"):
+        expected |= {f"/{car}/odom", f"/{car}/control", f"/{car}/opinion", f"/{car}/cost_weights", f"/{car}/plan"}
+    with AnyReader([pathlib.Path(path)]) as reader:
+        topics = {c.topic for c in reader.connections}
+        assert expected <= topics, expected - topics
+        stamps, log_times = {}, {}
+        for conn, t, raw in reader.messages():
+            log_times.setdefault(conn.topic, []).append(t)
+            if conn.topic in ("/clock", "/race/state") or conn.topic.endswith(("/control", "/odom", "/opinion")):
+                msg = reader.deserialize(raw, conn.msgtype)
+                st = msg.clock if conn.topic == "/clock" else msg.header.stamp
+                stamps.setdefault(conn.topic, set()).add(st.sec * 10**9 + st.nanosec)
+    for topic, ts in log_times.items():
+        assert all(a <= b for a, b in zip(ts, ts[1:])), f"{topic}: log times go back"
+    for topic, st in stamps.items():  # one message per tick (re-sent duplicates carry the same stamp)
+        assert abs(len(st) - 201) <= 1, (topic, len(st))
+    for car in ("ego", "rival"):
+        assert abs(len(log_times[f"/{car}/plan"]) - 201) <= 1, len(log_times[f"/{car}/plan"])
 
 
 def _stamp_of(m) -> int:
