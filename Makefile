@@ -29,6 +29,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VPY) benchmarks/bench_planner.py --out docs/benchmarks.json --md docs/BENCHMARKS.md
+	$(VPY) benchmarks/bench_ros.py --out docs/benchmarks.json
 
 clean:
 	rm -rf $(VENV) .cache

@@ -1,0 +1,124 @@
+"""ROS loop benchmark: state published -> control received, across processes, in real time.
+
+Runs `nnod-race` (sim, ego and rival game planners; real-time mode, `--rate-factor` times wall
+clock) and, in this process, a listener on /race/state and /<car>/control. The loop latency
+of a cycle is the time between receiving the state of stamp k and receiving the control that
+answers stamp k (both on this process's monotonic clock, so it includes both DDS hops and the
+solve). Also each node's CPU share (psutil, CPU seconds / wall seconds) and the planners'
+deadline misses. Merges `ros_loop_ms`, `deadline_misses`, `cpu_share` into docs/benchmarks.json.
+Usage: python benchmarks/bench_ros.py [--cycles 3000] [--rate-factor 2]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BIN = pathlib.Path(sys.executable).parent
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cycles", type=int, default=3000, help="control cycles (10 Hz of sim time)")
+    ap.add_argument("--rate-factor", type=float, default=2.0, help="sim time per wall time")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.json"))
+    args = ap.parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+    import numpy as np
+    import psutil
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from nnod_msgs_py.topics import qos_profile
+
+    rclpy.init()
+    node = Node("bench_ros_listener")
+    t_state, t_ctrl = {}, {"ego": {}, "rival": {}}
+    stamp = lambda m: m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+    q = qos_profile("race_state")
+    q.depth = 1000
+    node.create_subscription(JointState, "/race/state", lambda m: t_state.setdefault(stamp(m), time.monotonic()), q)
+    for car in t_ctrl:
+        node.create_subscription(JointState, f"/{car}/control",
+                                 lambda m, c=car: t_ctrl[c].setdefault(stamp(m), time.monotonic()), q)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            try:
+                ex.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shut down under us
+                return
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+
+    work = tempfile.mkdtemp(prefix="bench_ros_")
+    params = pathlib.Path(work) / "bench.yaml"
+    params.write_text(f"/**:\n  ros__parameters:\n    rate_factor: {args.rate_factor}\n")
+    duration = args.cycles / 10.0
+    cmd = [str(BIN / "nnod-race"), "--ego", "game", "--rival", "game", "--duration", str(duration),
+           "--seed", "0", "--params", str(params), "--work-dir", work]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    cpu = {}
+
+    def sample():
+        try:
+            for ch in psutil.Process(proc.pid).children(recursive=True):
+                try:
+                    line = " ".join(ch.cmdline())
+                    name = next((n for n in ("sim_node", "ego_planner", "rival_planner") if n in line), None)
+                    if name:
+                        ct = ch.cpu_times()
+                        cpu[name] = (ct.user + ct.system, ch.create_time())
+                except psutil.Error:
+                    pass
+        except psutil.Error:
+            pass
+
+    while proc.poll() is None:
+        sample()
+        time.sleep(2.0)
+    out = proc.stdout.read()
+    wall = time.monotonic() - t0
+    stop.set()
+    spinner.join(timeout=2.0)
+    node.destroy_node()
+    rclpy.shutdown()
+    if proc.returncode != 0:
+        sys.exit(f"nnod-race failed ({proc.returncode}):\n{out[-3000:]}")
+    lat = [1e3 * (t_ctrl[c][k] - t_state[k]) for c in t_ctrl for k in t_ctrl[c] if k in t_state and k > 0]
+    lat = np.asarray(lat)
+    misses = sum(int(m) for m in re.findall(r"(\d+) deadline misses", out))
+    now = time.time()
+    share = {n: round(c / max(now - start, 1e-9), 3) for n, (c, start) in cpu.items()}
+    res = {"ros_loop_ms": {"median": round(float(np.median(lat)), 3), "p99": round(float(np.percentile(lat, 99)), 3),
+                           "max": round(float(lat.max()), 3), "cycles": int(lat.size)},
+           "deadline_misses": misses, "cpu_share": share,
+           "ros_bench": {"rate_factor": args.rate_factor, "sim_s": duration, "wall_s": round(wall, 1),
+                         "policies": "game vs game, horizon 21"}}
+    path = pathlib.Path(args.out)
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old.update(res)
+    path.write_text(json.dumps(old, indent=2) + "\n")
+    print(json.dumps(res, indent=2))
+
+
+if __name__ == "__main__":
+    main()
