@@ -57,11 +57,10 @@ from race_sim.sim_node import (configure_jax, declare_params, overrides_from, ro
 
 CONFIG = Path(__file__).resolve().parent / "config" / "planner.yaml"
 POLICIES = ("game", "neural_nod", "mlp_ig", "e2e_bc", "replay", "idle")
-REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
-           "idle", "outside_recording")
 CONTROL_PERIOD_NS = 10**8  # 10 Hz control grid
 RESTART_NS = 10**9  # a state this much older than the last one: the sim restarted
-DT = 0.1
+from .policies import (DT, REASONS, Memory, StepArgs, StepInfo, game_step, idle_step,  # noqa: E402,F401
+                       replay_step)
 
 
 class PlannerConfigError(ValueError):
@@ -83,116 +82,6 @@ def check_policy(policy: str, checkpoint: str = "") -> None:
 
 
 # ------------------------------------------------------------------ pure core (no ROS)
-
-class Memory(NamedTuple):
-    """What a planner carries from one cycle to the next."""
-
-    U: Any  # [T, N, 2] warm start (previous plan shifted)
-    z: Any  # [N, K] opinions (mode "nod") or the fixed weights theta
-    cold: Any  # [] bool: no usable warm start; start from RacingGame.initial_controls
-
-
-class StepArgs(NamedTuple):
-    """Traced data of a planner step (so one compiled step serves every car and weight)."""
-
-    car: Any  # [] int, this planner's car
-    cost: Any  # costs.CostParams
-    nod: Any  # NODParams with a leading [T] axis, or None
-    z0: Any  # [N, K] initial opinions / fixed weights
-    margin: Any  # [] m beyond a track edge at which an unconverged plan counts as diverged
-
-
-class StepInfo(NamedTuple):
-    plan: Any  # [N, T+1, 4] planned physical states
-    z: Any  # [N, K] opinions (= cost weights) used by this solve
-    iterations: Any  # [] int
-    converged: Any  # [] bool
-    fallback: Any  # [] bool, the control is the minimal-risk one
-    reason: Any  # [] int, index into REASONS
-
-
-def game_step(game, track, args: StepArgs, mem: Memory, q, t):
-    """One game-planner cycle. q [N, 4] joint physical state, t [] sim time (unused).
-    Returns (u [2] this car's control within every limit, Memory, StepInfo)."""
-    import jax.numpy as jnp
-
-    from race_sim import track as trk
-    from race_sim.vehicle import clip_controls
-
-    from .costs import option_mask
-    from .ilq_game import shift_controls
-    from race_sim.race import minimal_risk_control
-
-    vp = game.vehicle
-    car = args.car
-    state_ok = jnp.all(jnp.isfinite(q))
-    U0 = jnp.where(mem.cold, game.initial_controls(track, jnp.where(jnp.isfinite(q), q, 0.0)), mem.U)
-    sol = game.solve(track, q, mem.z, U0, args.cost, args.nod)
-    sol_ok = jnp.all(jnp.isfinite(sol.X)) & jnp.all(jnp.isfinite(sol.U))
-    qp, zp = game.unpack(sol.X)  # [T+1, N, 4], [T+1, N, K]
-    own = qp[:, car]
-    s, e = trk.frenet(track, own[:, :2])
-    tp = trk.lookup(track, s)
-    off = (e > tp.w_left + args.margin) | (e < -(tp.w_right + args.margin))
-    diverged = ~sol.converged & jnp.any(off)
-    reason = jnp.where(~state_ok, 1, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
-    fallback = reason > 0
-    u = jnp.where(fallback, minimal_risk_control(track, q[car], vp), sol.U[0, car])
-    u = clip_controls(q[car], u, vp)
-    mask = option_mask(game.n_cars)
-    if game.opinion == "nod":
-        z_next = jnp.where(jnp.isfinite(zp[1]), zp[1], mem.z)
-    else:
-        z_next = mem.z
-    z_next = jnp.where(fallback, args.z0, jnp.where(mask, z_next, 0.0))
-    U_next = jnp.where(fallback, jnp.zeros_like(mem.U), shift_controls(sol.U))
-    info = StepInfo(jnp.moveaxis(qp, 1, 0), mem.z, sol.iterations, sol.converged, fallback, reason)
-    return u, Memory(U_next, z_next, fallback), info
-
-
-def idle_step(game, track, args: StepArgs, mem: Memory, q, t):
-    """Minimal-risk control (brake to a stop, hold the lane)."""
-    import jax.numpy as jnp
-
-    from race_sim.vehicle import clip_controls
-
-    from race_sim.race import minimal_risk_control
-
-    car = args.car
-    u = clip_controls(q[car], minimal_risk_control(track, q[car], game.vehicle), game.vehicle)
-    N, T = game.n_cars, game.horizon
-    plan = jnp.broadcast_to(q[:, None, :], (N, T + 1, 4)) * jnp.nan
-    info = StepInfo(plan, mem.z, jnp.array(0), jnp.array(True), jnp.array(False), jnp.array(5))
-    return u, mem, info
-
-
-def replay_step(game, track, args: StepArgs, mem: Memory, q, t, rec_t, rec_q, lookahead):
-    """Pure pursuit of a recorded trajectory rec_q [M, 4] at times rec_t [M] (s): steer toward
-    the recorded position `lookahead` s ahead, accelerate to the recorded speed one step
-    ahead. Outside the recording (or for a non-finite state): the minimal-risk control."""
-    import jax.numpy as jnp
-
-    from race_sim.vehicle import clip_controls
-
-    from race_sim.race import minimal_risk_control
-
-    vp = game.vehicle
-    qc = q[args.car]
-    interp = lambda tt, k: jnp.interp(tt, rec_t, rec_q[:, k])
-    ok = jnp.all(jnp.isfinite(qc)) & (t >= rec_t[0]) & (t <= rec_t[-1])
-    ta = t + lookahead
-    dx, dy = interp(ta, 0) - qc[0], interp(ta, 1) - qc[1]
-    c, s = jnp.cos(qc[2]), jnp.sin(qc[2])
-    lx, ly = c * dx + s * dy, -s * dx + c * dy
-    kappa = 2.0 * ly / jnp.maximum(lx * lx + ly * ly, 1.0)
-    a = (interp(t + DT, 3) - qc[3]) / DT
-    u = jnp.stack([a, jnp.arctan(vp.wheelbase * kappa)])
-    u = jnp.where(ok, u, minimal_risk_control(track, qc, vp))
-    N, T = game.n_cars, game.horizon
-    plan = jnp.broadcast_to(q[:, None, :], (N, T + 1, 4)) * jnp.nan
-    info = StepInfo(plan, mem.z, jnp.array(0), jnp.array(True), ~ok, jnp.where(ok, 0, 6))
-    return clip_controls(qc, u, vp), mem, info
-
 
 class PlannerCore:
     """Host side of one agent's planner: builds the game and the jitted step, holds Memory.
