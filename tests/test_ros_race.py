@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import pathlib
 import subprocess
+import time
 import sys
 
 import numpy as np
@@ -75,6 +76,23 @@ def test_lockstep_race_is_deterministic(tmp_path):
         assert sorted(bags[0]) == sorted(bags[1]) == [k * 10**8 for k in range(201)], [len(b) for b in bags]
         assert all(bags[0][k] == bags[1][k] == st0[k][1] for k in bags[0])
         _check_bag_with_rosbags(tmp_path / "race0.mcap")
+        # Replaying the race bag reproduces the /race/state stream.
+        from sensor_msgs.msg import JointState
+
+        from nnod_msgs_py.topics import qos_profile
+
+        qos = qos_profile("race_state")
+        qos.depth = 1000
+        with Listener({"/race/state": (JointState, qos)}, name="test_replay") as lis:
+            rc, out = run([script("nnod-replay"), str(tmp_path / "race0.mcap"), "--rate", "4", "--topics",
+                           "/race/state", "/clock", "--wait-for", "/race/state"],
+                          timeout=120, log_dir=tmp_path, name="nnod-replay")
+            deadline = time.monotonic() + 5
+            while len(_states(lis)) < 201 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            replayed = _states(lis)
+        assert rc == 0, out[-3000:]
+        assert replayed == st0
 
 
 def _check_bag_with_rosbags(path):
