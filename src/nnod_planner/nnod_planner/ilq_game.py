@@ -92,8 +92,8 @@ def rollout(dynamics, x0, U, args, project_u=None):
 def trajectory_costs(cost: ResidualCost, X, U, args):
     """Each player's total cost. X [T+1, n], U [T, N, m] -> [N]."""
     T = U.shape[0]
-    stage = jax.vmap(cost.stage, in_axes=(0, 0, 0, None))(X[:-1], U, jnp.arange(T), args).sum(0)
-    return stage + cost.stage(X[-1], jnp.zeros_like(U[0]), T, args)
+    Upad = jnp.concatenate([U, jnp.zeros_like(U[:1])], 0)  # terminal stage at u = 0: one traced instance
+    return jax.vmap(cost.stage, in_axes=(0, 0, 0, None))(X, Upad, jnp.arange(T + 1), args).sum(0)
 
 
 def quadratize(cost: ResidualCost, x, u, t, args):
@@ -172,11 +172,9 @@ def solve_game(
 
     def lq_step(X, U):
         A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(dynamics, X[:-1], U, ts, args)
-        Q, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(cost, X[:-1], U, ts, args)
-        QT, lT, _, _, _ = quadratize(cost, X[-1], jnp.zeros_like(U[0]), T, args)
-        Q = jnp.concatenate([Q, QT[None]], 0)
-        l = jnp.concatenate([l, lT[None]], 0)
-        return solve_lq_game(A, B, Q, l, R + eye_R, r, H, reg=reg)
+        Upad = jnp.concatenate([U, jnp.zeros_like(U[:1])], 0)  # terminal stage at u = 0
+        Q, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(cost, X, Upad, jnp.arange(T + 1), args)
+        return solve_lq_game(A, B, Q, l, R[:-1] + eye_R, r[:-1], H[:-1], reg=reg)
 
     def line_search(X, U, J, P, alpha):
         def cond(s):
