@@ -6,7 +6,7 @@ setup(
     name=PKG,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={PKG: ["config/*.yaml"]},
+    package_data={PKG: ["config/*.yaml", "models/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PKG}"]),
         (f"share/{PKG}", ["package.xml"]),
@@ -17,5 +17,8 @@ setup(
         "nnod-headless-race = nnod_planner.headless:main",
         "nnod-planner = nnod_planner.planner_node:main",
         "nnod-race = nnod_planner.launch:main",
+        "nnod-eval = nnod_planner.evaluation.eval:main",
+        "nnod-endurance = nnod_planner.evaluation.endurance:main",
+        "nnod-indecision = nnod_planner.evaluation.indecision:main",
     ]},
 )

@@ -1,0 +1,355 @@
+"""nnod-eval: the paper's randomised-race evaluation (SR, OR, AELD), headless and batched.
+
+Example:
+  nnod-eval --setting id --methods game,neural_nod --trials 100 --track default --seed 0 \
+      --duration 10 --json docs/results/eval_id.json --batch 10
+
+Each trial t draws, from the per-trial key fold_in(PRNGKey(seed), t), a randomised start
+(race_sim.runner.random_start: the ego behind the rival) and the rival's block weight
+theta^r_bl ~ U[0, 30] (setting "id") or U[60, 80] ("ood"). Every method races the same starts
+against the same rivals. The rival plays the fixed-weight game; its weights are traced data
+(part of the vmapped inputs), so one compile per method serves every trial. Races run B at a
+time (vmap over trials inside one jit).
+
+Methods (METHODS, each `(game, car, ctx) -> Policy`):
+  game        fixed-weight game, ego default weights with overtake weight 2
+  neural_nod  without --checkpoint-dir: the NOD-guided game with the untrained NOD prior
+              (nod.default_params + break_indecision), labelled "untrained NOD prior";
+              with it: the trained Neural NOD from nnod_planner.learning.policies
+  mlp_ig, e2e_bc  need --checkpoint-dir (nnod_planner.learning.policies.learned_policy)
+Settings "bc_rival" (rival = E2E-BC) and "noisy_data" (policies trained on noisy human data)
+need trained checkpoints too; without them they stop with a clear error.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import json
+import pathlib
+import sys
+import time
+from typing import Callable, NamedTuple
+
+SETTINGS = ("id", "ood", "bc_rival", "noisy_data")
+BLOCK_RANGE = {"id": (0.0, 30.0), "ood": (60.0, 80.0), "bc_rival": (0.0, 30.0), "noisy_data": (0.0, 30.0)}
+EGO_OVERTAKE_WEIGHT = 2.0
+NOMINAL_BLOCK = 30.0  # the ego's model of the rival's block weight
+CHECKPOINT_HINT = "needs a trained checkpoint: see the learning issue"
+
+
+class MethodUnavailable(RuntimeError):
+    """A method or setting cannot run here (e.g. it needs a trained checkpoint)."""
+
+
+class EvalContext(NamedTuple):
+    """What a method builder may read."""
+
+    n_cars: int = 2
+    cost: object = None  # CostParams
+    checkpoint_dir: str | None = None
+    subdir: str = ""  # checkpoint sub-folder (e.g. "noisy" for the noisy_data setting)
+
+
+class ThetaPolicy(NamedTuple):
+    """A policy whose weights theta [N, K] are traced per race (not closed over):
+    init(q0, track, theta) -> memory, act(memory, state, track) -> (u, memory)."""
+
+    init: Callable
+    act: Callable
+
+
+# ----------------------------------------------------------------------------------------
+# Policies.
+# ----------------------------------------------------------------------------------------
+
+
+def ego_weights(n_cars: int):
+    """The ego's weights theta [N, K]: default weights, overtake 2 (rivals modelled blocking 30)."""
+    from ..costs import default_weights
+
+    theta = default_weights(n_cars, NOMINAL_BLOCK)
+    theta[0, 0] = EGO_OVERTAKE_WEIGHT
+    return theta
+
+
+def theta_game_policy(game, car: int, cost, margin: float = 2.0) -> ThetaPolicy:
+    """policies.game_policy with its weights theta [N, K] supplied at init as traced data:
+    the memory is (policies.Memory, theta), and every tick runs policies.game_step."""
+    import jax.numpy as jnp
+
+    from ..policies import Memory, StepArgs, game_step
+
+    def init(q0, track, theta):
+        return Memory(game.zero_controls(q0.dtype), theta.astype(q0.dtype), jnp.array(True)), theta.astype(q0.dtype)
+
+    def act(mem, state, track):
+        m, theta = mem
+        args = StepArgs(jnp.asarray(car), cost, None, theta, jnp.asarray(margin, state.q.dtype))
+        u, m, _ = game_step(game, track, args, m, state.q, 0.0)
+        return u, (m, theta)
+
+    return ThetaPolicy(init, act)
+
+
+def _learned(kind: str, game, car: int, ctx: EvalContext):
+    if not ctx.checkpoint_dir:
+        raise MethodUnavailable(f"method {kind!r} {CHECKPOINT_HINT}")
+    try:
+        mod = importlib.import_module("nnod_planner.learning.policies")
+        hook = mod.learned_policy
+    except (ImportError, AttributeError) as e:
+        raise MethodUnavailable(f"method {kind!r} {CHECKPOINT_HINT} "
+                                f"(nnod_planner.learning.policies.learned_policy is not available: {e})") from e
+    path = pathlib.Path(ctx.checkpoint_dir) / ctx.subdir / kind
+    return hook(kind, str(path), game, car)
+
+
+def _game(game, car, ctx: EvalContext):
+    from ..policies import game_policy
+
+    return game_policy(game._replace(opinion="fixed"), car, ego_weights(ctx.n_cars), ctx.cost)
+
+
+def _neural_nod(game, car, ctx: EvalContext):
+    if ctx.checkpoint_dir:
+        return _learned("neural_nod", game, car, ctx)
+    from .. import nod as nodm
+    from ..costs import K_OPTIONS, option_mask
+    from ..policies import game_policy
+
+    p = nodm.break_indecision(nodm.default_params(ctx.n_cars, K_OPTIONS), option_mask(ctx.n_cars))
+    return game_policy(game._replace(opinion="nod"), car, ego_weights(ctx.n_cars), ctx.cost, p)
+
+
+METHODS: dict[str, Callable] = {
+    "neural_nod": _neural_nod,
+    "game": _game,
+    "mlp_ig": functools.partial(_learned, "mlp_ig"),
+    "e2e_bc": functools.partial(_learned, "e2e_bc"),
+}
+
+
+def method_label(name: str, ctx: EvalContext) -> str:
+    if name == "neural_nod" and not ctx.checkpoint_dir:
+        return "neural_nod (untrained NOD prior)"
+    if name == "game":
+        return "game (fixed weights, overtake 2)"
+    return name
+
+
+# ----------------------------------------------------------------------------------------
+# Batched races.
+# ----------------------------------------------------------------------------------------
+
+
+def _init_mem(p, q0, track, theta):
+    return p.init(q0, track, theta) if isinstance(p, ThetaPolicy) else p.init(q0, track)
+
+
+def _fallback(mem):
+    """Whether the last control came from the minimal-risk fallback (policies.Memory.cold after
+    the first tick), False for memories that do not say."""
+    import jax.numpy as jnp
+
+    for name in ("fallback", "cold"):
+        if hasattr(mem, name):
+            return jnp.asarray(getattr(mem, name))
+    return jnp.array(False)
+
+
+def race_with_theta(track, q0, theta, policies: tuple, steps: int, dt: float = 0.1):
+    """One race as race_sim.runner.run_race, but ThetaPolicy cars get theta [N, K] at init.
+    Returns (RaceOutcome, ego mean speed [], ego fallback count [])."""
+    import jax
+    import jax.numpy as jnp
+
+    from race_sim.race import init_race, outcome, race_step
+
+    first = init_race(track, q0)
+    mems = tuple(_init_mem(p, q0, track, theta) for p in policies)
+
+    def tick(carry, _):
+        state, mems = carry
+        outs = [p.act(m, state, track) for p, m in zip(policies, mems)]
+        u = jnp.stack([o[0] for o in outs])
+        new, _ = race_step(track, state, u, dt)
+        fb = _fallback(outs[0][1])
+        return (new, tuple(o[1] for o in outs)), (new.q[0, 3], fb)
+
+    (last, _), (v_ego, fb) = jax.lax.scan(tick, (first, mems), None, length=steps)
+    return outcome(first, last), v_ego.mean(), fb.sum()
+
+
+@functools.lru_cache(maxsize=None)
+def _batched(policies: tuple, steps: int):
+    import jax
+
+    def run(track, q0s, thetas):
+        return jax.vmap(lambda q0, th: race_with_theta(track, q0, th, policies, steps))(q0s, thetas)
+
+    return jax.jit(run)
+
+
+def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2):
+    """Per-trial starts q0 [n, N, 4] and rival weights theta [n, N, K], block weights [n];
+    trial t uses the key fold_in(PRNGKey(seed), t) (so trial t is the same for any n)."""
+    import jax
+    import jax.numpy as jnp
+
+    from race_sim.runner import random_start
+
+    from ..costs import default_weights
+
+    lo, hi = BLOCK_RANGE[setting]
+    base = jax.random.PRNGKey(seed)
+
+    def one(t):
+        k_start, k_block = jax.random.split(jax.random.fold_in(base, t))
+        q0 = random_start(k_start, track, n_cars)
+        block = jax.random.uniform(k_block, (), minval=lo, maxval=hi)
+        theta = jnp.asarray(default_weights(n_cars, 0.0)).at[1:, 0].set(block)
+        return q0, theta, block
+
+    return jax.vmap(one)(jnp.arange(trials))
+
+
+def evaluate(policies: tuple, track, q0s, thetas, steps: int, batch: int, desc: str = "", progress: bool = True):
+    """Race every trial (B at a time) -> (outcome dict of numpy arrays [n], timing dict)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from tqdm import tqdm
+
+    n = q0s.shape[0]
+    batch = max(1, min(batch, n))
+    fn = _batched(policies, steps)
+    t0 = time.perf_counter()
+    compiled = fn.lower(track, q0s[:batch], thetas[:batch]).compile()
+    compile_s = time.perf_counter() - t0
+    chunks = []
+    t0 = time.perf_counter()
+    for i in tqdm(range(0, n, batch), desc=desc, disable=not progress, unit="batch"):
+        q, th = q0s[i:i + batch], thetas[i:i + batch]
+        k = q.shape[0]
+        if k < batch:  # pad the last batch (same compiled shapes), drop the padding after
+            q = jnp.concatenate([q, jnp.repeat(q[-1:], batch - k, 0)])
+            th = jnp.concatenate([th, jnp.repeat(th[-1:], batch - k, 0)])
+        out = jax.block_until_ready(compiled(track, q, th))
+        chunks.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out))
+    run_s = time.perf_counter() - t0
+    o, v, fb = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *chunks)
+    res = {f: np.asarray(getattr(o, f)) for f in o._fields}
+    res["ego_mean_speed"] = v
+    res["ego_fallbacks"] = fb
+    return res, {"compile_s": compile_s, "run_s": run_s, "races_per_s": n / run_s if run_s > 0 else float("inf")}
+
+
+# ----------------------------------------------------------------------------------------
+# CLI.
+# ----------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="nnod-eval", description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n", 2)[2])
+    ap.add_argument("--setting", choices=SETTINGS, default="id")
+    ap.add_argument("--methods", default="neural_nod,game", help=f"comma-separated, of {', '.join(METHODS)}")
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--track", default="default", help="default | thunderhill | a TUMFTM name | CSV path")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=10.0, help="race length (s)")
+    ap.add_argument("--batch", type=int, default=10, help="races run at once (vmap)")
+    ap.add_argument("--horizon", type=int, default=21)
+    ap.add_argument("--ego-speed", type=float, default=0.7, help="ego's reference-speed scale")
+    ap.add_argument("--rival-speed", type=float, default=0.55, help="rival's reference-speed scale")
+    ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/)")
+    ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
+    ap.add_argument("--json", help="write config, per-method metrics and per-trial outcomes here")
+    ap.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    ap.add_argument("--ros", action="store_true", help="race through the ROS nodes (not implemented yet)")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    prog = "nnod-eval"
+    if args.ros:
+        print(f"{prog}: --ros is not implemented yet; the evaluation runs headless on the JAX core "
+              "(the ROS path is exercised by nnod-race)", file=sys.stderr)
+        return 2
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        print(f"{prog}: unknown method(s) {unknown}; choose from {', '.join(METHODS)}", file=sys.stderr)
+        return 2
+    if args.setting in ("bc_rival", "noisy_data") and not args.checkpoint_dir:
+        print(f"{prog}: setting {args.setting!r} {CHECKPOINT_HINT} (--checkpoint-dir)", file=sys.stderr)
+        return 2
+
+    from race_sim.jax_setup import configure
+
+    configure(float64=not args.float32)
+    import jax.numpy as jnp
+    import numpy as np
+
+    from race_sim.track import TrackError, load_track
+
+    from ..costs import CostParams
+    from ..racing_game import RacingGame
+    from .metrics import TABLE_HEADER, format_row, race_metrics
+
+    try:
+        track = load_track(args.track)
+    except TrackError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 2
+    n_cars = 2
+    cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
+    ctx = EvalContext(n_cars, cost, args.checkpoint_dir, "noisy" if args.setting == "noisy_data" else "")
+    game = RacingGame(n_cars=n_cars, horizon=args.horizon)
+    try:
+        if args.setting == "bc_rival":
+            rival = _learned("e2e_bc", game, 1, ctx._replace(subdir=""))
+        else:
+            rival = theta_game_policy(game, 1, cost)
+        egos = {m: METHODS[m](game, 0, ctx) for m in methods}
+    except MethodUnavailable as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 2
+
+    steps = int(round(args.duration / game.dt))
+    q0s, thetas, blocks = draw_trials(args.seed, args.trials, track, args.setting, n_cars)
+    q0s = q0s.astype(jnp.result_type(float))
+    thetas = thetas.astype(q0s.dtype)
+    config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress", "ros")}
+    config.update(steps=steps, dt=game.dt, n_cars=n_cars, block_range=BLOCK_RANGE[args.setting],
+                  ego_weights=ego_weights(n_cars).tolist(), rival="fixed-weight game" if args.setting != "bc_rival" else "e2e_bc")
+    report = {"config": config, "methods": {}}
+    print(f"nnod-eval: setting={args.setting} track={args.track} trials={args.trials} duration={args.duration}s "
+          f"seed={args.seed} batch={args.batch}")
+    rows = []
+    for m in methods:
+        label = method_label(m, ctx)
+        res, timing = evaluate((egos[m], rival), track, q0s, thetas, steps, args.batch, desc=m,
+                               progress=not args.no_progress)
+        met = race_metrics(res, seed=args.seed)
+        per_trial = [{"trial": i, "block_weight": float(blocks[i]),
+                      **{k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in res.items()}}
+                     for i in range(args.trials)]
+        report["methods"][m] = {"label": label, "metrics": met, "timing": timing, "trials": per_trial}
+        rows.append(format_row(m, met) + f"   {timing['races_per_s']:.2f} races/s  ({label})")
+    print(TABLE_HEADER)
+    for r in rows:
+        print(r)
+    if args.json:
+        pathlib.Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(report, f, indent=1)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

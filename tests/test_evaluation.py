@@ -1,0 +1,115 @@
+"""Evaluation harness: metric definitions, a tiny batched evaluation end to end, the
+indecision study."""
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from nnod_planner.evaluation import metrics
+from nnod_planner.evaluation.eval import METHODS, EvalContext, MethodUnavailable, draw_trials, main
+
+
+def outcomes(safe, overtook, lead, **kw):
+    return dict(safe=np.array(safe), overtook=np.array(overtook), leading_distance=np.array(lead, float), **kw)
+
+
+def test_rates_and_aeld_from_hand_made_outcomes():
+    o = outcomes([True, True, False, True], [True, False, False, True], [12.0, -3.0, -20.0, 5.0],
+                 collided=np.array([False, False, True, False]), off_track=np.array([False, False, True, False]))
+    m = metrics.race_metrics(o)
+    assert (m["n_trials"], m["n_safe"], m["n_overtake"]) == (4, 3, 2)
+    assert m["SR"] == 0.75 and m["OR"] == 0.5
+    assert m["AELD_mean"] == pytest.approx(-1.5)  # ego behind on average: negative
+    assert m["AELD_std"] == pytest.approx(np.std([12.0, -3.0, -20.0, 5.0], ddof=1))
+    assert m["n_collided"] == 1 and m["n_off_track"] == 1  # counted apart, same race
+    lo, hi = m["AELD_ci95"]
+    assert lo <= m["AELD_mean"] <= hi
+
+
+def test_aeld_sign_follows_who_leads():
+    ahead = metrics.race_metrics(outcomes([True] * 3, [True] * 3, [5.0, 8.0, 1.0]))
+    behind = metrics.race_metrics(outcomes([True] * 3, [False] * 3, [-5.0, -8.0, -1.0]))
+    assert ahead["AELD_mean"] > 0 > behind["AELD_mean"]
+
+
+def test_unsafe_race_cannot_be_an_overtake():
+    with pytest.raises(ValueError):
+        metrics.race_metrics(outcomes([False], [True], [3.0]))
+
+
+def test_wilson_interval_known_value():
+    lo, hi = metrics.wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    assert metrics.wilson_interval(0, 20)[0] == 0.0 and metrics.wilson_interval(20, 20)[1] == 1.0
+
+
+def test_bootstrap_is_deterministic_per_seed():
+    x = np.random.default_rng(3).normal(10.0, 5.0, 50)
+    a, b = metrics.bootstrap_mean_interval(x, seed=1), metrics.bootstrap_mean_interval(x, seed=1)
+    assert a == b
+    assert a != metrics.bootstrap_mean_interval(x, seed=2)
+    assert a[0] < x.mean() < a[1]
+
+
+def test_trials_are_seeded_and_independent_of_their_number():
+    from race_sim.track import load_track
+
+    track = load_track("default")
+    q4, th4, b4 = draw_trials(7, 4, track, "id")
+    q2, th2, b2 = draw_trials(7, 2, track, "id")
+    np.testing.assert_array_equal(np.asarray(q4[:2]), np.asarray(q2))
+    np.testing.assert_array_equal(np.asarray(b4[:2]), np.asarray(b2))
+    assert np.all((np.asarray(b4) >= 0) & (np.asarray(b4) <= 30))
+    _, _, b_ood = draw_trials(7, 4, track, "ood")
+    assert np.all((np.asarray(b_ood) >= 60) & (np.asarray(b_ood) <= 80))
+    np.testing.assert_array_equal(np.asarray(th4[:, 1, 0]), np.asarray(b4))  # rival's block slot
+
+
+def test_learned_methods_need_a_checkpoint(monkeypatch):
+    from nnod_planner.racing_game import RacingGame
+
+    game = RacingGame()
+    for kind in ("mlp_ig", "e2e_bc"):
+        with pytest.raises(MethodUnavailable, match="needs a trained checkpoint"):
+            METHODS[kind](game, 0, EvalContext())
+    monkeypatch.setitem(sys.modules, "nnod_planner.learning.policies", None)  # hook absent
+    with pytest.raises(MethodUnavailable, match="needs a trained checkpoint"):
+        METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir="/nonexistent"))
+    assert main(["--setting", "bc_rival", "--methods", "game"]) == 2
+    assert main(["--ros"]) == 2
+    assert main(["--methods", "nope"]) == 2
+
+
+def test_four_race_evaluation_end_to_end(tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    rc = main(["--setting", "id", "--methods", "game", "--trials", "4", "--batch", "4", "--duration", "3",
+               "--horizon", "11", "--seed", "1", "--no-progress", "--json", str(out)])
+    assert rc == 0
+    assert "SR %" in capsys.readouterr().out
+    rep = json.loads(out.read_text())
+    g = rep["methods"]["game"]
+    m, trials = g["metrics"], g["trials"]
+    assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"]
+    assert m["n_safe"] == sum(t["safe"] for t in trials)
+    assert m["n_overtake"] == sum(t["overtook"] for t in trials) <= m["n_safe"]
+    assert m["n_collided"] == sum(t["collided"] for t in trials)
+    assert m["AELD_mean"] == pytest.approx(np.mean([t["leading_distance"] for t in trials]))
+    for t in trials:
+        assert t["safe"] == (not t["collided"] and not t["off_track"])
+        assert not t["overtook"] or (t["safe"] and t["leading_distance"] > 0)
+        assert 0.0 <= t["block_weight"] <= 30.0
+        assert np.isfinite(t["leading_distance"]) and t["ego_mean_speed"] > 0
+
+
+def test_indecision_guard_breaks_the_neutral_opinion():
+    from nnod_planner.evaluation.indecision import run_study, summary
+
+    r = run_study(lam=0.5, eps=1e-3, duration=20.0)
+    s = summary(r)
+    assert s["lam"] < s["lam_star"] < s["lam_guarded"]
+    assert not s["neutral_unstable_unguarded"] and s["growth_rate_unguarded"] < 0
+    assert s["neutral_unstable_guarded"] and s["growth_rate_guarded"] > 0
+    assert s["max_abs_z_end_unguarded"] < 1e-2 * s["max_abs_z0"]  # stays indecisive
+    assert s["min_abs_z_end_guarded"] > 0.5  # every opinion committed away from 0
+    assert s["commit_time_s"] is not None
