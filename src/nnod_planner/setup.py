@@ -20,5 +20,7 @@ setup(
         "nnod-eval = nnod_planner.evaluation.eval:main",
         "nnod-endurance = nnod_planner.evaluation.endurance:main",
         "nnod-indecision = nnod_planner.evaluation.indecision:main",
+        "nnod-collect = nnod_planner.learning.data:main",
+        "nnod-train = nnod_planner.learning.train:main",
     ]},
 )

@@ -1,0 +1,102 @@
+"""Training-step benchmark: wall time of one optimiser step (loss, gradient, Adam update).
+
+    from nnod_planner.learning.bench import train_step_ms
+    train_step_ms()  # {"neural_nod": {"median_ms": ..., "p99_ms": ...}, "mlp_ig": {...}, ...}
+
+Each step is `train.make_steps`' train_step on a batch of `batch` windows of `window` steps
+(the inverse game's horizon), on the default track, with the given networks and the training
+defaults of the forward solve (`train.TrainConfig`: 30 ILQ iterations, 2 restarts). The windows are
+synthetic but realistic for the solver: random starts (`runner.random_start`), the untrained
+model's own equilibrium as observations, then noise on the observed states (0.1 m, 0.01 rad,
+0.1 m/s) and controls (0.5 m/s^2, 0.01 rad), so that the forward solve has to iterate as it
+does on recorded races. The first call (compile) is reported apart (compile_s); repeats are
+timed with block_until_ready. Call after `jax_setup.configure()` (float64).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _windows(pred, game, cost, sigma, params, track, batch, window, seed):
+    import jax
+    import jax.numpy as jnp
+
+    from race_sim.runner import random_start
+
+    from .inverse_game import Window, batch_loss
+
+    N = pred.n_cars
+    keys = jax.random.split(jax.random.PRNGKey(seed), batch)
+    q0 = jnp.stack([random_start(k, track, N) for k in keys])
+    x = jnp.zeros((batch, window + 1, N * 4), q0.dtype).at[:, 0].set(q0.reshape(batch, -1))
+    mx = jnp.zeros((batch, window + 1, N * 4), bool).at[:, 0].set(True)
+    w0 = Window(x, mx, jnp.zeros((batch, window, N, 2), q0.dtype), jnp.zeros((batch, window, N, 2), bool))
+    _, (_, _, Qp, Up) = jax.jit(lambda p, w: batch_loss(pred, game, cost, sigma, p, track, w, True))(params, w0)
+    rng = np.random.default_rng(seed)
+    Qn = np.asarray(Qp) + rng.normal(size=Qp.shape) * np.array([0.1, 0.1, 0.01, 0.1])
+    Un = np.asarray(Up) + rng.normal(size=Up.shape) * np.array([0.5, 0.01])
+    return Window(jnp.asarray(Qn.reshape(batch, window + 1, N * 4)), jnp.ones(mx.shape, bool), jnp.asarray(Un),
+                  jnp.ones(w0.mask_u.shape, bool))
+
+
+def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int = 20,
+                  hidden=(256,) * 5, repeats: int = 10, seed: int = 0, devices: int = 1) -> dict:
+    """Median and p99 wall time (ms) of one training step per model kind (module docstring)."""
+    import jax
+    import optax
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    from race_sim.track import load_track
+
+    from .data import CollectConfig, cost_params
+    from .inverse_game import Sigma, game_for
+    from .networks import make_predictor
+    from .train import TrainConfig, make_mesh, make_steps
+
+    track = load_track("default")
+    cost = cost_params(CollectConfig())
+    sigma = Sigma()
+    mesh = make_mesh(devices)
+    tc = TrainConfig()
+    out = {}
+    for kind in models:
+        pred = make_predictor(kind, 2, hidden)
+        game = None if kind == "e2e_bc" else game_for(kind, 2, window, tc.max_iter, tc.tol)
+        params = pred.init(jax.random.PRNGKey(seed))
+        tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(1e-3))
+        step, _ = make_steps(pred, game, cost, sigma, tx, mesh, tc.restarts)
+        if game is None:
+            w = _windows(make_predictor("mlp_ig", 2, (8,)), game_for("mlp_ig", 2, window), cost, sigma,
+                         make_predictor("mlp_ig", 2, (8,)).init(jax.random.PRNGKey(seed)), track, batch, window, seed)
+        else:
+            w = _windows(pred, game, cost, sigma, params, track, batch, window, seed)
+        w = jax.device_put(w, NamedSharding(mesh, P("data")))
+        tr = jax.device_put(track, NamedSharding(mesh, P()))
+        opt = tx.init(params)
+        t0 = time.perf_counter()
+        params, opt, loss = step(params, opt, tr, w)
+        jax.block_until_ready(loss)
+        compile_s = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            params, opt, loss = step(params, opt, tr, w)
+            jax.block_until_ready((params, loss))
+            times.append(1e3 * (time.perf_counter() - t0))
+        out[kind] = dict(median_ms=float(np.median(times)), p99_ms=float(np.percentile(times, 99)),
+                         repeats=repeats, compile_s=compile_s, batch=batch, window=window,
+                         hidden=list(hidden), devices=int(mesh.devices.size), final_loss=float(loss),
+                         max_iter=tc.max_iter, restarts=tc.restarts)
+    return out
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    from ..jax_setup import configure
+
+    configure(float64=True)
+    print(json.dumps(train_step_ms(repeats=int(sys.argv[1]) if len(sys.argv) > 1 else 10), indent=1))

@@ -1,0 +1,341 @@
+"""The differentiable inverse game (maximum likelihood) and the three models' losses.
+
+Notation as in `ilq_game`: game state x = (q [N*4], z [N*K]), controls u [N, 2], horizon T.
+A *window* is an observed stretch of a race: states x [T+1, N*4] (physical only), controls
+u [T, N, 2], and boolean masks of the same shapes (True = observed). Masked values are never
+read: they are replaced before any arithmetic, so changing them cannot change a loss.
+
+Inverse game, after Li et al. (2023) for feedback games (REFERENCE.md):
+  1. Opinion inputs from the model: neural_nod gives z_0 = h_z0(x_0) and eta_t = h_eta(x_t)
+     (opinion mode "nod"); mlp_ig gives theta_t = h(x_t), t = 0..T (mode "schedule").
+     x_t here are the observed states with unobserved entries interpolated in time from the
+     observed ones (`fill_masked`); at run time a planner feeds its warm-start plan instead.
+  2. Forward game: the ILQ feedback-Nash solve (`RacingGame.solve`) from x_0 with every input
+     under `jax.lax.stop_gradient` -> (X*, U*), warm-started from the observed controls and
+     restarted from its own solution until the controls stop moving (`forward_solve`). No
+     gradient flows through the solver's iterations (a `while_loop`), which keeps compile time
+     and memory bounded and the gradient defined even where the solver stopped early.
+  3. The LQ approximation is rebuilt at the converged trajectory with the *parameter-
+     dependent* costs: `ilq_game.quadratize` at (X*, U*) with the player weights read from the
+     model's opinion trajectory z_t(phi) (the NOD rollout from z_0 with eta_t, or theta_t;
+     numerically equal to X*'s opinions), `ilq_game.linearize` for A, B. Opinions are
+     autonomous and the residuals do not read them, so the LQ game splits exactly and only its
+     physical block (n = 4 N) matters for the controls; it is solved differentiably with
+     `solve_lq_game` (ordinary autodiff through the Riccati recursion).
+  4. The affine feedback policy u_t = U*_t - P_t (x_t - X*_t) - alpha_t is rolled out through
+     the game dynamics from x_0. d alpha / d phi is the first-order sensitivity of the LQ
+     game's equilibrium to the cost weights, which is the gradient path (P propagates the
+     deviations it causes). alpha's *value* at the forward solution is a solver residual
+     (the ILQ stops on a small cost change, or where the box limits or the line search block
+     a step); it is subtracted (alpha - stop_gradient(alpha)), so the prediction equals the
+     forward solution in value and the loss of noise-free data at the true parameters is ~0.
+  5. Loss = Gaussian negative log-likelihood of the observed entries only:
+       0.5 * sum_obs (x_pred - x_obs)^2 / sigma_x^2 + 0.5 * sum_obs (u_pred - u_obs)^2 / sigma_u^2,
+     divided by the number of observed entries (heading differences wrapped). x_0 is the
+     rollout's start, so only t >= 1 states count.
+E2E-BC: u_t = h(x_t) against the observed controls, the same masked Gaussian (i.e. a masked
+MSE scaled by sigma_u), no game.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from race_sim import track as trk
+
+from .. import nod as nodm
+from ..costs import CostParams, GameArgs, option_mask, racing_cost
+from ..ilq_game import GameSolution, ResidualCost, linearize, quadratize
+from ..lq_game import solve_lq_game
+from ..racing_game import RacingGame
+from .networks import Predictor
+
+R_REG = 1e-3  # as ilq_game.solve_game: added to every R^{ii}
+S_REG = 1e-6  # spectral shift of each LQ step's coupled matrix
+
+
+class Sigma(NamedTuple):
+    """Observation standard deviations of the Gaussian likelihood (per car component)."""
+
+    x: tuple = (0.5, 0.5, 0.05, 0.5)  # x, y (m), psi (rad), v (m/s)
+    u: tuple = (1.0, 0.02)  # a (m/s^2), delta (rad)
+
+
+class Window(NamedTuple):
+    """Observed window (any extra leading batch axes allowed)."""
+
+    x: jax.Array  # [T+1, N*4]
+    mask_x: jax.Array  # [T+1, N*4] bool
+    u: jax.Array  # [T, N, 2]
+    mask_u: jax.Array  # [T, N, 2] bool
+
+
+def check_observed(mask_x, mask_u) -> None:
+    """Raise ValueError if some window (leading axes allowed) has no observed entry at all.
+    Needs concrete masks (numpy or a non-traced array)."""
+    mx = np.asarray(mask_x, bool)
+    mu = np.asarray(mask_u, bool)
+    bx = mx.reshape((-1,) + mx.shape[-2:]).any(axis=(1, 2))
+    bu = mu.reshape((-1,) + mu.shape[-3:]).any(axis=(1, 2, 3))
+    empty = np.flatnonzero(~(bx | bu))
+    if empty.size:
+        raise ValueError(f"window(s) {empty.tolist()} have no observed entry (every state and control "
+                         f"masked): nothing to learn from; drop them")
+
+
+def _concrete(*arrays) -> bool:
+    return not any(isinstance(a, jax.core.Tracer) for a in arrays)
+
+
+def fill_masked(x, mask):
+    """Unobserved entries of x [T+1, D] replaced by linear interpolation in time between the
+    nearest observed values of the same entry (the nearest one at the ends; 0 where an entry
+    is never observed). Reads observed values only."""
+    T1 = x.shape[0]
+    t = jnp.arange(T1)[:, None]
+    xv = jnp.where(mask, x, 0.0)
+    prev = jax.lax.cummax(jnp.where(mask, t, -1), axis=0)
+    nxt = jax.lax.cummin(jnp.where(mask, t, T1), axis=0, reverse=True)
+    xp = jnp.take_along_axis(xv, jnp.clip(prev, 0, T1 - 1), 0)
+    xn = jnp.take_along_axis(xv, jnp.clip(nxt, 0, T1 - 1), 0)
+    hp, hn = prev >= 0, nxt < T1
+    w = (t - prev) / jnp.maximum(nxt - prev, 1)
+    interp = jnp.where(hp & hn, xp + w * (xn - xp), jnp.where(hp, xp, jnp.where(hn, xn, 0.0)))
+    return jnp.where(mask, xv, interp)
+
+
+def z_trajectory(game: RacingGame, z0, opin):
+    """Opinion trajectory [T+1, N, K] implied by z0 [N, K] and the opinion inputs `opin`
+    (NODParams [T] for "nod", theta [T+1, N, K] for "schedule", ignored for "fixed")."""
+    mask = option_mask(game.n_cars)
+    z0 = jnp.where(mask, z0, 0.0)
+    T = game.horizon
+    if game.opinion == "nod":
+        def body(z, eta):
+            zn = nodm.nod_step(z, eta, mask, game.dt, game.nod_method)
+            return zn, zn
+
+        _, Z = jax.lax.scan(body, z0, opin)
+        return jnp.concatenate([z0[None], Z], 0)
+    if game.opinion == "schedule":
+        return jnp.concatenate([z0[None], jnp.where(mask, opin[1:], 0.0)], 0)
+    return jnp.broadcast_to(z0, (T + 1,) + z0.shape)
+
+
+def forward_solve(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8,
+                  du_tol: float = 1e-5):
+    """The forward game with gradients stopped: q0 [N, 4], z0 [N, K], U0 [T, N, 2] -> GameSolution.
+
+    The ILQ solve is restarted from its own solution until the controls move by less than
+    `du_tol` (at most `restarts` solves): the solver stops on a small change of the summed
+    cost, which a Nash step blocked by the line search can fake; a restart that leaves the
+    controls in place is a fixed point of the LQ step (alpha ~ 0), i.e. an equilibrium."""
+    sg = jax.lax.stop_gradient
+    q0, z0, U0, opin = sg(q0), sg(z0), sg(U0), sg(opin)
+    T, N, m = U0.shape
+    n = game.nx
+    dt = U0.dtype
+    empty = GameSolution(jnp.zeros((T + 1, n), dt), U0, jnp.zeros((T, N, m, n), dt), jnp.zeros((T, N, m), dt),
+                         jnp.zeros((N,), dt), jnp.array(0), jnp.array(False))
+
+    def cond(s):
+        return (s[0] < restarts) & (s[2] > du_tol)
+
+    def body(s):
+        k, sol, _ = s
+        new = game.solve(track, q0, z0, sol.U, cost, opin)
+        return k + 1, new, jnp.max(jnp.abs(new.U - sol.U))
+
+    _, sol, _ = jax.lax.while_loop(cond, body, (0, empty, jnp.asarray(jnp.inf, dt)))
+    return sol
+
+
+def _weights_from_opinions(rc: ResidualCost, nq: int) -> ResidualCost:
+    """The racing cost with player weights read from a per-step opinion trajectory
+    args.nod = Z [T+1, N, K] instead of from the state's z entries: residuals (and their
+    Jacobians) stay at the stopped-gradient trajectory, the weights carry the parameters."""
+
+    def weights(x, t, args):
+        return rc.weights(jnp.concatenate([x[:nq], args.nod[t].reshape(-1)]), t, args)
+
+    return ResidualCost(rc.residuals, weights, rc.kinds)
+
+
+def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, opin):
+    """Steps 3-4 of the module docstring: the LQ game rebuilt at the (stop-gradient) forward
+    solution with the parameter-dependent opinions, solved differentiably, and its affine
+    policy rolled out from x_0 = (q0, z0). Returns (Q [T+1, N, 4], U [T, N, 2]).
+
+    The opinions z are autonomous (their dynamics read neither q nor u) and the residuals do
+    not read z, so the LQ game splits: z enters the physical block only through the cost
+    weights, and the physical block's P_q, alpha are those of the LQ game over q alone with
+    A_qq, B_q and costs weighted by z_t(phi). That block (n = 4 N) is what is solved here;
+    `ilq_game.linearize` / `quadratize` build it at the stopped-gradient trajectory, with the
+    weights read from z_t(phi), so no second derivative of the residuals is ever formed."""
+    N, T = game.n_cars, game.horizon
+    nq = 4 * N
+    sg = jax.lax.stop_gradient
+    rc = _weights_from_opinions(racing_cost(N, game.vehicle), nq)
+    s0, _ = trk.frenet(track, q0[:, :2])
+    Z = z_trajectory(game, z0, opin)  # [T+1, N, K], depends on the parameters
+    args = GameArgs(track=track, s0=sg(s0), cost=cost, nod=Z)
+    Xs, Us = sg(sol.X), sg(sol.U)
+    ts = jnp.arange(T)
+    dyn_args = GameArgs(track=track, s0=sg(s0), cost=cost, nod=sg(opin))
+    A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(game.dynamics, Xs[:-1], Us, ts, dyn_args)
+    # Stages 0..T in one vmap (the terminal stage is the stage cost at u = 0, as in the solver).
+    U_ext = jnp.concatenate([Us, jnp.zeros_like(Us[:1])], 0)
+    Qc, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(rc, Xs, U_ext, jnp.arange(T + 1), args)
+    Qc, l, R, r, H = Qc[..., :nq, :nq], l[..., :nq], R[:-1], r[:-1], H[:-1]
+    eye_R = R_REG * jnp.eye(N)[:, :, None, None] * jnp.eye(2)
+    P, alpha = solve_lq_game(sg(A[:, :nq, :nq]), sg(B[:, :, :nq]), Qc, l, R + eye_R, r, H[..., :nq], reg=S_REG)
+
+    # alpha's value at the forward solution is a residual of the solver (it stops on a small
+    # cost change, or with a step the box limits or the line search block): it is removed, its
+    # gradient kept, so the rollout reproduces the forward solution in value.
+    alpha = alpha - sg(alpha)
+
+    def body(q, inp):
+        t, qb, ub, zt, Pt, at = inp
+        u = game.project_u(None, ub - jnp.einsum("imn,n->im", Pt, q - qb) - at)
+        x_next = game.dynamics(jnp.concatenate([q, zt.reshape(-1)]), u, t, dyn_args)
+        return x_next[:nq], (q, u)
+
+    q_start = q0.reshape(-1).astype(Xs.dtype)
+    qT, (Qp, Up) = jax.lax.scan(body, q_start, (ts, Xs[:-1, :nq], Us, Z[:-1], P, alpha))
+    Qp = jnp.concatenate([Qp, qT[None]], 0)
+    return Qp.reshape(T + 1, N, 4), Up
+
+
+def predicted_trajectory(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8):
+    """Forward solve (stopped gradients) then the differentiable LQ rollout: the model's
+    predicted equilibrium (Q [T+1, N, 4], U [T, N, 2]) from q0 given z0 and opinion inputs."""
+    sol = forward_solve(game, track, cost, q0, z0, opin, U0, restarts)
+    return lq_policy_rollout(game, track, cost, sol, q0, z0, opin)
+
+
+def masked_gaussian(Qp, Up, w: Window, sigma: Sigma):
+    """(sum of 0.5 r^2 / sigma^2 over observed entries, number of observed entries) of one
+    window; states from t = 1 on (x_0 starts the rollout)."""
+    N = Qp.shape[-2]
+    x = jnp.where(w.mask_x, w.x, 0.0)
+    u = jnp.where(w.mask_u, w.u, 0.0)
+    dx = Qp.reshape(Qp.shape[0], N * 4) - x
+    is_psi = jnp.tile(jnp.arange(4) == 2, N)
+    dx = jnp.where(is_psi, trk.wrap_angle(dx), dx)
+    sx = jnp.tile(jnp.asarray(sigma.x, dx.dtype), N)
+    rx = jnp.where(w.mask_x, dx / sx, 0.0)[1:]
+    ru = jnp.where(w.mask_u, (Up - u) / jnp.asarray(sigma.u, dx.dtype), 0.0)
+    n = jnp.sum(w.mask_x[1:]) + jnp.sum(w.mask_u)
+    return 0.5 * (jnp.sum(rx * rx) + jnp.sum(ru * ru)), n
+
+
+def _filled(game: RacingGame, track, w: Window):
+    """Filled states Qf [T+1, N, 4] and the forward solve's warm start U0 [T, N, 2] (observed
+    controls where observed, else the centre-line cold start)."""
+    N = game.n_cars
+    Qf = fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], N, 4)
+    U_cold = game.initial_controls(track, Qf[0])
+    U0 = jnp.where(w.mask_u, jnp.where(w.mask_u, w.u, 0.0), U_cold)
+    return Qf, U0
+
+
+def window_nll(game: RacingGame, track, cost: CostParams, sigma: Sigma, z0, opin, w: Window, restarts: int = 8):
+    """Inverse-game terms (sse, count) of one window given the model's opinion inputs
+    (z0 [N, K] and NODParams [T] for "nod"; theta [T+1, N, K] for "schedule", z0 = theta[0])."""
+    Qf, U0 = _filled(game, track, w)
+    Qp, Up = predicted_trajectory(game, track, cost, Qf[0], z0, opin, U0, restarts)
+    return masked_gaussian(Qp, Up, w, sigma)
+
+
+def opinion_inputs(pred: Predictor, params, track, Qf):
+    """The model's opinion inputs from filled states Qf [T+1, N, 4]: (z0, opin)."""
+    if pred.kind == "neural_nod":
+        return pred.z0(params, track, Qf[0]), pred.eta(params, track, Qf[:-1])
+    if pred.kind == "mlp_ig":
+        theta = pred.theta(params, track, Qf)
+        return theta[0], theta
+    raise ValueError(f"{pred.kind} plays no game")
+
+
+class ConstantWeights(NamedTuple):
+    """A stand-in for MLP-IG whose cost weights are free parameters, constant over the window:
+    theta = base with slots `free` ((car, option) pairs) set to params["theta"] [len(free)].
+    For parameter recovery (a game's known weight fitted by the same inverse game)."""
+
+    base: np.ndarray  # [N, K]
+    free: tuple  # ((i, l), ...)
+    kind: str = "mlp_ig"
+
+    @property
+    def n_cars(self) -> int:
+        return int(np.shape(self.base)[0])
+
+    def init(self, value) -> dict:
+        return {"theta": jnp.full((len(self.free),), value, jnp.float64)}
+
+    def theta(self, params, track, Q):
+        i, l = zip(*self.free)
+        th = jnp.asarray(self.base, params["theta"].dtype).at[np.array(i), np.array(l)].set(params["theta"])
+        return jnp.broadcast_to(th, (Q.shape[0],) + th.shape)
+
+
+def game_for(kind: str, n_cars: int, horizon: int, max_iter: int = 50, tol: float = 1e-6) -> RacingGame:
+    """The racing game a model kind's inverse game solves ("nod" or "schedule" opinions).
+    The forward solve is run tighter than a planner's (50 iterations, relative cost change
+    1e-6): the LQ rebuild assumes an equilibrium, where the Newton step alpha is ~0; the
+    planner's 5e-3 stops on a small cost change that can leave alpha at metres per step."""
+    opinion = {"neural_nod": "nod", "mlp_ig": "schedule"}.get(kind)
+    if opinion is None:
+        raise ValueError(f"{kind} plays no game")
+    return RacingGame(n_cars=n_cars, horizon=horizon, opinion=opinion, max_iter=max_iter, tol=tol)
+
+
+def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams, params, track, w: Window,
+                      restarts: int = 8):
+    """A model's predictions for one window: (Q [T+1, N, 4], U [T, N, 2]). The inverse game's
+    equilibrium for neural_nod / mlp_ig; for e2e_bc the filled observed states and h(x_t)."""
+    N = pred.n_cars
+    if pred.kind == "e2e_bc":
+        Qf = fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], N, 4)
+        return Qf, pred.control(params, track, Qf[:-1])
+    Qf, U0 = _filled(game, track, w)
+    z0, opin = opinion_inputs(pred, params, track, Qf)
+    return predicted_trajectory(game, track, cost, Qf[0], z0, opin, U0, restarts)
+
+
+def model_terms(pred: Predictor, game: RacingGame | None, cost: CostParams, sigma: Sigma, params, track,
+                w: Window, predictions: bool = False, restarts: int = 8):
+    """(sse, count) of one window for a model: the inverse game (neural_nod, mlp_ig) or
+    behaviour cloning (e2e_bc, controls only); with `predictions` also (Q, U). `restarts`
+    bounds the forward solves (`forward_solve`)."""
+    Qp, Up = model_predictions(pred, game, cost, params, track, w, restarts)
+    if pred.kind == "e2e_bc":
+        w = w._replace(mask_x=jnp.zeros_like(w.mask_x))
+    sse, n = masked_gaussian(Qp, Up, w, sigma)
+    return (sse, n, Qp, Up) if predictions else (sse, n)
+
+
+def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, track, batch: Window,
+               predictions: bool = False, restarts: int = 8):
+    """Mean NLL per observed entry over a batch (leading axis B) of windows, with aux (sse sum,
+    count) (and the predictions Q [B, T+1, N, 4], U [B, T, N, 2] with `predictions`).
+    Raises ValueError for a window with nothing observed when the masks are concrete (outside
+    jit); under jit such a window simply contributes nothing."""
+    if _concrete(batch.mask_x, batch.mask_u):
+        check_observed(batch.mask_x, batch.mask_u)
+    out = jax.vmap(lambda w: model_terms(pred, game, cost, sigma, params, track, w, predictions, restarts))(batch)
+    S, C = jnp.sum(out[0]), jnp.sum(out[1])
+    aux = (S, C) + tuple(out[2:])
+    return S / jnp.maximum(C, 1), aux
+
+
+def nll(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, track, window: Window):
+    """The NLL (per observed entry) of one window; ValueError if nothing in it is observed."""
+    if _concrete(window.mask_x, window.mask_u):
+        check_observed(window.mask_x, window.mask_u)
+    sse, n = model_terms(pred, game, cost, sigma, params, track, window)
+    return sse / jnp.maximum(n, 1)

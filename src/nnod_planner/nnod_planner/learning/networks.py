@@ -1,0 +1,245 @@
+"""The three learned models (Flax linen MLPs) and their input features.
+
+Notation as in the core: car state q = (x, y, psi, v) [4], joint physical state q [N, 4] (car
+0 the ego), opinions / cost weights z, theta [N, K] (K = 4 padded option slots, `option_mask`
+marks the real ones: ego overtake, follow, inside, outside; rival block, inside, outside).
+
+Features (`features`, F = 3 + 3 N + 3 (N - 1), 12 for two cars): everything is relative to the
+track and to the ego, so a model does not depend on where on the lap a race happens:
+  track at the ego:  kappa(s_0) (1/m), w_left(s_0), w_right(s_0) (m)
+  per car i:         e_i (m, lateral offset, left +), psi_i - heading(s_i) (rad, wrapped), v_i (m/s)
+  per rival j >= 1:  wrap(s_j - s_0) (m, arc-length gap), e_j - e_0 (m), v_j - v_0 (m/s)
+Networks see them standardised, (f - mean) / std with the training set's statistics
+(`data.normalisation_stats`, stored in each checkpoint's sidecar).
+
+Models (paper, "Neural Synthesis of NOD"; baselines of the experiments):
+  NeuralNOD  h_eta(x_t) -> every NOD parameter eta_t (d, b, alpha, gamma, beta, delta, lam; all
+             agents, `nod.constrain` makes them valid) and h_z0(x_0) -> z_0 [N, K].
+  MLPIG      x_t -> theta_t [N, K] (per-step cost weights of the fixed-weight game).
+  E2EBC      x_t -> u_t [N, 2], tanh-bounded to the actuator box (a in [a_min, a_max],
+             delta in [-delta_max, delta_max]).
+Each MLP has `hidden` layers (default 5 x 256, ReLU) and a linear output layer initialised
+small, so that an untrained model starts at its prior: z_0 and theta at `prior_weights`
+(ego inside 1, rival block 15), NOD parameters at constrain(0) (d = lam = alpha ~ 0.69, b = 0),
+controls at the middle of the box. Outputs that weight options are scaled per slot
+(`option_scale`: rival block x10, others x1) so one network output unit covers each weight's
+natural range. Parameters are float32; inputs may be float64 (computation promotes).
+
+`Predictor` bundles a model with its normalisation as pure functions of (params, track, q),
+used by the losses in training and by a planner at run time.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from race_sim import track as trk
+from race_sim.vehicle import VehicleParams
+
+from .. import nod as nodm
+from ..costs import K_OPTIONS, default_weights, option_mask
+
+MODEL_KINDS = ("neural_nod", "mlp_ig", "e2e_bc")
+DEFAULT_HIDDEN = (256,) * 5
+
+
+def n_features(n_cars: int) -> int:
+    return 3 + 3 * n_cars + 3 * (n_cars - 1)
+
+
+def features(track: trk.Track, q: jax.Array) -> jax.Array:
+    """Relative features of joint states q [..., N, 4] -> [..., F] (module docstring)."""
+    s, e, dpsi = trk.frenet_pose(track, q[..., :2], q[..., 2])  # [..., N]
+    tp = trk.lookup(track, s[..., 0])
+    v = q[..., 3]
+    ds = trk.wrap_ds(track, s[..., 1:] - s[..., :1])
+    parts = [jnp.stack([tp.kappa, tp.w_left, tp.w_right], -1), e, dpsi, v,
+             ds, e[..., 1:] - e[..., :1], v[..., 1:] - v[..., :1]]
+    return jnp.concatenate(parts, -1)
+
+
+def std_floor(n_cars: int) -> np.ndarray:
+    """Smallest standard deviation used to standardise each feature [F] (a feature that barely
+    varies in a small dataset, e.g. the width of a constant-width track, is not blown up)."""
+    return np.concatenate([[5e-3, 0.5, 0.5], np.full(n_cars, 0.2), np.full(n_cars, 0.02), np.full(n_cars, 0.5),
+                           np.full(n_cars - 1, 1.0), np.full(n_cars - 1, 0.2), np.full(n_cars - 1, 0.5)])
+
+
+def prior_weights(n_cars: int, block: float = 15.0) -> np.ndarray:
+    """The weights an untrained MLP-IG / z_0 network predicts [N, K]: ego inside 1, rivals'
+    block `block` (the middle of the data's U[0, 30]), all else 0."""
+    return default_weights(n_cars, block)
+
+
+def option_scale(n_cars: int) -> np.ndarray:
+    """Per-slot output scale [N, K]: rival block 10 (weights up to ~30), all else 1."""
+    sc = np.ones((n_cars, K_OPTIONS))
+    sc[1:, 0] = 10.0
+    return sc
+
+
+def nod_sizes(n_cars: int) -> dict:
+    """Leaf shapes of one step's NODParams for n_cars agents with K slots."""
+    N, K = n_cars, K_OPTIONS
+    return dict(d=(N, K), b=(N, K), alpha=(N, K), gamma=(N, N, K), beta=(N, K, K), delta=(N, N, K, K), lam=())
+
+
+class MLP(nn.Module):
+    """hidden ReLU layers, then a linear layer of `out` units initialised with std `out_std`."""
+
+    hidden: Sequence[int]
+    out: int
+    out_std: float = 1e-2
+
+    @nn.compact
+    def __call__(self, f):
+        for k, h in enumerate(self.hidden):
+            f = nn.relu(nn.Dense(h, name=f"hidden_{k}")(f))
+        return nn.Dense(self.out, kernel_init=nn.initializers.normal(self.out_std),
+                        bias_init=nn.initializers.zeros, name="out")(f)
+
+
+def _unflatten_active(v, n_cars):
+    """Active option values v [..., A] -> [..., N, K] with zeros in the masked slots."""
+    mask = option_mask(n_cars)
+    idx = np.flatnonzero(mask.reshape(-1))
+    out = jnp.zeros(v.shape[:-1] + (mask.size,), v.dtype).at[..., idx].set(v)
+    return out.reshape(v.shape[:-1] + mask.shape)
+
+
+class NeuralNOD(nn.Module):
+    """h_eta: features(x_t) -> NOD parameters eta_t; h_z0: features(x_0) -> z_0 [N, K]."""
+
+    n_cars: int = 2
+    hidden: Sequence[int] = DEFAULT_HIDDEN
+
+    def setup(self):
+        self.sizes = nod_sizes(self.n_cars)
+        n_eta = int(sum(np.prod(s, dtype=int) for s in self.sizes.values()))
+        self.h_eta = MLP(self.hidden, n_eta)
+        self.h_z0 = MLP(self.hidden, int(option_mask(self.n_cars).sum()))
+
+    def __call__(self, f0, ft):
+        """f0 [..., F] (features of x_0), ft [..., F] -> (z0 [..., N, K], NODParams [...])."""
+        return self.z0(f0), self.eta(ft)
+
+    def eta(self, f):
+        raw = self.h_eta(f)
+        leaves, o = {}, 0
+        for name, shape in self.sizes.items():
+            n = int(np.prod(shape, dtype=int))
+            leaves[name] = raw[..., o:o + n].reshape(raw.shape[:-1] + tuple(shape))
+            o += n
+        leaves["b"] = leaves["b"] * jnp.asarray(option_scale(self.n_cars), raw.dtype)
+        return nodm.constrain(nodm.NODParams(**leaves))
+
+    def z0(self, f):
+        z = _unflatten_active(self.h_z0(f), self.n_cars)
+        return jnp.asarray(prior_weights(self.n_cars), z.dtype) + jnp.asarray(option_scale(self.n_cars), z.dtype) * z
+
+
+class MLPIG(nn.Module):
+    """features(x_t) -> theta_t [N, K] (zeros in masked slots)."""
+
+    n_cars: int = 2
+    hidden: Sequence[int] = DEFAULT_HIDDEN
+
+    @nn.compact
+    def __call__(self, f):
+        z = _unflatten_active(MLP(self.hidden, int(option_mask(self.n_cars).sum()), name="h_theta")(f), self.n_cars)
+        theta = jnp.asarray(prior_weights(self.n_cars), z.dtype) + jnp.asarray(option_scale(self.n_cars), z.dtype) * z
+        return jnp.where(option_mask(self.n_cars), theta, 0.0)
+
+
+class E2EBC(nn.Module):
+    """features(x_t) -> u_t [N, 2] = centre + half_range * tanh(out), inside the actuator box."""
+
+    n_cars: int = 2
+    hidden: Sequence[int] = DEFAULT_HIDDEN
+    vehicle: VehicleParams = VehicleParams()
+
+    @nn.compact
+    def __call__(self, f):
+        out = MLP(self.hidden, 2 * self.n_cars, out_std=1e-1, name="h_u")(f)
+        out = out.reshape(out.shape[:-1] + (self.n_cars, 2))
+        vp = self.vehicle
+        lo = jnp.array([vp.a_min, -vp.delta_max], out.dtype)
+        hi = jnp.array([vp.a_max, vp.delta_max], out.dtype)
+        return 0.5 * (hi + lo) + 0.5 * (hi - lo) * jnp.tanh(out)
+
+
+class Norm(NamedTuple):
+    """Standardisation of the features: (f - mean) / std, each [F]."""
+
+    mean: jax.Array
+    std: jax.Array
+
+    def apply(self, f):
+        return (f - self.mean) / self.std
+
+    @staticmethod
+    def identity(n_cars: int) -> "Norm":
+        F = n_features(n_cars)
+        return Norm(np.zeros(F), np.ones(F))
+
+
+def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN) -> nn.Module:
+    """The Flax module of a model kind (`MODEL_KINDS`)."""
+    hidden = tuple(int(h) for h in hidden)
+    if kind == "neural_nod":
+        return NeuralNOD(n_cars, hidden)
+    if kind == "mlp_ig":
+        return MLPIG(n_cars, hidden)
+    if kind == "e2e_bc":
+        return E2EBC(n_cars, hidden)
+    raise ValueError(f"unknown model kind {kind!r}; known: {', '.join(MODEL_KINDS)}")
+
+
+class Predictor(NamedTuple):
+    """A model with its normalisation as pure functions of (params, track, q).
+
+    neural_nod: z0(params, track, q0 [N, 4]) -> [N, K];
+                eta(params, track, Q [T, N, 4]) -> NODParams with leading axis [T]
+    mlp_ig:     theta(params, track, Q [T+1, N, 4]) -> [T+1, N, K]
+    e2e_bc:     control(params, track, Q [..., N, 4]) -> [..., N, 2]
+    """
+
+    kind: str
+    module: nn.Module
+    norm: Norm
+
+    @property
+    def n_cars(self) -> int:
+        return self.module.n_cars
+
+    def init(self, key, dtype=jnp.float32):
+        F = n_features(self.module.n_cars)
+        f = jnp.zeros((F,), dtype)
+        if self.kind == "neural_nod":
+            return jax.jit(self.module.init)(key, f, f)["params"]
+        return jax.jit(self.module.init)(key, f)["params"]
+
+    def _f(self, track, q):
+        return self.norm.apply(features(track, q))
+
+    def z0(self, params, track, q0):
+        return self.module.apply({"params": params}, self._f(track, q0), method=NeuralNOD.z0)
+
+    def eta(self, params, track, Q):
+        return self.module.apply({"params": params}, self._f(track, Q), method=NeuralNOD.eta)
+
+    def theta(self, params, track, Q):
+        return self.module.apply({"params": params}, self._f(track, Q))
+
+    def control(self, params, track, Q):
+        return self.module.apply({"params": params}, self._f(track, Q))
+
+
+def make_predictor(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN,
+                   norm: Norm | None = None) -> Predictor:
+    norm = Norm.identity(n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
+    return Predictor(kind, make_module(kind, n_cars, hidden), norm)

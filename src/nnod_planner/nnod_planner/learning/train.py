@@ -1,0 +1,490 @@
+"""nnod-train: fit Neural NOD, MLP-IG or E2E-BC to an nnod-collect dataset; checkpoints.
+
+Example:
+  nnod-train --model neural_nod --data bags/expert --out models/nnod --epochs 20 --seed 0
+
+Windows of `--window` steps (every `--stride` ticks) are cut from the races; whole races are
+held out for validation (`--val-frac`). Loss: the inverse game's masked Gaussian NLL
+(`inverse_game`, horizon = window) for neural_nod and mlp_ig, the masked control MSE for
+e2e_bc. Optimiser: optax Adam after global-norm gradient clipping. Each epoch visits the
+training windows in a seeded order (numpy default_rng([seed, epoch])), so a resumed run
+continues exactly where it stopped. Early stopping after `--patience` epochs without a better
+validation loss; the best parameters are the checkpoint.
+
+Data parallel: the batch axis is sharded over a 1-D mesh ('data') of `--devices` devices
+(NamedSharding(mesh, P('data'))), parameters and optimiser state are replicated; the loss is a
+global mean over observed entries, so the step equals the single-device step. The batch size
+is rounded down to a multiple of the device count.
+
+Files in --out:
+  model.msgpack  best parameters (flax.serialization.to_bytes; msgpack, never pickle)
+  model.json     sidecar: format, model kind, network and game config, normalisation stats,
+                 sha256 of model.msgpack, dataset and training summary
+  state.msgpack / state.json   last epoch's parameters, optimiser state and bookkeeping (--resume)
+  history.json, curves.png     per-epoch training / validation loss
+`load_checkpoint(path)` reads model.msgpack + model.json (a folder or either file) and raises
+CheckpointError (a ValueError) naming the problem for a missing, corrupt or mismatched file.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+FORMAT = "nnod-checkpoint"
+VERSION = 1
+
+
+RESUME_FREE = ("epochs", "patience", "devices")  # may change between a run and its --resume
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: missing, corrupt, or not the model it claims."""
+
+
+class TrainConfig(NamedTuple):
+    model: str = "neural_nod"
+    hidden: tuple = (256,) * 5
+    window: int = 20
+    stride: int = 5
+    batch: int = 16
+    epochs: int = 20
+    lr: float = 1e-3
+    clip: float = 1.0
+    seed: int = 0
+    val_frac: float = 0.2
+    patience: int = 5
+    max_iter: int = 30  # forward ILQ iterations per solve
+    restarts: int = 2  # forward solves from the previous solution (inverse_game.forward_solve)
+    tol: float = 1e-6
+    sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
+    sigma_u: tuple = (1.0, 0.02)
+    devices: int = 0  # 0 = all
+
+
+# ------------------------------------------------------------------------- checkpoints
+
+class Checkpoint(NamedTuple):
+    kind: str
+    params: dict
+    config: dict  # the sidecar
+    path: Path
+
+    def predictor(self):
+        from .networks import Norm, make_predictor
+
+        c = self.config
+        return make_predictor(self.kind, c["n_cars"], tuple(c["hidden"]),
+                              Norm(np.asarray(c["norm"]["feature_mean"]), np.asarray(c["norm"]["feature_std"])))
+
+    def game(self):
+        """The racing game of the inverse game it was trained with (None for e2e_bc)."""
+        from .inverse_game import game_for
+
+        if self.kind == "e2e_bc":
+            return None
+        g = self.config["game"]
+        return game_for(self.kind, self.config["n_cars"], g["horizon"], g["max_iter"], g["tol"])
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(out: Path | str, kind: str, params, sidecar: dict, name: str = "model") -> Path:
+    """Write <out>/<name>.msgpack and <name>.json (sidecar + format, kind, sha256)."""
+    from flax import serialization
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = serialization.to_bytes(params)
+    side = dict(sidecar, format=FORMAT, version=VERSION, model=kind, sha256=_sha256(data),
+                params_file=f"{name}.msgpack")
+    _atomic_write(out / f"{name}.msgpack", data)
+    _atomic_write(out / f"{name}.json", json.dumps(side, indent=1, sort_keys=True).encode())
+    return out / f"{name}.msgpack"
+
+
+def _paths(path: Path) -> tuple[Path, Path]:
+    path = Path(path)
+    if path.is_dir():
+        return path / "model.msgpack", path / "model.json"
+    if path.suffix == ".json":
+        return path.with_suffix(".msgpack"), path
+    return path, path.with_suffix(".json")
+
+
+def _template(kind: str, n_cars: int, hidden) -> dict:
+    import jax
+
+    from .networks import make_predictor
+
+    pred = make_predictor(kind, n_cars, hidden)
+    return jax.eval_shape(pred.init, jax.random.PRNGKey(0))
+
+
+def _match(template, restored, where="") -> None:
+    """Same nested keys and leaf shapes, else CheckpointError naming the first difference."""
+    if isinstance(template, dict):
+        if not isinstance(restored, dict):
+            raise CheckpointError(f"parameters at '{where or '/'}' are not a mapping")
+        missing = sorted(set(template) - set(restored))
+        extra = sorted(set(restored) - set(template))
+        if missing or extra:
+            raise CheckpointError(f"parameters at '{where or '/'}' do not match the model: missing {missing}, "
+                                  f"unexpected {extra}")
+        for k in template:
+            _match(template[k], restored[k], f"{where}/{k}")
+        return
+    shape = tuple(np.shape(restored))
+    if shape != tuple(template.shape):
+        raise CheckpointError(f"parameter {where} has shape {list(shape)}, the model needs {list(template.shape)}")
+
+
+def load_checkpoint(path: Path | str, kind: str | None = None) -> Checkpoint:
+    """Read a checkpoint (folder, .msgpack or .json). `kind`, if given, must match.
+    Raises CheckpointError for missing, corrupt (sha256, msgpack) or mismatched files."""
+    import jax.numpy as jnp
+    from flax import serialization
+
+    from .networks import MODEL_KINDS
+
+    mp_path, js_path = _paths(Path(path))
+    for p in (mp_path, js_path):
+        if not p.is_file():
+            raise CheckpointError(f"checkpoint file missing: {p}")
+    try:
+        side = json.loads(js_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{js_path}: sidecar is not valid JSON ({exc})") from None
+    if not isinstance(side, dict) or side.get("format") != FORMAT:
+        raise CheckpointError(f"{js_path}: not an {FORMAT} sidecar")
+    if side.get("version") != VERSION:
+        raise CheckpointError(f"{js_path}: version {side.get('version')}, this code reads {VERSION}")
+    got = side.get("model")
+    if got not in MODEL_KINDS:
+        raise CheckpointError(f"{js_path}: unknown model kind {got!r}")
+    if kind is not None and got != kind:
+        raise CheckpointError(f"{mp_path} is a {got} checkpoint, not {kind}")
+    data = mp_path.read_bytes()
+    if _sha256(data) != side.get("sha256"):
+        raise CheckpointError(f"{mp_path}: sha256 does not match its sidecar: the file is corrupt or "
+                              f"was replaced")
+    try:
+        raw = serialization.msgpack_restore(data)
+    except Exception as exc:  # msgpack raises several types
+        raise CheckpointError(f"{mp_path}: not a msgpack parameter file ({type(exc).__name__}: {exc})") from None
+    try:
+        template = _template(got, int(side["n_cars"]), tuple(side["hidden"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{js_path}: bad model config ({exc})") from None
+    _match(template, raw)
+    params = __import__("jax").tree_util.tree_map(lambda t, a: jnp.asarray(a, t.dtype), template, raw)
+    return Checkpoint(got, params, side, mp_path)
+
+
+# ---------------------------------------------------------------------------- training
+
+def make_mesh(devices: int = 0):
+    """1-D mesh ('data',) over the first `devices` devices (0 = all)."""
+    import jax
+    from jax.sharding import Mesh
+
+    devs = jax.devices()
+    n = len(devs) if devices in (0, None) else int(devices)
+    if not 1 <= n <= len(devs):
+        raise ValueError(f"asked for {n} devices, {len(devs)} available")
+    return Mesh(np.asarray(devs[:n]), ("data",))
+
+
+def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
+    """Jitted (train_step, eval_terms) on `mesh`: batch sharded on 'data', the rest replicated.
+
+    train_step(params, opt_state, track, batch) -> (params, opt_state, loss);
+    eval_terms(params, track, batch) -> (sse sum, observed count).
+    Both share one compiled loss-and-gradient function (the expensive compile: the forward
+    solve and the differentiable LQ game); the optimiser update is a second, small jit."""
+    import jax
+    import optax
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    from .inverse_game import batch_loss
+
+    repl = NamedSharding(mesh, P())
+    shard = NamedSharding(mesh, P("data"))
+
+    def loss_fn(params, track, batch):
+        return batch_loss(pred, game, cost, sigma, params, track, batch, restarts=restarts)
+
+    grad_fn = jax.jit(jax.value_and_grad(loss_fn, has_aux=True), in_shardings=(repl, repl, shard),
+                      out_shardings=repl)
+
+    def _update(params, opt_state, g):
+        updates, opt_state = tx.update(g, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state
+
+    update = jax.jit(_update, in_shardings=(repl, repl, repl), out_shardings=(repl, repl), donate_argnums=(0, 1))
+
+    def train_step(params, opt_state, track, batch):
+        (loss, _), g = grad_fn(params, track, batch)
+        params, opt_state = update(params, opt_state, g)
+        return params, opt_state, loss
+
+    def eval_terms(params, track, batch):
+        return grad_fn(params, track, batch)[0][1]
+
+    return train_step, eval_terms
+
+
+def to_window(w):
+    """data.Windows (or a slice) -> inverse_game.Window of jnp arrays."""
+    import jax.numpy as jnp
+
+    from .inverse_game import Window
+
+    return Window(jnp.asarray(w.x), jnp.asarray(w.mask_x), jnp.asarray(w.u), jnp.asarray(w.mask_u))
+
+
+def _padded_batches(w, B: int):
+    """Windows in batches of exactly B; the last one padded with fully masked copies (they
+    add nothing to the (sse, count) sums)."""
+    n = len(w)
+    for i in range(0, n, B):
+        idx = np.arange(i, min(i + B, n))
+        b = w.take(idx)
+        if len(idx) < B:
+            pad = w.take(np.zeros(B - len(idx), int))
+            b = type(b)(np.concatenate([b.x, pad.x]), np.concatenate([b.mask_x, np.zeros_like(pad.mask_x)]),
+                        np.concatenate([b.u, pad.u]), np.concatenate([b.mask_u, np.zeros_like(pad.mask_u)]),
+                        np.concatenate([b.episode, pad.episode]), np.concatenate([b.start, pad.start]), 0)
+        yield b
+
+
+def split_episodes(n: int, val_frac: float, seed: int) -> tuple[list, list]:
+    """Race indices (train, val); with one race, validation = training."""
+    if n < 2 or val_frac <= 0:
+        return list(range(n)), list(range(n))
+    perm = np.random.default_rng(seed).permutation(n)
+    n_val = min(n - 1, max(1, int(round(val_frac * n))))
+    return sorted(perm[n_val:].tolist()), sorted(perm[:n_val].tolist())
+
+
+def plot_curves(history: list, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    tr = [h for h in history if h["train"] is not None]
+    ax.plot([h["epoch"] for h in tr], [h["train"] for h in tr], "o-", label="training (mean over the epoch)")
+    ax.plot([h["epoch"] for h in history], [h["val"] for h in history], "s-",
+            label="validation (epoch 0: untrained)")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss (NLL per observed entry)")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool = False,
+          progress: bool = True, max_windows: int | None = None) -> dict:
+    """Train one model; returns the summary written to the sidecar."""
+    import jax
+    import optax
+    from flax import serialization
+    from jax.sharding import NamedSharding, PartitionSpec as P
+    from tqdm import tqdm
+
+    from race_sim.track import load_track
+
+    from . import data as D
+    from .inverse_game import Sigma, game_for
+    from .networks import Norm, make_predictor
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest, episodes = D.load_dataset(data_dir)
+    ccfg = D.CollectConfig.from_json(manifest["config"])
+    track = load_track(ccfg.track)
+    cost = D.cost_params(ccfg)
+    n_cars = len(manifest["cars"])
+    tr_ids, va_ids = split_episodes(len(episodes), cfg.val_frac, cfg.seed)
+    w_tr = D.make_windows(episodes, cfg.window, cfg.stride, tr_ids)
+    w_va = D.make_windows(episodes, cfg.window, cfg.window, va_ids)
+    if max_windows:
+        w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
+        w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
+    stats = D.normalisation_stats(w_tr, track, n_cars)
+    pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
+                                                              np.asarray(stats["feature_std"])))
+    game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, cfg.window, cfg.max_iter, cfg.tol)
+    sigma = Sigma(tuple(cfg.sigma_x), tuple(cfg.sigma_u))
+    mesh = make_mesh(cfg.devices)
+    n_dev = mesh.devices.size
+    B = max(n_dev, (min(cfg.batch, len(w_tr)) // n_dev) * n_dev)
+    tx = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(cfg.lr))
+    train_step, eval_terms = make_steps(pred, game, cost, sigma, tx, mesh, cfg.restarts)
+    repl = NamedSharding(mesh, P())
+    shard = NamedSharding(mesh, P("data"))
+    track_d = jax.device_put(track, repl)
+
+    params = pred.init(jax.random.PRNGKey(cfg.seed))
+    opt_state = tx.init(params)
+    cfg_json = json.loads(json.dumps(cfg._asdict()))
+    state = dict(epoch=0, history=[], best_val=float("inf"), best_epoch=-1, bad_epochs=0)
+    best = jax.device_get(params)  # host copies: the step donates its parameter buffers
+    if resume and (out / "state.json").exists():
+        st = json.loads((out / "state.json").read_text())
+        same = lambda c: {k: v for k, v in (c or {}).items() if k not in RESUME_FREE}
+        if same(st.get("config")) != same(cfg_json) or st.get("data") != str(Path(data_dir).resolve()):
+            raise CheckpointError(f"{out}/state.json was written by another configuration or dataset; "
+                                  f"train into a new --out or drop --resume")
+        blob = (out / "state.msgpack").read_bytes()
+        if _sha256(blob) != st.get("sha256"):
+            raise CheckpointError(f"{out}/state.msgpack: sha256 mismatch (corrupt)")
+        restored = serialization.from_bytes({"params": params, "opt_state": opt_state, "best": params}, blob)
+        params, opt_state, best = restored["params"], restored["opt_state"], jax.device_get(restored["best"])
+        state = st["state"]
+    params = jax.device_put(params, repl)
+    opt_state = jax.device_put(opt_state, repl)
+
+    def put(b):
+        return jax.device_put(to_window(b), shard)
+
+    def evaluate(p, w):
+        S = C = 0.0
+        for b in _padded_batches(w, B):
+            s, c = eval_terms(p, track_d, put(b))
+            S, C = S + float(s), C + float(c)
+        return S / max(C, 1.0)
+
+    sidecar_base = dict(
+        n_cars=n_cars, hidden=list(cfg.hidden), cars=manifest["cars"], norm=stats,
+        game=None if game is None else dict(horizon=game.horizon, max_iter=game.max_iter, tol=game.tol,
+                                            opinion=game.opinion, dt=game.dt, restarts=cfg.restarts),
+        cost=dict(v_scale=[ccfg.ego_v_scale, ccfg.rival_v_scale]), sigma=sigma._asdict(),
+        train=dict(config=cfg_json, data=str(data_dir), dataset_seed=manifest["seed"],
+                   races=len(episodes), train_races=tr_ids, val_races=va_ids,
+                   train_windows=len(w_tr), val_windows=len(w_va), devices=n_dev, batch=B),
+    )
+    t_start = time.perf_counter()
+    if not state["history"]:  # the untrained model's validation loss, for reference
+        state["history"].append(dict(epoch=0, train=None, val=evaluate(params, w_va), seconds=0.0))
+    for epoch in range(state["epoch"], cfg.epochs):
+        if state["bad_epochs"] >= cfg.patience:
+            break
+        t0 = time.perf_counter()
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(w_tr))
+        n_b = max(1, len(order) // B)
+        losses = []
+        bar = tqdm(range(n_b), desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}", unit="batch",
+                   disable=not progress, leave=False)
+        for i in bar:
+            b = w_tr.take(order[i * B:(i + 1) * B])
+            params, opt_state, loss = train_step(params, opt_state, track_d, put(b))
+            losses.append(float(loss))
+            bar.set_postfix(loss=f"{losses[-1]:.4g}")
+        bar.close()
+        val = evaluate(params, w_va)
+        rec = dict(epoch=epoch + 1, train=float(np.mean(losses)), val=val, seconds=time.perf_counter() - t0)
+        state["history"].append(rec)
+        if np.isfinite(val) and val < state["best_val"]:
+            state.update(best_val=val, best_epoch=epoch + 1, bad_epochs=0)
+            best = jax.device_get(params)
+            save_checkpoint(out, cfg.model, best,
+                            dict(sidecar_base, summary=dict(best_val=val, best_epoch=epoch + 1)))
+        else:
+            state["bad_epochs"] += 1
+        state["epoch"] = epoch + 1
+        blob = serialization.to_bytes({"params": jax.device_get(params), "opt_state": jax.device_get(opt_state),
+                                       "best": best})
+        _atomic_write(out / "state.msgpack", blob)
+        _atomic_write(out / "state.json", json.dumps(dict(config=cfg_json, data=str(Path(data_dir).resolve()),
+                                                          sha256=_sha256(blob), state=state), indent=1).encode())
+        (out / "history.json").write_text(json.dumps(state["history"], indent=1))
+        plot_curves(state["history"], out / "curves.png")
+        if progress:
+            print(f"{cfg.model} epoch {epoch + 1}: train {rec['train']:.4g} val {val:.4g} "
+                  f"({rec['seconds']:.1f} s)", file=sys.stderr)
+    if state["best_epoch"] < 0:
+        raise RuntimeError("training produced no finite validation loss; no checkpoint written")
+    summary = dict(best_val=state["best_val"], best_epoch=state["best_epoch"], epochs_run=state["epoch"],
+                   history=state["history"], wall_s=time.perf_counter() - t_start)
+    side = json.loads((out / "model.json").read_text())
+    side.pop("sha256"), side.pop("format"), side.pop("version"), side.pop("model"), side.pop("params_file")
+    side["summary"] = dict(best_val=state["best_val"], best_epoch=state["best_epoch"], epochs_run=state["epoch"])
+    ck = load_checkpoint(out)
+    save_checkpoint(out, cfg.model, ck.params, side)
+    return summary
+
+
+def _hidden(text: str) -> tuple:
+    """'256x5' or '64,64,32' -> tuple of ints."""
+    if "x" in text:
+        w, n = text.split("x")
+        return (int(w),) * int(n)
+    return tuple(int(h) for h in text.split(","))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = TrainConfig()
+    ap = argparse.ArgumentParser(prog="nnod-train", description=__doc__.split("\n")[0])
+    ap.add_argument("--model", required=True, choices=("neural_nod", "mlp_ig", "e2e_bc"))
+    ap.add_argument("--data", required=True, help="nnod-collect dataset folder")
+    ap.add_argument("--out", required=True, help="output folder (checkpoint, sidecar, curves)")
+    ap.add_argument("--epochs", type=int, default=d.epochs)
+    ap.add_argument("--batch", type=int, default=d.batch)
+    ap.add_argument("--lr", type=float, default=d.lr)
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--resume", action="store_true", help="continue from --out/state.msgpack")
+    ap.add_argument("--hidden", type=_hidden, default=d.hidden, help="hidden layers: 256x5 or 64,64")
+    ap.add_argument("--window", type=int, default=d.window, help="window / inverse-game horizon (steps)")
+    ap.add_argument("--stride", type=int, default=d.stride)
+    ap.add_argument("--clip", type=float, default=d.clip, help="global gradient-norm clip")
+    ap.add_argument("--val-frac", type=float, default=d.val_frac)
+    ap.add_argument("--patience", type=int, default=d.patience)
+    ap.add_argument("--max-iter", type=int, default=d.max_iter, help="forward ILQ iterations per solve")
+    ap.add_argument("--restarts", type=int, default=d.restarts, help="forward solves per window (restarts)")
+    ap.add_argument("--devices", type=int, default=0, help="data-parallel devices (0 = all)")
+    ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
+    ap.add_argument("--quiet", action="store_true")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    from ..jax_setup import configure
+
+    configure(float64=True)
+    cfg = TrainConfig(model=a.model, hidden=tuple(a.hidden), window=a.window, stride=a.stride, batch=a.batch,
+                      epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed, val_frac=a.val_frac,
+                      patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, devices=a.devices)
+    try:
+        s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
+    except (ValueError, RuntimeError) as exc:
+        print(f"nnod-train: {exc}", file=sys.stderr)
+        return 2
+    print(f"nnod-train: {a.model} best val {s['best_val']:.4g} at epoch {s['best_epoch']} "
+          f"({s['epochs_run']} epochs, {s['wall_s']:.0f} s) -> {a.out}/model.msgpack")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

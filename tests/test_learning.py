@@ -1,0 +1,317 @@
+"""Learning pipeline: the inverse game recovers a known game's rival block weight; masked
+entries are never read; checkpoints round-trip and fail clearly; a two-device sharded training
+step (Neural NOD) equals the single-device one; nnod-collect writes rosbag2-readable bags and resumes;
+nnod-train runs, writes its files and resumes.
+
+Everything is tiny (horizon 4-6, networks of 8 units, races of 0.5 s) so that the whole file
+runs in about a minute and a half on two shared cores; one compiled loss function serves the
+recovery and the mask tests, and the two-device run starts in a background process when this
+module is set up."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from nnod_msgs_py.bag import BagReader
+from nnod_planner.costs import default_weights
+from nnod_planner.learning import data as D
+from nnod_planner.learning import inverse_game as ig
+from nnod_planner.learning import train as TR
+from nnod_planner.learning.networks import make_predictor
+from race_sim.runner import grid_start
+from race_sim.track import load_track
+
+T = 6  # inverse-game horizon of the recovery and mask tests
+TRUE_BLOCK = 12.0
+COST = D.cost_params(D.CollectConfig())
+SIGMA = ig.Sigma()
+
+TWO_DEVICE = textwrap.dedent("""
+    import json, sys
+    import jax, jax.numpy as jnp, numpy as np, optax
+    jax.config.update("jax_enable_x64", True)
+    from race_sim.track import load_track
+    from race_sim.runner import random_start
+    from race_sim.vehicle import joint_step
+    from nnod_planner.learning import data as D, inverse_game as ig, train as TR
+    from nnod_planner.learning.networks import make_predictor
+    assert len(jax.devices()) == 2, jax.devices()
+    track = load_track("default")
+    T, B = 4, 4
+    pred = make_predictor("neural_nod", 2, (8, 8))
+    game = ig.game_for("neural_nod", 2, T)
+    cost = D.cost_params(D.CollectConfig())
+    rng = np.random.default_rng(0)
+    xs, us = [], []
+    for k in range(B):  # centre-line drives with noise as observations
+        q = random_start(jax.random.PRNGKey(k), track, 2)
+        U = np.asarray(game.initial_controls(track, q)) + rng.normal(size=(T, 2, 2)) * [0.5, 0.01]
+        Q = [q]
+        for t in range(T):
+            Q.append(joint_step(Q[-1], jnp.asarray(U[t]), 0.1))
+        xs.append(np.stack(Q).reshape(T + 1, 8))
+        us.append(U)
+    mx = rng.random((B, T + 1, 8)) > 0.2
+    mx[:, 0] = True
+    mu = rng.random((B, T, 2, 2)) > 0.2
+    batch = ig.Window(jnp.asarray(np.stack(xs)), jnp.asarray(mx), jnp.asarray(np.stack(us)), jnp.asarray(mu))
+    params0 = pred.init(jax.random.PRNGKey(0))
+    res = {"init": [np.asarray(a).tolist() for a in jax.tree_util.tree_leaves(params0)]}
+    for n in (1, 2):
+        mesh = TR.make_mesh(n)
+        tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(1e-2))
+        step, _ = TR.make_steps(pred, game, cost, ig.Sigma(), tx, mesh)
+        shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("data"))
+        repl = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+        b = jax.device_put(batch, shard)
+        assert len(b.x.sharding.device_set) == n and b.x.addressable_shards[0].data.shape[0] == B // n
+        p = jax.device_put(jax.tree_util.tree_map(jnp.array, params0), repl)
+        p, o, loss = step(p, tx.init(p), jax.device_put(track, repl), b)
+        leaf = jax.tree_util.tree_leaves(p)[0]
+        assert len(leaf.sharding.device_set) == n and leaf.sharding.is_fully_replicated
+        res[n] = dict(loss=float(loss), params=[np.asarray(a).tolist() for a in jax.tree_util.tree_leaves(p)],
+                      mu=[np.asarray(a).tolist() for a in jax.tree_util.tree_leaves(o[1][0].mu)])
+    json.dump(res, open(sys.argv[1], "w"))
+""")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def two_device_run(tmp_path_factory):
+    """The two-device comparison runs in its own interpreter (XLA_FLAGS must precede the jax
+    import), in the background while the other tests of this module run."""
+    out = tmp_path_factory.mktemp("two_device") / "result.json"
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_ENABLE_X64="1")
+    proc = subprocess.Popen([sys.executable, "-c", TWO_DEVICE, str(out)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    yield proc, out
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+@pytest.fixture(scope="module")
+def track():
+    return load_track("default")
+
+
+@pytest.fixture(scope="module")
+def block_problem(track):
+    """A known game (rival block weight 12, all else default) observed without noise: the
+    equilibrium from four starts with the ego 9 m behind on the other side of the track. The
+    one compiled function f(params, window) -> ((loss, aux), grad) serves these tests."""
+    model = ig.ConstantWeights(default_weights(2, 0.0), ((1, 0),))
+    game = ig.game_for("mlp_ig", 2, T)
+    f = jax.jit(jax.value_and_grad(lambda p, w: ig.batch_loss(model, game, COST, SIGMA, p, track, w, True),
+                                   has_aux=True))
+    starts = [(100.0, 1.5), (900.0, -1.5), (1700.0, 1.0), (2500.0, -1.0)]
+    q0 = jnp.stack([grid_start(track, s, jnp.array([0.0, 9.0]), jnp.array([o, -o]), jnp.array([16.0, 13.0]))
+                    for s, o in starts])
+    B = q0.shape[0]
+    x = jnp.zeros((B, T + 1, 8)).at[:, 0].set(q0.reshape(B, 8))
+    mx = jnp.zeros((B, T + 1, 8), bool).at[:, 0].set(True)
+    w0 = ig.Window(x, mx, jnp.zeros((B, T, 2, 2)), jnp.zeros((B, T, 2, 2), bool))  # only x_0: a cold solve
+    (_, (_, _, Qp, Up)), _ = f(model.init(TRUE_BLOCK), w0)
+    obs = ig.Window(Qp.reshape(B, T + 1, 8), jnp.ones((B, T + 1, 8), bool), Up, jnp.ones((B, T, 2, 2), bool))
+    assert np.isfinite(np.asarray(Qp)).all()
+    return model, game, f, obs
+
+
+def test_inverse_game_recovers_the_rival_block_weight(block_problem):
+    model, _, f, obs = block_problem
+    p = model.init(24.0)
+    tx = optax.adam(optax.exponential_decay(1.0, 25, 0.5))
+    st = tx.init(p)
+    (loss0, _), _ = f(p, obs)
+    for _ in range(150):
+        (_, _), g = f(p, obs)
+        up, st = tx.update(g, st, p)
+        p = optax.apply_updates(p, up)
+    (loss1, _), _ = f(p, obs)
+    block = float(p["theta"][0])
+    assert abs(block - TRUE_BLOCK) < 0.5, f"recovered block weight {block}, true {TRUE_BLOCK}"
+    assert float(loss1) < float(loss0) / 10, (float(loss0), float(loss1))
+
+
+def test_masked_entries_contribute_nothing(block_problem, track):
+    model, game, f, obs = block_problem
+    rng = np.random.default_rng(0)
+    mx = rng.random(obs.mask_x.shape) > 0.3
+    mx[:, 1] = True  # every entry observed at least once (x_0 is interpolated from the rest)
+    mu = rng.random(obs.mask_u.shape) > 0.3
+    w1 = obs._replace(mask_x=jnp.asarray(mx), mask_u=jnp.asarray(mu))
+    junk_x = np.where(mx, np.asarray(obs.x), np.nan)
+    junk_x[:, :, 0] = np.where(mx[:, :, 0], junk_x[:, :, 0], 1e4)
+    junk_u = np.where(mu, np.asarray(obs.u), 37.0)
+    w2 = w1._replace(x=jnp.asarray(junk_x), u=jnp.asarray(junk_u))
+    p = model.init(20.0)
+    (l1, a1), g1 = f(p, w1)
+    (l2, a2), g2 = f(p, w2)
+    assert np.isfinite(float(l1)) and float(l1) > 0
+    np.testing.assert_array_equal(np.asarray(l1), np.asarray(l2))
+    np.testing.assert_array_equal(np.asarray(g1["theta"]), np.asarray(g2["theta"]))
+    assert int(a1[1]) == int(mx[:, 1:].sum() + mu.sum())
+    # An observed entry does count.
+    w3 = w1._replace(x=w1.x.at[0, 1, 0].add(1.0))  # t = 1 is observed everywhere
+    assert float(f(p, w3)[0][0]) != float(l1)
+    # A window with nothing observed is an error, in the loss and when cutting windows.
+    empty = w1._replace(mask_x=w1.mask_x.at[2].set(False), mask_u=w1.mask_u.at[2].set(False))
+    with pytest.raises(ValueError, match=r"window\(s\) \[2\] have no observed entry"):
+        ig.batch_loss(model, game, COST, SIGMA, p, track, empty)
+    x = np.zeros((11, 8))
+    m = np.ones((11, 8), bool)
+    m[2:9] = False
+    u = np.zeros((10, 2, 2))
+    mu_e = np.ones((10, 2, 2), bool)
+    mu_e[2:8] = False
+    ep = D.Episode("race", x, m, u, mu_e)
+    with pytest.raises(ValueError, match="no observed entry"):
+        D.make_windows([ep], 4, 2)
+
+
+def test_checkpoint_round_trip_and_clear_errors(tmp_path, track):
+    pred = make_predictor("neural_nod", 2, (8, 8))
+    params = pred.init(jax.random.PRNGKey(1))
+    side = dict(n_cars=2, hidden=[8, 8], norm=dict(feature_mean=[0.0] * 12, feature_std=[1.0] * 12))
+    TR.save_checkpoint(tmp_path / "a", "neural_nod", params, side)
+    raw = (tmp_path / "a" / "model.msgpack").read_bytes()
+    assert not raw.startswith(b"\x80"), "not a pickle"
+    ck = TR.load_checkpoint(tmp_path / "a")
+    assert ck.kind == "neural_nod"
+    for a, b in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(ck.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    q0 = grid_start(track, 50.0, jnp.array([0.0, 10.0]), jnp.array([1.0, -1.0]), jnp.array([15.0, 14.0]))
+    z0 = jax.jit(lambda p, q: ck.predictor().z0(p, track, q))
+    np.testing.assert_allclose(np.asarray(z0(ck.params, q0)), np.asarray(z0(params, q0)))
+    with pytest.raises(TR.CheckpointError, match="not mlp_ig"):
+        TR.load_checkpoint(tmp_path / "a", kind="mlp_ig")
+    # Corrupt: one flipped byte.
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    bad = bytearray(raw)
+    bad[len(bad) // 2] ^= 0xFF
+    (tmp_path / "b" / "model.msgpack").write_bytes(bytes(bad))
+    with pytest.raises(TR.CheckpointError, match="sha256 does not match"):
+        TR.load_checkpoint(tmp_path / "b")
+    # Corrupt in a way the sha256 cannot see (sidecar rewritten to match): msgpack fails.
+    junk = b"\xc1not msgpack at all"
+    (tmp_path / "b" / "model.msgpack").write_bytes(junk)
+    s = json.loads((tmp_path / "b" / "model.json").read_text())
+    s["sha256"] = TR._sha256(junk)
+    (tmp_path / "b" / "model.json").write_text(json.dumps(s))
+    with pytest.raises(TR.CheckpointError, match="not a msgpack parameter file"):
+        TR.load_checkpoint(tmp_path / "b")
+    # Mismatched: the sidecar describes another network.
+    shutil.copytree(tmp_path / "a", tmp_path / "c")
+    s = json.loads((tmp_path / "c" / "model.json").read_text())
+    s["hidden"] = [16, 16]
+    (tmp_path / "c" / "model.json").write_text(json.dumps(s))
+    with pytest.raises(TR.CheckpointError, match="shape"):
+        TR.load_checkpoint(tmp_path / "c")
+    s["hidden"], s["model"] = [8, 8], "mlp_ig"
+    (tmp_path / "c" / "model.json").write_text(json.dumps(s))
+    with pytest.raises(TR.CheckpointError, match="do not match the model"):
+        TR.load_checkpoint(tmp_path / "c")
+    (tmp_path / "c" / "model.json").unlink()
+    with pytest.raises(TR.CheckpointError, match="missing"):
+        TR.load_checkpoint(tmp_path / "c")
+
+
+def test_noisy_observation_model_becomes_masks(tmp_path):
+    S = 30
+    cfg = D.CollectConfig(duration=S * D.DT, noisy=True)
+    k = np.arange(S + 1)
+    q = np.zeros((S + 1, 2, 4))
+    q[:, 0, 0] = 10.0 * k * D.DT
+    q[:, 1, 0] = 10.0 * k * D.DT + 10
+    race = dict(q=q, s=q[..., 0], e=np.zeros((S + 1, 2)), progress=q[..., 0], status=np.zeros((S + 1, 2), int),
+                u=np.ones((S, 2, 2)) * [1.0, 0.01], theta=np.tile(default_weights(2), (S, 1, 1)),
+                meta=dict(index=0))
+    D.write_bag(tmp_path / "n.mcap", race, cfg, seed=5, index=0)
+    ep = D.read_bag(tmp_path / "n.mcap", steps=S)
+    assert ep.x.shape == (S + 1, 8) and ep.u.shape == (S, 2, 2)
+    assert not ep.mask_x.all() and ep.mask_x.any() and not ep.mask_u.all()
+    assert (ep.mask_x[:, :4].all(1) | ~ep.mask_x[:, :4].any(1)).all(), "a car is observed whole or not"
+    assert (~ep.mask_x[:, 4:] & ep.mask_x[:, :4].all(1, keepdims=True)).any(), "rival occluded at times"
+    err = np.where(ep.mask_x, ep.x - q.reshape(S + 1, 8), 0.0)
+    assert 0 < np.abs(err).max() < 1.0, "observation noise, small"
+    np.testing.assert_array_equal(ep.u[ep.mask_u], race["u"][ep.mask_u])
+
+
+def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys):
+    from rosbags.highlevel import AnyReader
+
+    out = tmp_path / "ds"
+    args = ["--out", str(out), "--seed", "3", "--duration", "0.5", "--horizon", "4", "--quiet"]
+    assert D.main(args + ["--races", "2"]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["format"] == "nnod-dataset" and m["seed"] == 3 and m["config"]["horizon"] == 4
+    assert sorted(m["races"]) == ["race_00000.mcap", "race_00001.mcap"]
+    want = {"/clock": ("rosgraph_msgs/msg/Clock", 6), "/race/state": ("sensor_msgs/msg/JointState", 6),
+            "/ego/control": ("sensor_msgs/msg/JointState", 5), "/rival/control": ("sensor_msgs/msg/JointState", 5),
+            "/ego/cost_weights": ("sensor_msgs/msg/JointState", 5)}
+    for name, entry in m["races"].items():
+        assert 0.0 <= entry["rival_block"] <= 30.0 and entry["finite"]
+        path = out / name
+        assert BagReader(path).topics() == want
+        with AnyReader([path]) as reader:
+            assert {c.topic: (c.msgtype, c.msgcount) for c in reader.connections} == want
+            states = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                      if c.topic == "/race/state"]
+        assert list(states[0].name[:4]) == ["ego/x", "ego/y", "ego/psi", "ego/v"]
+        np.testing.assert_allclose(np.asarray(states[0].position).reshape(2, 8)[:, :4], np.asarray(entry["q0"]))
+    _, eps = D.load_dataset(out)
+    assert eps[0].x.shape == (6, 8) and eps[0].mask_x.all() and eps[0].mask_u.all()
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap")}
+    capsys.readouterr()
+    assert D.main(args + ["--races", "2"]) == 0
+    assert "2 skipped" in capsys.readouterr().out
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap")} == stamps
+    # One more race in a spawned worker (it finds the race compiled in the persistent cache).
+    assert D.main(args + ["--races", "3", "--workers", "2"]) == 0
+    assert "2 skipped" in capsys.readouterr().out
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap") if p.name in stamps} == stamps
+    m3 = json.loads((out / "manifest.json").read_text())
+    assert sorted(m3["races"]) == ["race_00000.mcap", "race_00001.mcap", "race_00002.mcap"]
+    assert BagReader(out / "race_00002.mcap").topics() == want
+    with pytest.raises(SystemExit):
+        D.main(["--races", "2"])  # --out is required
+
+    # nnod-train end to end on it (e2e_bc: no game to compile), then resumed.
+    models = tmp_path / "bc"
+    targs = ["--model", "e2e_bc", "--data", str(out), "--out", str(models), "--window", "2", "--stride", "1",
+             "--batch", "2", "--hidden", "8,8", "--quiet"]
+    assert TR.main(targs + ["--epochs", "2"]) == 0
+    for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
+        assert (models / f).is_file(), f
+    assert [h["epoch"] for h in json.loads((models / "history.json").read_text())] == [0, 1, 2]
+    assert TR.main(targs + ["--epochs", "3", "--resume"]) == 0
+    hist = json.loads((models / "history.json").read_text())
+    assert [h["epoch"] for h in hist] == [0, 1, 2, 3]
+    ck = TR.load_checkpoint(models, kind="e2e_bc")
+    assert ck.config["train"]["train_races"] and ck.config["norm"]["windows"] > 0
+    u = jax.jit(lambda p, q: ck.predictor().control(p, load_track("default"), q))(
+        ck.params, jnp.asarray(eps[0].x[:1].reshape(1, 2, 4)))
+    assert u.shape == (1, 2, 2) and np.all(np.abs(np.asarray(u)[..., 1]) <= 0.25)
+
+
+def test_two_device_sharded_step_equals_single_device(two_device_run):
+    proc, out = two_device_run
+    log, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, log[-3000:]
+    res = json.loads(out.read_text())
+    one, two = res["1"], res["2"]
+    assert np.isfinite(one["loss"]) and abs(one["loss"] - two["loss"]) <= 1e-9 * abs(one["loss"])
+    for a, b in zip(one["mu"], two["mu"]):  # first Adam moment = 0.1 * the (clipped) gradient
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-9)
+    moved = 0.0
+    for a, b, a0 in zip(one["params"], two["params"], res["init"]):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-6, atol=1e-7)
+        moved = max(moved, float(np.abs(np.asarray(a) - np.asarray(a0)).max()))
+    assert moved > 1e-3, "the step changed the parameters"
