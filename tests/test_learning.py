@@ -136,6 +136,7 @@ def test_inverse_game_recovers_the_rival_block_weight(block_problem):
         p = optax.apply_updates(p, up)
     (loss1, _), _ = f(p, obs)
     block = float(p["theta"][0])
+    print(f"recovered block weight {block:.4f} (true {TRUE_BLOCK}); loss {float(loss0):.3g} -> {float(loss1):.3g}")
     assert abs(block - TRUE_BLOCK) < 0.5, f"recovered block weight {block}, true {TRUE_BLOCK}"
     assert float(loss1) < float(loss0) / 10, (float(loss0), float(loss1))
 

@@ -23,9 +23,11 @@ Races (car 0 = "ego", car 1 = "rival", `runner.random_start`: the rival 8-20 m a
          progress, racing line, speed, effort, limits, collision - plus the overtake term
          with weight 1, no lane preference) and commits to the best, switching from its
          current option set only if another is better by max(h_abs, h_rel |J|) (hysteresis,
-         5 and 5 %; the scores are exponentially smoothed over ticks, factor 0.7). It assumes the rival blocks with weight 15 (the range's middle).
-Both play `RacingGame` (planner horizon 21, 15 ILQ iterations) warm-started from their previous
-plan; a non-finite plan gives the minimal-risk control (policies.safe_first_control).
+         5 and 5 %; the scores are exponentially smoothed over ticks, factor 0.7). It
+         assumes the rival blocks with weight 15 (the range's middle).
+Both play `RacingGame` (planner horizon 21, 15 ILQ iterations; a tick's four solves are one
+vmapped solve), warm-started from their previous plan; a non-finite plan gives the
+minimal-risk control (policies.safe_first_control).
 
 Noisy-partial variant (--noisy), a stand-in for human demonstrations seen by sensors:
   reaction delay   the ego applies the control it chose `delay` ticks earlier, delay ~ U{0..2}
@@ -114,14 +116,14 @@ class CollectConfig(NamedTuple):
     def to_json(self) -> dict:
         d = self._asdict()
         d["noise"] = self.noise._asdict()
-        d["ego_options"] = {k: list(v) for k, v in self.ego_options}
+        d["ego_options"] = [[k, list(v)] for k, v in self.ego_options]  # ordered: option indices
         return json.loads(json.dumps(d))
 
     @staticmethod
     def from_json(d: dict) -> "CollectConfig":
         d = dict(d)
         d["noise"] = NoisyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["noise"].items()})
-        d["ego_options"] = tuple((k, tuple(v)) for k, v in d["ego_options"].items())
+        d["ego_options"] = tuple((k, tuple(v)) for k, v in d["ego_options"])
         return CollectConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
@@ -605,6 +607,20 @@ def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = 
     if not xs:
         raise ValueError(f"no usable window of {length} steps in {len(list(ids))} episode(s)")
     return Windows(np.stack(xs), np.stack(mxs), np.stack(us), np.stack(mus), np.asarray(ep), np.asarray(st), skipped)
+
+
+def pad_windows(w: Windows, horizon: int) -> Windows:
+    """Windows of W steps extended to `horizon` >= W steps with unobserved (masked) entries:
+    the inverse game then plays the planners' horizon and is compared with the first W steps."""
+    B, W1, D = w.x.shape
+    extra = horizon + 1 - W1
+    if extra < 0:
+        raise ValueError(f"horizon {horizon} is shorter than the windows ({W1 - 1} steps)")
+    if extra == 0:
+        return w
+    pad = lambda a, n: np.concatenate([a, np.zeros((B, n) + a.shape[2:], a.dtype)], 1)
+    return Windows(pad(w.x, extra), pad(w.mask_x, extra), pad(w.u, extra), pad(w.mask_u, extra), w.episode,
+                   w.start, w.skipped)
 
 
 def normalisation_stats(windows: Windows, track, n_cars: int = 2) -> dict:

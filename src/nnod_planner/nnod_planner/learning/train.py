@@ -5,8 +5,10 @@ Example:
 
 Windows of `--window` steps (every `--stride` ticks) are cut from the races; whole races are
 held out for validation (`--val-frac`). Loss: the inverse game's masked Gaussian NLL
-(`inverse_game`, horizon = window) for neural_nod and mlp_ig, the masked control MSE for
-e2e_bc. Optimiser: optax Adam after global-norm gradient clipping. Each epoch visits the
+(`inverse_game`) for neural_nod and mlp_ig, the masked control MSE for e2e_bc. The game's
+horizon is `--horizon` (default: the window); a longer horizon (e.g. the planners' 21 steps
+with a 10-step window) plays the game the demonstrators played and compares its first
+`--window` steps with the data (the remaining steps are masked). Optimiser: optax Adam after global-norm gradient clipping. Each epoch visits the
 training windows in a seeded order (numpy default_rng([seed, epoch])), so a resumed run
 continues exactly where it stopped. Early stopping after `--patience` epochs without a better
 validation loss; the best parameters are the checkpoint.
@@ -52,7 +54,8 @@ class CheckpointError(ValueError):
 class TrainConfig(NamedTuple):
     model: str = "neural_nod"
     hidden: tuple = (256,) * 5
-    window: int = 20
+    window: int = 20  # observed steps per window
+    horizon: int = 0  # inverse-game horizon >= window (0 = window); the rest is masked
     stride: int = 5
     batch: int = 16
     epochs: int = 20
@@ -332,9 +335,12 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
         w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
     stats = D.normalisation_stats(w_tr, track, n_cars)
+    horizon = max(cfg.horizon, cfg.window)
+    if cfg.model != "e2e_bc":
+        w_tr, w_va = D.pad_windows(w_tr, horizon), D.pad_windows(w_va, horizon)
     pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
                                                               np.asarray(stats["feature_std"])))
-    game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, cfg.window, cfg.max_iter, cfg.tol)
+    game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol)
     sigma = Sigma(tuple(cfg.sigma_x), tuple(cfg.sigma_u))
     mesh = make_mesh(cfg.devices)
     n_dev = mesh.devices.size
@@ -455,7 +461,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=d.seed)
     ap.add_argument("--resume", action="store_true", help="continue from --out/state.msgpack")
     ap.add_argument("--hidden", type=_hidden, default=d.hidden, help="hidden layers: 256x5 or 64,64")
-    ap.add_argument("--window", type=int, default=d.window, help="window / inverse-game horizon (steps)")
+    ap.add_argument("--window", type=int, default=d.window, help="observed steps per window")
+    ap.add_argument("--horizon", type=int, default=d.horizon,
+                    help="inverse-game horizon (steps, >= window; 0 = window): the game is played over "
+                         "the planners' horizon and compared with the window's observed steps")
     ap.add_argument("--stride", type=int, default=d.stride)
     ap.add_argument("--clip", type=float, default=d.clip, help="global gradient-norm clip")
     ap.add_argument("--val-frac", type=float, default=d.val_frac)
@@ -473,9 +482,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..jax_setup import configure
 
     configure(float64=True)
-    cfg = TrainConfig(model=a.model, hidden=tuple(a.hidden), window=a.window, stride=a.stride, batch=a.batch,
-                      epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed, val_frac=a.val_frac,
-                      patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, devices=a.devices)
+    cfg = TrainConfig(model=a.model, hidden=tuple(a.hidden), window=a.window, horizon=a.horizon,
+                      stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
+                      val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts,
+                      devices=a.devices)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:
