@@ -316,3 +316,26 @@ def test_two_device_sharded_step_equals_single_device(two_device_run):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-6, atol=1e-7)
         moved = max(moved, float(np.abs(np.asarray(a) - np.asarray(a0)).max()))
     assert moved > 1e-3, "the step changed the parameters"
+
+
+def test_shipped_checkpoints_load_and_predict(track):
+    import nnod_planner
+
+    root = os.path.join(os.path.dirname(nnod_planner.__file__), "models")
+    q = grid_start(track, 300.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([16.0, 14.0]))
+    Q = jnp.broadcast_to(q, (4, 2, 4))
+    for kind in ("neural_nod", "mlp_ig", "e2e_bc"):
+        ck = TR.load_checkpoint(os.path.join(root, kind), kind=kind)
+        pred = ck.predictor()
+        if kind == "neural_nod":
+            z0, eta = jax.jit(lambda p: (pred.z0(p, track, q), pred.eta(p, track, Q)))(ck.params)
+            assert z0.shape == (2, 4) and eta.d.shape == (4, 2, 4) and bool((eta.d > 0).all())
+            out = [z0, *eta]
+        elif kind == "mlp_ig":
+            out = [jax.jit(lambda p: pred.theta(p, track, Q))(ck.params)]
+            assert out[0].shape == (4, 2, 4)
+        else:
+            out = [jax.jit(lambda p: pred.control(p, track, Q))(ck.params)]
+            assert out[0].shape == (4, 2, 2)
+        assert all(np.isfinite(np.asarray(a)).all() for a in out), kind
+        assert ck.game() is None or ck.game().horizon == ck.config["game"]["horizon"]
