@@ -66,17 +66,26 @@ def test_trials_are_seeded_and_independent_of_their_number():
     np.testing.assert_array_equal(np.asarray(th4[:, 1, 0]), np.asarray(b4))  # rival's block slot
 
 
-def test_learned_methods_need_a_checkpoint(monkeypatch):
+def test_learned_methods_load_checkpoints(tmp_path):
+    """The shipped checkpoints build every learned method; a missing folder or a corrupt file
+    is a MethodUnavailable that names it."""
+    import shutil
+
+    from nnod_planner.learning.policies import MODELS_DIR
     from nnod_planner.racing_game import RacingGame
 
     game = RacingGame()
-    for kind in ("mlp_ig", "e2e_bc"):
-        with pytest.raises(MethodUnavailable, match="needs a trained checkpoint"):
-            METHODS[kind](game, 0, EvalContext())
-    monkeypatch.setitem(sys.modules, "nnod_planner.learning.policies", None)  # hook absent
-    with pytest.raises(MethodUnavailable, match="needs a trained checkpoint"):
+    for kind in ("neural_nod", "mlp_ig", "e2e_bc"):
+        pol = METHODS[kind](game, 0, EvalContext())
+        assert callable(pol.init) and callable(pol.act)
+    with pytest.raises(MethodUnavailable, match="needs a trained checkpoint.*nonexistent"):
         METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir="/nonexistent"))
-    assert main(["--setting", "bc_rival", "--methods", "game"]) == 2
+    shutil.copytree(MODELS_DIR / "mlp_ig", tmp_path / "mlp_ig")
+    blob = tmp_path / "mlp_ig" / "model.msgpack"
+    blob.write_bytes(blob.read_bytes()[:-10])
+    with pytest.raises(MethodUnavailable, match="sha256"):
+        METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir=str(tmp_path)))
+    assert main(["--setting", "noisy_data", "--methods", "mlp_ig", "--trials", "2", "--checkpoint-dir", str(tmp_path)]) == 2
     assert main(["--ros"]) == 2
     assert main(["--methods", "nope"]) == 2
 

@@ -135,9 +135,10 @@ def test_host_step_sequence(track):
     assert not info["fallback"]
 
 
-@pytest.mark.parametrize("policy", ["idle"])
+@pytest.mark.parametrize("policy", ["idle", "neural_nod", "mlp_ig", "e2e_bc"])
 def test_other_policies_are_bounded(track, policy):
-    core = PlannerCore(track, CARS, "rival", policy, horizon=T)
+    """Idle and the shipped learned policies: every control finite and within limits."""
+    core = PlannerCore(track, CARS, "rival", policy, horizon=T, max_iter=3)
     batch = core.batch_fn()
     rng = np.random.default_rng(1)
     q = near_track(track, rng.uniform(size=(512, 2, 4)))
@@ -164,11 +165,15 @@ def test_replay_policy_tracks_and_brakes_outside(track):
     assert u[0] < 0 and info["fallback"]
 
 
-def test_policy_errors():
-    for policy in ("mlp_ig", "e2e_bc"):
-        with pytest.raises(PlannerConfigError, match="learning issue"):
-            check_policy(policy)
-    with pytest.raises(PlannerConfigError, match="not implemented yet: learning issue"):
-        check_policy("neural_nod", "/tmp/model.ckpt")
+def test_policy_errors(track, tmp_path):
+    with pytest.raises(PlannerConfigError, match="neural_nod only"):
+        check_policy("mlp_ig", "prior")
+    with pytest.raises(PlannerConfigError, match="takes no checkpoint"):
+        check_policy("game", "/tmp/model")
+    with pytest.raises(PlannerConfigError, match="checkpoint file missing"):
+        PlannerCore(track, CARS, "ego", "e2e_bc", checkpoint=str(tmp_path))
+    with pytest.raises(PlannerConfigError, match="is a mlp_ig checkpoint, not neural_nod"):
+        from nnod_planner.learning.policies import default_checkpoint
+        PlannerCore(track, CARS, "ego", "neural_nod", checkpoint=str(default_checkpoint("mlp_ig")))
     with pytest.raises(PlannerConfigError):
         check_policy("nonsense")

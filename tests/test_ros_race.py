@@ -130,17 +130,16 @@ def test_entry_point_help(name):
     assert out.stdout.startswith(f"usage: {name}")
 
 
-def test_planner_refuses_untrained_policies(tmp_path):
-    for policy in ("mlp_ig", "e2e_bc"):
-        out = subprocess.run([script("nnod-planner"), "--agent", "ego", "--policy", policy],
-                             capture_output=True, text=True, timeout=120, env=ros_env())
-        assert out.returncode == 2, out.stderr[-2000:]
-        assert "learning issue" in out.stderr and "checkpoint" in out.stderr
-    out = subprocess.run([script("nnod-planner"), "--agent", "ego", "--policy", "neural_nod",
-                          "--ros-args", "-p", "checkpoint:=/tmp/x.ckpt"], capture_output=True, text=True,
+def test_planner_refuses_bad_checkpoints(tmp_path):
+    out = subprocess.run([script("nnod-planner"), "--agent", "ego", "--policy", "mlp_ig",
+                          "--ros-args", "-p", f"checkpoint:={tmp_path}"], capture_output=True, text=True,
                          timeout=120, env=ros_env())
-    assert out.returncode == 2 and "not implemented yet: learning issue" in out.stderr
-
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert "checkpoint file missing" in out.stderr
+    out = subprocess.run([script("nnod-planner"), "--agent", "ego", "--policy", "e2e_bc",
+                          "--ros-args", "-p", "checkpoint:=prior"], capture_output=True, text=True,
+                         timeout=120, env=ros_env())
+    assert out.returncode == 2 and "neural_nod only" in out.stderr
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v"]))

@@ -22,9 +22,10 @@ Publishes (stamp = the answered state's stamp)
   /race/events            std_msgs/String          planner_fallback (first cycle of a streak)
 
 Policies: game (fixed weights theta = costs.default_weights(N, block_weight) or `weights`),
-neural_nod (until trained checkpoints exist: opinion mode "nod" with the NOD parameters `nod.*`
-held constant, opinions start at theta; a `checkpoint` is refused: learning issue), mlp_ig
-and e2e_bc (refused: they need checkpoints from the learning issue), replay (pure pursuit of
+neural_nod, mlp_ig and e2e_bc (trained networks from `checkpoint`, a folder written by
+nnod-train; "" = the shipped nnod_planner/models/<policy>; run-time behaviour in
+nnod_planner.learning.policies; neural_nod with checkpoint "prior" runs opinion mode "nod" with
+the NOD parameters `nod.*` held constant, opinions starting at theta), replay (pure pursuit of
 car `replay_car`'s recorded /race/state in `bag`, by sim time; brakes outside the recording),
 idle (the minimal-risk control: brake to a stop holding the lane). Car 0 is the ego; every
 planner solves the joint game from its own perspective and applies its own row U[0, car].
@@ -67,18 +68,22 @@ class PlannerConfigError(ValueError):
     """A parameter combination the planner refuses (bad policy, missing checkpoint, ...)."""
 
 
+LEARNED = ("neural_nod", "mlp_ig", "e2e_bc")
+NOD_PRIOR = "prior"  # neural_nod checkpoint value: NOD parameters from nod.* instead of a network
+
+
 def check_policy(policy: str, checkpoint: str = "") -> None:
-    """Raise PlannerConfigError for policies that cannot run yet."""
+    """Raise PlannerConfigError for an unknown policy or a checkpoint it cannot take."""
     if policy not in POLICIES:
         raise PlannerConfigError(f"policy must be one of {POLICIES}, got {policy!r}")
-    if policy in ("mlp_ig", "e2e_bc"):
-        raise PlannerConfigError(
-            f"policy {policy!r} needs a trained checkpoint: not implemented yet (learning issue); "
-            "use game, neural_nod, replay or idle")
-    if policy == "neural_nod" and checkpoint:
-        raise PlannerConfigError(
-            f"neural_nod checkpoint {checkpoint!r}: loading trained networks is not implemented "
-            "yet: learning issue. Leave checkpoint empty to run NOD with the nod.* parameters.")
+    if checkpoint == NOD_PRIOR and policy != "neural_nod":
+        raise PlannerConfigError(f"checkpoint {NOD_PRIOR!r} is for policy neural_nod only, not {policy!r}")
+    if checkpoint and checkpoint != NOD_PRIOR and policy not in LEARNED:
+        raise PlannerConfigError(f"policy {policy!r} takes no checkpoint (got {checkpoint!r})")
+
+
+def uses_network(policy: str, checkpoint: str) -> bool:
+    return policy in LEARNED and not (policy == "neural_nod" and checkpoint == NOD_PRIOR)
 
 
 # ------------------------------------------------------------------ pure core (no ROS)
@@ -91,7 +96,8 @@ class PlannerCore:
 
     def __init__(self, track, cars, agent, policy="game", *, horizon=21, max_iter=15, tol=5e-3,
                  block_weight=30.0, weights=None, cost=None, nod_params=None, nod_method="euler",
-                 break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0):
+                 break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0,
+                 checkpoint=""):
         import jax
         import jax.numpy as jnp
 
@@ -99,7 +105,7 @@ class PlannerCore:
         from .costs import K_OPTIONS, CostParams, default_weights, option_labels, option_mask
         from .racing_game import RacingGame, constant_nod
 
-        check_policy(policy)
+        check_policy(policy, checkpoint)
         cars = tuple(cars)
         if agent not in cars:
             raise PlannerConfigError(f"agent {agent!r} is not one of cars {list(cars)}")
@@ -129,7 +135,21 @@ class PlannerCore:
                                max_iter=int(max_iter), tol=float(tol))
         self.nod_params = None
         nod_T = None
-        if opinion == "nod":
+        model = None
+        self.checkpoint = None
+        if uses_network(policy, checkpoint):
+            from .learning.policies import learned_step, load_model, runtime_game
+            from .learning.train import CheckpointError
+
+            try:
+                pred, model, self.checkpoint = load_model(policy, checkpoint or None, dtype)
+            except CheckpointError as e:
+                raise PlannerConfigError(str(e)) from None
+            if pred.n_cars != N:
+                raise PlannerConfigError(f"checkpoint {self.checkpoint} is for {pred.n_cars} cars, not {N}")
+            self.game = runtime_game(self.game, policy)
+            learned = functools.partial(learned_step, self.game, pred, bool(break_indecision))
+        elif opinion == "nod":
             p = nod_params or {}
             eta = nodm.default_params(N, K_OPTIONS, dtype=dtype, **{k: _nod_value(p[k], k, N) for k in p})
             if break_indecision:
@@ -140,8 +160,10 @@ class PlannerCore:
         cost = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), cost)
         self.theta = theta
         self.args = StepArgs(jnp.asarray(self.car), cost, nod_T, jnp.asarray(theta, dtype),
-                             jnp.asarray(float(diverge_margin), dtype))
-        if policy in ("game", "neural_nod"):
+                             jnp.asarray(float(diverge_margin), dtype), model)
+        if model is not None:
+            fn = learned
+        elif policy in ("game", "neural_nod"):
             fn = functools.partial(game_step, self.game)
         elif policy == "idle":
             fn = functools.partial(idle_step, self.game)
@@ -204,13 +226,15 @@ class PlannerCore:
         return jax.jit(jax.vmap(self.fn, in_axes=(None, None, 0, 0, 0)))
 
     # -- message layouts
-    def nod_vector(self):
-        """(labels, values) of the active NOD parameters (neural_nod), or None."""
-        if self.nod_params is None:
+    def nod_vector(self, eta=None):
+        """(labels, values) of the active NOD parameters `eta` (default: the constant ones of
+        neural_nod with checkpoint "prior"), or None."""
+        eta = self.nod_params if eta is None else eta
+        if eta is None:
             return None
         from .costs import EGO_OPTIONS, RIVAL_OPTIONS
 
-        p = {k: np.asarray(v) for k, v in self.nod_params._asdict().items()}
+        p = {k: np.asarray(v) for k, v in eta._asdict().items()}
         cars, m = self.cars, self.mask
         opt = lambda i, l: (EGO_OPTIONS if i == 0 else RIVAL_OPTIONS)[l]
         labels, values = [], []
@@ -333,6 +357,9 @@ class PlannerNode:
         get = lambda k: n.get_parameter(k).value
         self.p = p
         check_policy(p["policy"], p["checkpoint"])
+        if p["policy"] in LEARNED:
+            n.get_logger().info(f"{p['agent']}: {p['policy']} checkpoint "
+                                f"{p['checkpoint'] or '(shipped default)'}")
         if not get("use_sim_time"):
             n.get_logger().warn("use_sim_time is false: the planner's clock is not the sim's")
         cache = configure_jax(bool(p["float32"]))
@@ -354,7 +381,8 @@ class PlannerNode:
             track, self.cars, self.agent, p["policy"], horizon=p["horizon"], max_iter=p["max_iter"],
             tol=p["tol"], block_weight=p["block_weight"], weights=weights, cost=cost,
             nod_params=nod, nod_method=p["nod.method"], break_indecision=p["nod.break_indecision"],
-            replay=replay, replay_lookahead=p["replay_lookahead"], diverge_margin=p["diverge_margin"])
+            replay=replay, replay_lookahead=p["replay_lookahead"], diverge_margin=p["diverge_margin"],
+            checkpoint=p["checkpoint"])
         self.deadline_ms = 0.0 if p["lockstep"] else float(p["deadline_ms"])
         self._setup_publishers()
         log.info(f"{self.agent}: policy {p['policy']}, {len(self.cars)} cars, horizon {p['horizon']}, "
@@ -479,12 +507,12 @@ class PlannerNode:
                 self.pub_events.publish(RaceEvent(stamp, "planner_fallback", (self.agent,),
                                                   {"reason": REASONS[reason], "solve_ms": round(solve_ms, 3)}).to_msg())
         self.prev_reason = reason if fallback else 0
-        if self.p["policy"] in ("game", "neural_nod"):
+        if self.p["policy"] in ("game", "neural_nod", "mlp_ig"):
             z = np.asarray(info["z"], np.float64)[self.core.mask]
             if np.all(np.isfinite(z)):
                 self.pub_opinion.publish(LabelledVector(stamp, self.core.labels, z).to_msg())
                 self.pub_weights.publish(LabelledVector(stamp, self.core.labels, z).to_msg())
-            nv = self.core.nod_vector()
+            nv = self.core.nod_vector(info.get("nod"))
             if nv is not None:
                 self.pub_nod.publish(LabelledVector(stamp, *nv).to_msg())
             plan = np.asarray(info["plan"], np.float64)

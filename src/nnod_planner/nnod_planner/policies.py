@@ -42,6 +42,7 @@ class StepArgs(NamedTuple):
     nod: Any  # NODParams with a leading [T] axis, or None
     z0: Any  # [N, K] initial opinions / fixed weights
     margin: Any  # [] m beyond a track edge at which an unconverged plan counts as diverged
+    model: Any = None  # network parameters of a learned policy (learning.policies), else None
 
 
 class StepInfo(NamedTuple):
@@ -51,6 +52,7 @@ class StepInfo(NamedTuple):
     converged: Any  # [] bool
     fallback: Any  # [] bool, the control is the minimal-risk one
     reason: Any  # [] int, index into REASONS
+    nod: Any = None  # NODParams of the plan's first step (learned neural_nod), else None
 
 
 def game_step(game, track, args: StepArgs, mem: Memory, q, t):

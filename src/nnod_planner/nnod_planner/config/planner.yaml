@@ -13,8 +13,10 @@
     block_weight: 30.0         # game: the rivals' block weight theta_bl (in this agent's game)
     # weights: [...]           # game: override theta, N*K values (row-major [N, K]) or one
     #                          # per option label (costs.option_labels order)
-    checkpoint: ""             # neural_nod / mlp_ig / e2e_bc: trained network (learning issue)
-    nod:                       # neural_nod until checkpoints exist: NOD parameters, held
+    checkpoint: ""             # neural_nod / mlp_ig / e2e_bc: nnod-train output folder;
+    #                          # "" = shipped nnod_planner/models/<policy>; neural_nod: "prior" =
+    #                          # no network, the NOD parameters below
+    nod:                       # neural_nod with checkpoint "prior": NOD parameters, held
       d: 1.0                   # constant over the horizon (scalars broadcast to every slot)
       b: 0.0
       alpha: 1.0

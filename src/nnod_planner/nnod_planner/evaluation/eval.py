@@ -13,18 +13,19 @@ time (vmap over trials inside one jit).
 
 Methods (METHODS, each `(game, car, ctx) -> Policy`):
   game        fixed-weight game, ego default weights with overtake weight 2
-  neural_nod  without --checkpoint-dir: the NOD-guided game with the untrained NOD prior
-              (nod.default_params + break_indecision), labelled "untrained NOD prior";
-              with it: the trained Neural NOD from nnod_planner.learning.policies
-  mlp_ig, e2e_bc  need --checkpoint-dir (nnod_planner.learning.policies.learned_policy)
-Settings "bc_rival" (rival = E2E-BC) and "noisy_data" (policies trained on noisy human data)
-need trained checkpoints too; without them they stop with a clear error.
+  neural_nod  the trained Neural NOD (learning.policies: h_z0, h_eta, Theorem-1 guard, game)
+  mlp_ig      the trained MLP-IG (per-step weights theta_t = h(x_t), game)
+  e2e_bc      the trained behaviour-cloning policy u = h(x)
+  nod_prior   the NOD-guided game with the untrained NOD prior (nod.default_params +
+              break_indecision): what neural_nod is without learning
+Checkpoints come from --checkpoint-dir (<dir>/<method>/; noisy_data: <dir>/noisy/<method>/),
+by default the shipped ones (nnod_planner/models). Setting "bc_rival" races the ego against the
+E2E-BC policy; "noisy_data" uses the models trained on the noisy-partial dataset.
 """
 from __future__ import annotations
 
 import argparse
 import functools
-import importlib
 import json
 import pathlib
 import sys
@@ -35,7 +36,7 @@ SETTINGS = ("id", "ood", "bc_rival", "noisy_data")
 BLOCK_RANGE = {"id": (0.0, 30.0), "ood": (60.0, 80.0), "bc_rival": (0.0, 30.0), "noisy_data": (0.0, 30.0)}
 EGO_OVERTAKE_WEIGHT = 2.0
 NOMINAL_BLOCK = 30.0  # the ego's model of the rival's block weight
-CHECKPOINT_HINT = "needs a trained checkpoint: see the learning issue"
+CHECKPOINT_HINT = "needs a trained checkpoint (nnod-train, docs/LEARNING.md)"
 
 
 class MethodUnavailable(RuntimeError):
@@ -92,17 +93,24 @@ def theta_game_policy(game, car: int, cost, margin: float = 2.0) -> ThetaPolicy:
     return ThetaPolicy(init, act)
 
 
+def _checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
+    from ..learning.policies import MODELS_DIR
+
+    path = pathlib.Path(ctx.checkpoint_dir or MODELS_DIR) / ctx.subdir / kind
+    if not path.is_dir():
+        raise MethodUnavailable(f"method {kind!r} {CHECKPOINT_HINT}: no checkpoint folder {path}")
+    return path
+
+
 def _learned(kind: str, game, car: int, ctx: EvalContext):
-    if not ctx.checkpoint_dir:
-        raise MethodUnavailable(f"method {kind!r} {CHECKPOINT_HINT}")
+    from ..costs import CostParams
+    from ..learning.policies import learned_policy
+    from ..learning.train import CheckpointError
+
     try:
-        mod = importlib.import_module("nnod_planner.learning.policies")
-        hook = mod.learned_policy
-    except (ImportError, AttributeError) as e:
-        raise MethodUnavailable(f"method {kind!r} {CHECKPOINT_HINT} "
-                                f"(nnod_planner.learning.policies.learned_policy is not available: {e})") from e
-    path = pathlib.Path(ctx.checkpoint_dir) / ctx.subdir / kind
-    return hook(kind, str(path), game, car)
+        return learned_policy(kind, _checkpoint(kind, ctx), game, car, ctx.cost or CostParams())
+    except CheckpointError as e:
+        raise MethodUnavailable(f"method {kind!r}: {e}") from None
 
 
 def _game(game, car, ctx: EvalContext):
@@ -111,9 +119,7 @@ def _game(game, car, ctx: EvalContext):
     return game_policy(game._replace(opinion="fixed"), car, ego_weights(ctx.n_cars), ctx.cost)
 
 
-def _neural_nod(game, car, ctx: EvalContext):
-    if ctx.checkpoint_dir:
-        return _learned("neural_nod", game, car, ctx)
+def _nod_prior(game, car, ctx: EvalContext):
     from .. import nod as nodm
     from ..costs import K_OPTIONS, option_mask
     from ..policies import game_policy
@@ -123,19 +129,21 @@ def _neural_nod(game, car, ctx: EvalContext):
 
 
 METHODS: dict[str, Callable] = {
-    "neural_nod": _neural_nod,
-    "game": _game,
+    "neural_nod": functools.partial(_learned, "neural_nod"),
     "mlp_ig": functools.partial(_learned, "mlp_ig"),
     "e2e_bc": functools.partial(_learned, "e2e_bc"),
+    "game": _game,
+    "nod_prior": _nod_prior,
 }
 
 
 def method_label(name: str, ctx: EvalContext) -> str:
-    if name == "neural_nod" and not ctx.checkpoint_dir:
-        return "neural_nod (untrained NOD prior)"
+    if name == "nod_prior":
+        return "NOD game, untrained prior"
     if name == "game":
         return "game (fixed weights, overtake 2)"
-    return name
+    where = "shipped" if not ctx.checkpoint_dir else ctx.checkpoint_dir
+    return f"{name} ({where}{'/' + ctx.subdir if ctx.subdir else ''} checkpoint)"
 
 
 # ----------------------------------------------------------------------------------------
@@ -264,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--horizon", type=int, default=21)
     ap.add_argument("--ego-speed", type=float, default=0.7, help="ego's reference-speed scale")
     ap.add_argument("--rival-speed", type=float, default=0.55, help="rival's reference-speed scale")
-    ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/)")
+    ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/); "
+                    "default: the shipped nnod_planner/models")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     ap.add_argument("--json", help="write config, per-method metrics and per-trial outcomes here")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar")
@@ -283,9 +292,6 @@ def main(argv=None) -> int:
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         print(f"{prog}: unknown method(s) {unknown}; choose from {', '.join(METHODS)}", file=sys.stderr)
-        return 2
-    if args.setting in ("bc_rival", "noisy_data") and not args.checkpoint_dir:
-        print(f"{prog}: setting {args.setting!r} {CHECKPOINT_HINT} (--checkpoint-dir)", file=sys.stderr)
         return 2
 
     from race_sim.jax_setup import configure
