@@ -21,6 +21,8 @@ import tempfile
 import threading
 import time
 
+from common import merge_json, write_section
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(sys.executable).parent
 

@@ -86,7 +86,6 @@ def test_learned_methods_load_checkpoints(tmp_path):
     with pytest.raises(MethodUnavailable, match="sha256"):
         METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir=str(tmp_path)))
     assert main(["--setting", "noisy_data", "--methods", "mlp_ig", "--trials", "2", "--checkpoint-dir", str(tmp_path)]) == 2
-    assert main(["--ros"]) == 2
     assert main(["--methods", "nope"]) == 2
 
 

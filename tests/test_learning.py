@@ -324,8 +324,8 @@ def test_shipped_checkpoints_load_and_predict(track):
     root = os.path.join(os.path.dirname(nnod_planner.__file__), "models")
     q = grid_start(track, 300.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([16.0, 14.0]))
     Q = jnp.broadcast_to(q, (4, 2, 4))
-    for kind in ("neural_nod", "mlp_ig", "e2e_bc"):
-        ck = TR.load_checkpoint(os.path.join(root, kind), kind=kind)
+    for sub, kind in [(s, k) for s in ("", "noisy") for k in ("neural_nod", "mlp_ig", "e2e_bc")]:
+        ck = TR.load_checkpoint(os.path.join(root, sub, kind), kind=kind)
         pred = ck.predictor()
         if kind == "neural_nod":
             z0, eta = jax.jit(lambda p: (pred.z0(p, track, q), pred.eta(p, track, Q)))(ck.params)

@@ -141,5 +141,23 @@ def test_planner_refuses_bad_checkpoints(tmp_path):
                          timeout=120, env=ros_env())
     assert out.returncode == 2 and "neural_nod only" in out.stderr
 
+def test_eval_ros_matches_headless(tmp_path):
+    """nnod-eval --ros races the same trials through the ROS nodes: the outcomes match the
+    batched headless evaluation (lockstep, same starts, weights and speed scales)."""
+    common = ["--setting", "id", "--methods", "game", "--trials", "2", "--duration", "4", "--seed", "3",
+              "--batch", "2", "--no-progress"]
+    reports = {}
+    for mode in ("headless", "ros"):
+        path = tmp_path / f"{mode}.json"
+        cmd = [script("nnod-eval"), *common, "--json", str(path)] + (["--ros"] if mode == "ros" else [])
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=ros_env())
+        assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
+        reports[mode] = json.loads(path.read_text())["methods"]["game"]["trials"]
+    for h, r in zip(reports["headless"], reports["ros"]):
+        for key in ("safe", "overtook", "collided", "off_track", "overtakes"):
+            assert h[key] == r[key], (key, h, r)
+        assert abs(h["leading_distance"] - r["leading_distance"]) < 0.05, (h, r)
+
+
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v"]))

@@ -6,7 +6,7 @@ setup(
     name=PKG,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={PKG: ["config/*.yaml", "models/*/*"]},
+    package_data={PKG: ["config/*.yaml", "models/*/*", "models/noisy/*/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PKG}"]),
         (f"share/{PKG}", ["package.xml"]),

@@ -38,7 +38,8 @@ fallback, and when the sim flags a respawn, the warm start and opinions are rese
 Parameters (defaults in nnod_planner/config/planner.yaml): agent, cars, policy, track, horizon,
 max_iter, tol, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
 break_indecision}, bag, replay_car, replay_lookahead, lockstep, deadline_ms, diverge_margin,
-float32, and cost.<field> for every costs.CostParams field. The solve is compiled (warm-up)
+float32, and cost.<field> for every costs.CostParams field (cost.v_scale: a scalar or one
+value per car). The solve is compiled (warm-up)
 before subscribing; JAX's persistent cache ($JAX_COMPILATION_CACHE_DIR, default
 <repo>/.cache/jax or ~/.cache/nnod/jax) makes the next start fast.
 """
@@ -46,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import hashlib
 import sys
 import time
 from pathlib import Path
@@ -174,7 +176,15 @@ class PlannerCore:
             fn = functools.partial(_replay_fn, self.game, jnp.asarray(rec_t, dtype), jnp.asarray(rec_q, dtype),
                                    float(replay_lookahead))
         self.fn = fn  # (track, args, mem, q, t) -> (u, mem, info)
-        self._step = jax.jit(fn)
+        if policy == "replay":  # closes over the recording: nothing to store
+            self._step = jax.jit(fn)
+        else:
+            from .aot import aot_jit
+
+            ck = "" if self.checkpoint is None else hashlib.sha256(
+                Path(self.checkpoint).with_suffix(".json").read_bytes()).hexdigest()
+            self._step = aot_jit(fn, f"planner_step.{policy}",
+                                 key=f"{self.game!r}|{ck}|guard={bool(break_indecision)}")
         self._mrc = jax.jit(lambda track, q: _mrc(track, q))
         self.dtype = dtype
         self.reset()
@@ -352,7 +362,7 @@ class PlannerNode:
         defaults = yaml_defaults(CONFIG)
         defaults.update({f"cost.{f}": float(v) for f, v in CostParams()._asdict().items()})
         p = declare_params(n, defaults, flexible=("nod.d", "nod.b", "nod.alpha", "nod.gamma", "nod.beta",
-                                                  "nod.delta", "nod.lam"))
+                                                  "nod.delta", "nod.lam", "cost.v_scale"))
         weights = n.declare_parameter("weights", Parameter.Type.DOUBLE_ARRAY).value  # None: defaults
         get = lambda k: n.get_parameter(k).value
         self.p = p
@@ -375,7 +385,10 @@ class PlannerNode:
             if not p["bag"]:
                 raise PlannerConfigError("policy replay needs param bag (an MCAP file with /race/state)")
             replay = load_recording(p["bag"], p["replay_car"] or self.agent)
-        cost = CostParams(**{f: p[f"cost.{f}"] for f in CostParams._fields})
+        cost = CostParams(**{f: np.asarray(p[f"cost.{f}"], float) for f in CostParams._fields})
+        if cost.v_scale.size not in (1, len(self.cars)):
+            raise PlannerConfigError(f"cost.v_scale: a scalar or one value per car ({len(self.cars)}), "
+                                     f"got {cost.v_scale.tolist()}")
         nod = {k: p[f"nod.{k}"] for k in ("d", "b", "alpha", "gamma", "beta", "delta", "lam")}
         self.core = PlannerCore(
             track, self.cars, self.agent, p["policy"], horizon=p["horizon"], max_iter=p["max_iter"],

@@ -24,6 +24,7 @@ from race_sim import track as trk
 from race_sim.vehicle import VehicleParams, clip_box, joint_step
 
 from . import nod as nodm
+from .aot import aot_jit
 from .costs import K_OPTIONS, CostParams, GameArgs, option_mask, racing_cost
 from .ilq_game import GameSolution, solve_game
 
@@ -86,8 +87,7 @@ class RacingGame(NamedTuple):
         return _initial_controls(self, track, q)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _solve(game: RacingGame, track, q, z, U0, cost, nod):
+def _solve_impl(game: RacingGame, track, q, z, U0, cost, nod):
     z = jnp.where(option_mask(game.n_cars), z, 0.0)
     s0, _ = trk.frenet(track, q[:, :2])
     args = GameArgs(track=track, s0=s0, cost=cost, nod=nod)
@@ -97,8 +97,10 @@ def _solve(game: RacingGame, track, q, z, U0, cost, nod):
     )
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _initial_controls(game: RacingGame, track, q):
+_solve = aot_jit(_solve_impl, "racing_game.solve", static_argnums=(0,))
+
+
+def _initial_controls_impl(game: RacingGame, track, q):
     L = game.vehicle.wheelbase
 
     def body(q, t):
@@ -109,6 +111,9 @@ def _initial_controls(game: RacingGame, track, q):
 
     _, U = jax.lax.scan(body, q, jnp.arange(game.horizon))
     return U
+
+
+_initial_controls = aot_jit(_initial_controls_impl, "racing_game.initial_controls", static_argnums=(0,))
 
 
 def constant_nod(p: nodm.NODParams, horizon: int) -> nodm.NODParams:

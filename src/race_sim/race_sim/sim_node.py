@@ -35,6 +35,7 @@ rejected: logged, counted in /diagnostics, and the previous control is kept.
 Parameters (defaults in race_sim/config/sim.yaml): track, cars, sim_hz, lockstep,
 rate_factor, control_timeout, startup_timeout, lockstep_timeout, republish_period, seed
 (>= 0 random start via runner.random_start, < 0 the fixed grid.s_ego/gap/offset/speed),
+initial_state (optional, N*4 floats x, y, psi, v per car: overrides seed and grid),
 respawn_rival_ahead, respawn_pass, respawn_gap, respawn_speed, duration (sim s, 0 = forever; at the end a
 summary is logged, written to summary_file and the node exits 0), diagnostics_period, float32.
 """
@@ -228,6 +229,7 @@ class SimNode:
         self.node = Node(NODE_NAME)
         n = self.node
         p = declare_params(n, yaml_defaults(CONFIG))
+        q_init = n.declare_parameter("initial_state", Parameter.Type.DOUBLE_ARRAY).value  # None: seed/grid
         if n.get_parameter("use_sim_time").value:
             n.get_logger().warn("use_sim_time ignored: the sim owns /clock")
             n.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
@@ -249,7 +251,13 @@ class SimNode:
         self.sub_steps = self.sim_hz // CONTROL_HZ
         self.track = trk.load_track(p["track"])
         self.length = float(self.track.length)
-        if int(p["seed"]) >= 0:  # jitted: eager JAX compiles every op separately (slow)
+        if q_init is not None:
+            q0 = np.asarray(q_init, float)
+            if q0.size != 4 * N or not np.all(np.isfinite(q0)):
+                raise ValueError(f"parameter initial_state: {4 * N} finite values (x, y, psi, v of each "
+                                 f"car, row-major [N, 4]) expected, got {list(q0)}")
+            q0 = jnp.asarray(q0.reshape(N, 4), jnp.result_type(float))
+        elif int(p["seed"]) >= 0:  # jitted: eager JAX compiles every op separately (slow)
             q0 = jax.jit(random_start, static_argnums=2)(jax.random.PRNGKey(int(p["seed"])), self.track, N)
         else:
             q0 = jax.jit(grid_start)(self.track, float(p["grid.s_ego"]), jnp.arange(N) * float(p["grid.gap"]),

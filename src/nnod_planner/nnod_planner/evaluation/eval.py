@@ -14,10 +14,14 @@ time (vmap over trials inside one jit).
 Methods (METHODS, each `(game, car, ctx) -> Policy`):
   game        fixed-weight game, ego default weights with overtake weight 2
   neural_nod  the trained Neural NOD (learning.policies: h_z0, h_eta, Theorem-1 guard, game)
+  neural_nod_unguarded  the same without the Theorem-1 guard (an ablation)
   mlp_ig      the trained MLP-IG (per-step weights theta_t = h(x_t), game)
   e2e_bc      the trained behaviour-cloning policy u = h(x)
   nod_prior   the NOD-guided game with the untrained NOD prior (nod.default_params +
               break_indecision): what neural_nod is without learning
+With --ros every trial is a lockstep `nnod-race` instead (the trial's start as the sim's
+initial_state, the same weights, checkpoints and speed scales as parameters): the same races
+through the ROS nodes, one at a time, for checking that both paths give the same metrics.
 Checkpoints come from --checkpoint-dir (<dir>/<method>/; noisy_data: <dir>/noisy/<method>/),
 by default the shipped ones (nnod_planner/models). Setting "bc_rival" races the ego against the
 E2E-BC policy; "noisy_data" uses the models trained on the noisy-partial dataset.
@@ -102,13 +106,13 @@ def _checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
     return path
 
 
-def _learned(kind: str, game, car: int, ctx: EvalContext):
+def _learned(kind: str, game, car: int, ctx: EvalContext, guard: bool = True):
     from ..costs import CostParams
     from ..learning.policies import learned_policy
     from ..learning.train import CheckpointError
 
     try:
-        return learned_policy(kind, _checkpoint(kind, ctx), game, car, ctx.cost or CostParams())
+        return learned_policy(kind, _checkpoint(kind, ctx), game, car, ctx.cost or CostParams(), guard=guard)
     except CheckpointError as e:
         raise MethodUnavailable(f"method {kind!r}: {e}") from None
 
@@ -130,6 +134,7 @@ def _nod_prior(game, car, ctx: EvalContext):
 
 METHODS: dict[str, Callable] = {
     "neural_nod": functools.partial(_learned, "neural_nod"),
+    "neural_nod_unguarded": functools.partial(_learned, "neural_nod", guard=False),
     "mlp_ig": functools.partial(_learned, "mlp_ig"),
     "e2e_bc": functools.partial(_learned, "e2e_bc"),
     "game": _game,
@@ -254,6 +259,82 @@ def evaluate(policies: tuple, track, q0s, thetas, steps: int, batch: int, desc: 
 
 
 # ----------------------------------------------------------------------------------------
+# The same trials through the ROS stack (--ros).
+# ----------------------------------------------------------------------------------------
+
+ROS_POLICY = {"game": "game", "neural_nod": "neural_nod", "mlp_ig": "mlp_ig", "e2e_bc": "e2e_bc",
+              "nod_prior": "neural_nod", "neural_nod_unguarded": "neural_nod"}
+OUTCOME_KEYS = {"safe": "safe", "overtook": "overtook", "leading_distance": "leading_distance_m",
+                "collided": "collided", "off_track": "off_track", "overtakes": "overtakes"}
+
+
+def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, float32: bool, bc_rival: bool) -> dict:
+    """The params YAML document of one --ros trial: the trial's start for the sim, the ego's
+    weights / checkpoint and every planner's cost (per-car speed scales) and horizon."""
+    import numpy as np
+
+    common = {"horizon": int(horizon), "float32": bool(float32),
+              "cost": {"v_scale": np.asarray(cost.v_scale, float).reshape(-1).tolist()}}
+    ego = {"weights": ego_weights(ctx.n_cars).reshape(-1).tolist()}
+    if method == "nod_prior":
+        ego["checkpoint"] = "prior"
+    elif method in ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded"):
+        ego["checkpoint"] = str(_checkpoint(ROS_POLICY[method], ctx))
+    if method == "neural_nod_unguarded":
+        ego["nod"] = {"break_indecision": False}
+    doc = {"/**": {"ros__parameters": common},
+           # a planner that is slow to answer (e.g. compiling under load) is waited for, not braked
+           "/nnod_sim": {"ros__parameters": {"initial_state": np.asarray(q0, float).reshape(-1).tolist(),
+                                             "lockstep_timeout": 120.0}},
+           "/ego_planner": {"ros__parameters": ego}}
+    if bc_rival:
+        doc["/rival_planner"] = {"ros__parameters": {"checkpoint": str(_checkpoint("e2e_bc", ctx._replace(subdir="")))}}
+    return doc
+
+
+def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_rival: bool, progress: bool = True):
+    """Race every trial as a lockstep nnod-race (sim, two planners, separate processes over DDS)
+    -> (outcome dict of numpy arrays [n], timing dict), as `evaluate`."""
+    import os
+    import subprocess
+    import tempfile
+
+    import numpy as np
+    import yaml
+    from tqdm import tqdm
+
+    exe = pathlib.Path(sys.executable).parent / "nnod-race"
+    rows = []
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="nnod-eval-ros-") as work:
+        for i in tqdm(range(len(q0s)), desc=f"{method} (ros)", disable=not progress, unit="race"):
+            doc = ros_trial_params(method, ctx, q0s[i], cost, args.horizon, args.float32, bc_rival)
+            pfile = os.path.join(work, f"trial{i}.yaml")
+            with open(pfile, "w") as f:
+                yaml.safe_dump(doc, f)
+            cmd = [str(exe), "--ego", ROS_POLICY[method], "--rival", "e2e_bc" if bc_rival else "game",
+                   "--rival-block-weight", repr(float(blocks[i])), "--track", args.track, "--duration",
+                   repr(args.duration), "--lockstep", "--params", pfile, "--work-dir", os.path.join(work, f"t{i}"),
+                   "--timeout", "600", "--no-stagger", "--log-dir", os.path.join(work, f"t{i}", "logs")]
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+            line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
+            if out.returncode != 0 or not line:
+                raise RuntimeError(f"trial {i}: nnod-race exited {out.returncode}:\n{(out.stdout + out.stderr)[-3000:]}")
+            row = json.loads(line[-1][7:])
+            if row.get("stale_events") or any((row.get("rejected_controls") or {}).values()):
+                logs = "".join(p.read_text()[-1500:] for p in pathlib.Path(work, f"t{i}", "logs").glob("*.log"))
+                print(f"nnod-eval: warning: trial {i} had stale or rejected controls "
+                      f"({row.get('stale_events')} stale, {row.get('rejected_controls')}):\n{logs}", file=sys.stderr)
+            rows.append(row)
+    run_s = time.perf_counter() - t0
+    res = {k: np.asarray([r[src] for r in rows]) for k, src in OUTCOME_KEYS.items()}
+    res["leading_distance"] = res["leading_distance"].astype(float)
+    res["ego_mean_speed"] = np.full(len(rows), np.nan)  # not in the race summary
+    res["ego_fallbacks"] = np.zeros(len(rows), int)
+    return res, {"compile_s": 0.0, "run_s": run_s, "races_per_s": len(rows) / run_s}
+
+
+# ----------------------------------------------------------------------------------------
 # CLI.
 # ----------------------------------------------------------------------------------------
 
@@ -277,17 +358,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     ap.add_argument("--json", help="write config, per-method metrics and per-trial outcomes here")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar")
-    ap.add_argument("--ros", action="store_true", help="race through the ROS nodes (not implemented yet)")
+    ap.add_argument("--ros", action="store_true",
+                    help="race each trial through the ROS stack (nnod-race --lockstep: sim and planners as "
+                         "separate processes over DDS) instead of the batched headless core")
     return ap
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     prog = "nnod-eval"
-    if args.ros:
-        print(f"{prog}: --ros is not implemented yet; the evaluation runs headless on the JAX core "
-              "(the ROS path is exercised by nnod-race)", file=sys.stderr)
-        return 2
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
@@ -329,7 +408,7 @@ def main(argv=None) -> int:
     q0s, thetas, blocks = draw_trials(args.seed, args.trials, track, args.setting, n_cars)
     q0s = q0s.astype(jnp.result_type(float))
     thetas = thetas.astype(q0s.dtype)
-    config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress", "ros")}
+    config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress")}
     config.update(steps=steps, dt=game.dt, n_cars=n_cars, block_range=BLOCK_RANGE[args.setting],
                   ego_weights=ego_weights(n_cars).tolist(), rival="fixed-weight game" if args.setting != "bc_rival" else "e2e_bc")
     report = {"config": config, "methods": {}}
@@ -338,8 +417,12 @@ def main(argv=None) -> int:
     rows = []
     for m in methods:
         label = method_label(m, ctx)
-        res, timing = evaluate((egos[m], rival), track, q0s, thetas, steps, args.batch, desc=m,
-                               progress=not args.no_progress)
+        if args.ros:
+            res, timing = ros_evaluate(m, ctx, np.asarray(q0s), np.asarray(blocks), cost, args,
+                                       args.setting == "bc_rival", progress=not args.no_progress)
+        else:
+            res, timing = evaluate((egos[m], rival), track, q0s, thetas, steps, args.batch, desc=m,
+                                   progress=not args.no_progress)
         met = race_metrics(res, seed=args.seed)
         per_trial = [{"trial": i, "block_weight": float(blocks[i]),
                       **{k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in res.items()}}

@@ -20,8 +20,11 @@ Models (paper, "Neural Synthesis of NOD"; baselines of the experiments):
              delta in [-delta_max, delta_max]).
 Each MLP has `hidden` layers (default 5 x 256, ReLU) and a linear output layer initialised
 small, so that an untrained model starts at its prior: z_0 and theta at `prior_weights`
-(ego inside 1, rival block 15), NOD parameters at constrain(0) (d = lam = alpha ~ 0.69, b = 0),
-controls at the middle of the box. Outputs that weight options are scaled per slot
+(ego inside 1, rival block 15), NOD parameters at the NOD prior (d = alpha = lam = 1, beta = 0.01, gamma = delta = 0:
+`NOD_RAW_OFFSET`),
+controls at the middle of the box. The NOD bias is b = d * prior_weights + (network term), so
+the untrained NOD holds the prior weights (its neutral point is at the prior instead of at 0,
+where d > 0 would let every weight decay within about 1/d s of the plan). Outputs that weight options are scaled per slot
 (`option_scale`: rival block x10, others x1) so one network output unit covers each weight's
 natural range. Parameters are float32; inputs may be float64 (computation promotes).
 
@@ -82,6 +85,18 @@ def option_scale(n_cars: int) -> np.ndarray:
     return sc
 
 
+def _softplus_inv(y: float) -> float:
+    return float(np.log(np.expm1(y)))
+
+
+# Offsets of the raw h_eta outputs, so that an untrained network gives the NOD prior
+# nod.default_params: d = alpha = lam = 1 and (almost) no inter-option coupling beta (softplus
+# never reaches 0: 0.01). constrain(0) alone would give d = alpha = lam = beta = 0.69, and
+# beta = 0.69 couples every option of a car to its others from the start.
+NOD_RAW_OFFSET = {"d": _softplus_inv(1.0 - 1e-3), "alpha": _softplus_inv(1.0), "lam": _softplus_inv(1.0 - 1e-3),
+                  "beta": _softplus_inv(0.01)}
+
+
 def nod_sizes(n_cars: int) -> dict:
     """Leaf shapes of one step's NODParams for n_cars agents with K slots."""
     N, K = n_cars, K_OPTIONS
@@ -135,7 +150,10 @@ class NeuralNOD(nn.Module):
             leaves[name] = raw[..., o:o + n].reshape(raw.shape[:-1] + tuple(shape))
             o += n
         leaves["b"] = leaves["b"] * jnp.asarray(option_scale(self.n_cars), raw.dtype)
-        return nodm.constrain(nodm.NODParams(**leaves))
+        for name, off in NOD_RAW_OFFSET.items():
+            leaves[name] = leaves[name] + jnp.asarray(off, raw.dtype)
+        p = nodm.constrain(nodm.NODParams(**leaves))
+        return p._replace(b=p.b + p.d * jnp.asarray(prior_weights(self.n_cars), raw.dtype))
 
     def z0(self, f):
         z = _unflatten_active(self.h_z0(f), self.n_cars)

@@ -41,7 +41,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 FORMAT = "nnod-checkpoint"
-VERSION = 1
+VERSION = 2  # 2: Neural NOD bias b = d * prior_weights + network term
 
 
 RESUME_FREE = ("epochs", "patience", "devices")  # may change between a run and its --resume

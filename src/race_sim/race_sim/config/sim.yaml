@@ -14,6 +14,7 @@
     lockstep_timeout: 5.0      # wall s per control tick before a silent agent counts as stale
     republish_period: 0.5      # wall s: re-send the current state while waiting for controls
     seed: 0                    # >= 0: runner.random_start(PRNGKey(seed)); < 0: the grid below
+    # initial_state: [...]     # optional N*4 floats (x, y, psi, v per car): overrides seed/grid
     grid:
       s_ego: 0.0               # m, ego's arc length
       gap: 12.0                # m between consecutive cars (rivals ahead)

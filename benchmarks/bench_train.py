@@ -1,0 +1,53 @@
+"""Training-step benchmark: `train_step_ms` of Neural NOD and MLP-IG (issue: learning).
+
+One optimiser step (inverse-game loss, gradient, Adam) on a batch of 16 windows of 20 steps
+with the paper's 5 x 256 networks (nnod_planner.learning.bench), and E2E-BC (no game) in the
+same process as the baseline the ratios refer to. Merges `train_step_ms` into
+docs/benchmarks.json and writes its section of docs/BENCHMARKS.md.
+Usage: python benchmarks/bench_train.py [--repeats 10]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+from common import merge_json, write_section
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--window", type=int, default=20)
+    args = ap.parse_args(argv)
+    from race_sim.jax_setup import configure
+
+    configure(float64=True)
+    from nnod_planner.learning.bench import train_step_ms
+
+    r = train_step_ms(models=("neural_nod", "mlp_ig", "e2e_bc"), batch=args.batch, window=args.window,
+                      repeats=args.repeats)
+    base = r["e2e_bc"]["median_ms"]
+    res = {k: {"median": round(v["median_ms"], 1), "p99": round(v["p99_ms"], 1),
+               "compile_s": round(v["compile_s"], 1), "ratio_to_e2e_bc": round(v["median_ms"] / base, 1)}
+           for k, v in r.items()}
+    cfg = r["neural_nod"]
+    merge_json({"train_step_ms": {**res, "config": {
+        "batch": args.batch, "window": args.window, "hidden": cfg["hidden"], "max_iter": cfg["max_iter"],
+        "restarts": cfg["restarts"], "devices": cfg["devices"], "repeats": args.repeats, "float64": True,
+        "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores"}}})
+    rows = ["| model | median ms | p99 ms | compile s | / E2E-BC | target |", "|---|---|---|---|---|---|"]
+    for k, v in res.items():
+        rows.append(f"| {k} | {v['median']} | {v['p99']} | {v['compile_s']} | {v['ratio_to_e2e_bc']} | "
+                    f"{'median <= 100' if k != 'e2e_bc' else 'baseline'} |")
+    write_section("train", f"## Training step (`benchmarks/bench_train.py`, {time.strftime('%Y-%m-%d')})\n\n"
+                  f"One Adam step on {args.batch} windows of {args.window} steps, 5 x 256 networks, float64, "
+                  f"forward ILQ solve of at most {cfg['max_iter']} iterations x {cfg['restarts']} restarts; "
+                  f"{args.repeats} repeats after the compile.\n\n" + "\n".join(rows))
+    print("\n".join(rows))
+
+
+if __name__ == "__main__":
+    main()

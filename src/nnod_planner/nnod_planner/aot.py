@@ -1,0 +1,123 @@
+"""Start-up without re-tracing: jitted entry points stored as `jax.export` artefacts.
+
+The persistent compilation cache (race_sim.jax_setup) skips XLA compilation on a second start,
+but every start still traces and lowers the Python solve (~1 s for the ILQ game). `aot_jit`
+wraps a function like `jax.jit`; on its first top-level call for given argument types it loads
+the serialised StableHLO of that exact call (`jax.export`) from <cache dir>/export/, or exports
+and stores it, then runs it through `jax.jit(exported.call)`, whose compile the persistent
+cache serves. An artefact's key covers the function name, its static arguments, the argument
+types and tree, the JAX version and a hash of every source file of race_sim and nnod_planner,
+so a code change never reuses a stale artefact.
+
+Calls under a trace (inside another jit, vmap or grad) use the plain `jax.jit` function, as do
+all calls when the compilation cache is not configured. A corrupt or unreadable artefact is
+replaced. Artefacts are written atomically (tmp file + rename).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import pathlib
+from typing import Callable, Sequence
+
+import jax
+
+_PKGS = ("race_sim", "nnod_planner")
+
+
+@functools.lru_cache(maxsize=1)
+def code_hash() -> str:
+    """sha256 of the source files of race_sim and nnod_planner (path and content)."""
+    import importlib
+
+    h = hashlib.sha256()
+    for name in _PKGS:
+        root = pathlib.Path(importlib.import_module(name).__file__).resolve().parent
+        for f in sorted(root.rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def _register() -> None:
+    """Make the project's NamedTuple pytrees serialisable in an artefact's in/out trees."""
+    from race_sim.track import Track
+
+    from .costs import CostParams, GameArgs
+    from .ilq_game import GameSolution
+    from .nod import NODParams
+    from .policies import Memory, StepArgs, StepInfo
+
+    for cls in (Track, CostParams, GameArgs, GameSolution, NODParams, Memory, StepArgs, StepInfo):
+        jax.export.register_namedtuple_serialization(cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}")
+
+
+def _export_dir() -> pathlib.Path | None:
+    d = jax.config.jax_compilation_cache_dir
+    return pathlib.Path(d) / "export" if d else None
+
+
+def _signature(dyn) -> str:
+    leaves, tree = jax.tree_util.tree_flatten(dyn)
+    return f"{tree}|" + ",".join(str(jax.typeof(x)) for x in leaves)
+
+
+def _traced(dyn) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(dyn))
+
+
+def _load_or_export(path: pathlib.Path, fun: Callable, dyn) -> Callable:
+    _register()
+    exp = None
+    if path.is_file():
+        try:
+            exp = jax.export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # noqa: BLE001 - corrupt artefact: export again
+            exp = None
+    if exp is None:
+        exp = jax.export.export(jax.jit(fun))(*dyn)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        try:
+            tmp.write_bytes(exp.serialize())
+            os.replace(tmp, path)
+        except OSError:  # read-only cache: run the export, keep nothing
+            tmp.unlink(missing_ok=True)
+    return jax.jit(exp.call)
+
+
+def aot_jit(fun: Callable, name: str, static_argnums: Sequence[int] = (), key: str = "") -> Callable:
+    """`jax.jit(fun, static_argnums)` that stores and reuses a jax.export artefact per call
+    signature (module docstring). Static arguments must be hashable and have a stable repr;
+    `key` must name everything else `fun` closes over (e.g. the game and a checkpoint hash)."""
+    static_argnums = tuple(static_argnums)
+    jitted = jax.jit(fun, static_argnums=static_argnums)
+    calls: dict = {}
+
+    @functools.wraps(fun)
+    def wrapper(*args):
+        static = tuple(args[i] for i in static_argnums)
+        dyn = tuple(a for i, a in enumerate(args) if i not in static_argnums)
+        root = _export_dir()
+        if root is None or _traced(dyn):
+            return jitted(*args)
+        sig = _signature(dyn)
+        f = calls.get((static, sig))
+        if f is None:
+            full_key = "\n".join([name, key, repr(static), sig, jax.__version__, str(jax.config.jax_enable_x64),
+                                  code_hash()])
+            path = root / f"{name}-{hashlib.sha256(full_key.encode()).hexdigest()[:24]}.jaxexp"
+
+            def bound(*d):
+                it = iter(d)
+                full = [static[static_argnums.index(i)] if i in static_argnums else next(it)
+                        for i in range(len(args))]
+                return fun(*full)
+
+            f = calls[(static, sig)] = _load_or_export(path, bound, dyn)
+        return f(*dyn)
+
+    wrapper.jitted = jitted
+    return wrapper
