@@ -86,9 +86,9 @@ def neural_nod_ego(game, cost, track):
     return (lambda mem, q, t: fn(track, args, mem, q, jnp.asarray(t))), (lambda dtype: initial_memory(g, dtype))
 
 
-def game_rival(game, cost, track, theta):
-    """(act, mem0) of the fixed-weight game rival (car 1) with weights theta [N, K]:
-    act(mem, state, t) -> (u [2], mem), jitted."""
+def game_rival(game, cost, track):
+    """(act, init) of the fixed-weight game rival (car 1): act(mem, state, t) -> (u [2], mem),
+    jitted; init(q0 [N, 4], track, theta [N, K]) -> its memory (weights theta)."""
     import jax
 
     from .eval import theta_game_policy
@@ -363,7 +363,7 @@ def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) ->
     ego, ego_init = neural_nod_ego(game, cost, track)
     q0s, thetas, blocks = draw_trials(seed, 1, track, "id")
     q0 = q0s[0].astype(jnp.result_type(float))
-    rival, rival_init = game_rival(game, cost, track, thetas[0])
+    rival, rival_init = game_rival(game, cost, track)
     steps = max(int(round(duration / game.dt)), 1)
     ro = simulate(track, q0, ego, ego_init(q0.dtype), rival, rival_init(q0, track, thetas[0].astype(q0.dtype)),
                   steps, dt=game.dt)
