@@ -45,6 +45,7 @@ eval: $(STAMP)
 	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --json docs/results/endurance_thunderhill_$$m.json || exit 1; \
 	done
 	$(VPY) -m nnod_planner.evaluation.figures --out-dir docs/results
+	$(VPY) -m nnod_planner.evaluation.report --results docs/results --doc docs/RESULTS.md
 
 # Regenerates the shipped checkpoints (docs/LEARNING.md): datasets, then the three models on
 # each (expert -> models/<m>, noisy-partial -> models/noisy/<m>). Seeded; resumable collection.

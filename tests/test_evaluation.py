@@ -121,3 +121,25 @@ def test_indecision_guard_breaks_the_neutral_opinion():
     assert s["max_abs_z_end_unguarded"] < 1e-2 * s["max_abs_z0"]  # stays indecisive
     assert s["min_abs_z_end_guarded"] > 0.5  # every opinion committed away from 0
     assert s["commit_time_s"] is not None
+
+
+def test_report_rewrites_only_the_tables(tmp_path):
+    """nnod-report fills the marked tables from result JSON and leaves the commentary alone."""
+    from nnod_planner.evaluation import report
+
+    res = tmp_path / "results"
+    res.mkdir()
+    met = {"SR": 0.9, "SR_ci95": [0.8, 0.95], "OR": 0.5, "OR_ci95": [0.4, 0.6], "AELD_mean": 3.25,
+           "AELD_std": 1.5, "n_collided": 7, "n_off_track": 3}
+    (res / "eval_id_100.json").write_text(json.dumps({"methods": {"mlp_ig": {"metrics": met}}}))
+    doc = tmp_path / "R.md"
+    blocks = "".join(f"<!-- table:{n} -->\nold\n<!-- /table:{n} -->\n" for n in (*report.PAPER, "endurance"))
+    doc.write_text("# keep me\n" + blocks + "commentary stays\n")
+    assert report.main(["--results", str(res), "--doc", str(doc)]) == 0
+    text = doc.read_text()
+    assert text.startswith("# keep me") and "commentary stays" in text and "\nold\n" not in text
+    assert "| MLP-IG | 95 % | 93.7 % | 42.9 | 90 % [80, 95] | 50 % [40, 60] | 3.2 +- 1.5 | 7 / 3 |" in text
+    assert "| Neural NOD | 95 % | 96.8 % | 50.9 | not run |" in text
+    assert "eval_ood_100.json missing" in text
+    doc.write_text("no markers")
+    assert report.main(["--results", str(res), "--doc", str(doc)]) == 2

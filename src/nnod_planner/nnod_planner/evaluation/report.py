@@ -1,0 +1,105 @@
+"""nnod-report: the result tables of docs/RESULTS.md from the evaluation JSON files.
+
+Example: python -m nnod_planner.evaluation.report --results docs/results --doc docs/RESULTS.md
+
+Reads docs/results/eval_<setting>_100.json (nnod-eval --json) and
+endurance_<track>_<method>.json (nnod-endurance --json) and rewrites the blocks between
+`<!-- table:<name> -->` and `<!-- /table:<name> -->` in the document; everything else (the
+commentary) is left alone. A missing result file gives a row that says so.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import re
+import sys
+
+# The paper's numbers (Tables 1-3 and the endurance race): (SR %, OR %, AELD m).
+PAPER = {
+    "id": {"mlp_ig": (95, 93.7, 42.9), "e2e_bc": (90, 88.9, 39.4), "neural_nod": (95, 96.8, 50.9)},
+    "ood": {"mlp_ig": (82, 62.2, None), "e2e_bc": (66, 60.6, None), "neural_nod": (91, 76.9, None)},
+    "bc_rival": {"mlp_ig": (70, 61.4, None), "e2e_bc": (55, 61.8, None), "neural_nod": (87, 74.7, None)},
+    "noisy_data": {"mlp_ig": (78, 53.9, None), "e2e_bc": (62, 75.8, None), "neural_nod": (81, 82.7, None)},
+}
+PAPER_ENDURANCE = {"neural_nod": (101.4, 9, 0), "mlp_ig": (114.2, 7, 2), "e2e_bc": (110.1, 9, 3)}
+NAMES = {"neural_nod": "Neural NOD", "mlp_ig": "MLP-IG", "e2e_bc": "E2E-BC", "game": "fixed-weight game (ours only)",
+         "nod_prior": "untrained NOD prior (ours only)", "neural_nod_unguarded": "Neural NOD without the guard (ours only)"}
+ORDER = ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded", "nod_prior", "game")
+
+
+def _pct(x, ci=None) -> str:
+    s = f"{100 * x:.0f} %"
+    return s + (f" [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]" if ci else "")
+
+
+def eval_table(results: pathlib.Path, setting: str) -> str:
+    path = results / f"eval_{setting}_100.json"
+    head = ("| method | paper SR | paper OR | paper AELD (m) | ours SR [95 % CI] | ours OR [95 % CI] | "
+            "ours AELD (m, mean +- std) | collisions / off-tracks |\n|---|---|---|---|---|---|---|---|")
+    if not path.is_file():
+        return head + f"\n| (not run: {path} missing) | | | | | | | |"
+    methods = json.loads(path.read_text())["methods"]
+    rows = [head]
+    for m in [m for m in ORDER if m in methods or m in PAPER[setting]]:
+        p = PAPER[setting].get(m)
+        ps = ("-", "-", "-") if p is None else (f"{p[0]} %", f"{p[1]} %", "-" if p[2] is None else f"{p[2]}")
+        if m in methods:
+            r = methods[m]["metrics"]
+            ours = (_pct(r["SR"], r["SR_ci95"]), _pct(r["OR"], r["OR_ci95"]),
+                    f"{r['AELD_mean']:.1f} +- {r['AELD_std']:.1f}", f"{r['n_collided']} / {r['n_off_track']}")
+        else:
+            ours = ("not run", "", "", "")
+        rows.append(f"| {NAMES.get(m, m)} | {' | '.join(ps)} | {' | '.join(ours)} |")
+    return "\n".join(rows)
+
+
+def endurance_table(results: pathlib.Path, track: str = "thunderhill") -> str:
+    rows = ["| method | paper lap time | paper overtakes | paper crashes | ours lap time | ours overtakes | "
+            "ours crashes | ours note |", "|---|---|---|---|---|---|---|---|"]
+    for m in ("neural_nod", "mlp_ig", "e2e_bc", "game"):
+        p = PAPER_ENDURANCE.get(m)
+        ps = ("-", "-", "-") if p is None else (f"{p[0]} s", str(p[1]), str(p[2]))
+        path = results / f"endurance_{track}_{m}.json"
+        if not path.is_file():
+            rows.append(f"| {NAMES.get(m, m)} | {' | '.join(ps)} | not run | | | |")
+            continue
+        r = json.loads(path.read_text())
+        lap = f"{r['lap_time_s']:.1f} s" if r.get("finished") else "DNF"
+        note = ("finished" if r.get("finished") else
+                f"{'stalled' if r.get('stalled') else 'stopped'} at {r['progress_m']:.0f} of "
+                f"{r['lap_length_m']:.0f} m after {r['sim_time_s']:.0f} s")
+        rows.append(f"| {NAMES.get(m, m)} | {' | '.join(ps)} | {lap} | {r['overtakes']} | {r['crashes']} | "
+                    f"{note}, mean speed {r['ego_mean_speed_mps']:.1f} m/s |")
+    return "\n".join(rows)
+
+
+def replace_block(text: str, name: str, body: str) -> str:
+    start, end = f"<!-- table:{name} -->", f"<!-- /table:{name} -->"
+    pat = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
+    if not pat.search(text):
+        raise ValueError(f"no {start} ... {end} block in the document")
+    return pat.sub(lambda _: f"{start}\n{body}\n{end}", text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="nnod-report", description=__doc__.split("\n")[0])
+    ap.add_argument("--results", default="docs/results")
+    ap.add_argument("--doc", default="docs/RESULTS.md")
+    args = ap.parse_args(argv)
+    results, doc = pathlib.Path(args.results), pathlib.Path(args.doc)
+    try:
+        text = doc.read_text()
+        for setting in PAPER:
+            text = replace_block(text, setting, eval_table(results, setting))
+        text = replace_block(text, "endurance", endurance_table(results))
+    except (OSError, ValueError) as e:
+        print(f"nnod-report: {doc}: {e}", file=sys.stderr)
+        return 2
+    doc.write_text(text)
+    print(f"nnod-report: tables of {doc} rewritten from {results}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
