@@ -30,22 +30,30 @@ def main(argv=None):
     r = train_step_ms(models=("neural_nod", "mlp_ig", "e2e_bc"), batch=args.batch, window=args.window,
                       repeats=args.repeats)
     base = r["e2e_bc"]["median_ms"]
-    res = {k: {"median": round(v["median_ms"], 1), "p99": round(v["p99_ms"], 1),
-               "compile_s": round(v["compile_s"], 1), "ratio_to_e2e_bc": round(v["median_ms"] / base, 1)}
-           for k, v in r.items()}
+    res = {}
+    for k, v in r.items():
+        res[k] = {"median": round(v["median_ms"], 1), "p99": round(v["p99_ms"], 1),
+                  "compile_s": round(v["compile_s"], 1), "ratio_to_e2e_bc": round(v["median_ms"] / base, 1)}
+        if "warm_median_ms" in v:
+            res[k]["warm_start"] = {"median": round(v["warm_median_ms"], 1), "p99": round(v["warm_p99_ms"], 1)}
     cfg = r["neural_nod"]
     merge_json({"train_step_ms": {**res, "config": {
         "batch": args.batch, "window": args.window, "hidden": cfg["hidden"], "max_iter": cfg["max_iter"],
         "restarts": cfg["restarts"], "devices": cfg["devices"], "repeats": args.repeats, "float64": True,
         "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores"}}})
-    rows = ["| model | median ms | p99 ms | compile s | / E2E-BC | target |", "|---|---|---|---|---|---|"]
+    rows = ["| model | median / p99 ms | with --warm-start: median / p99 ms | compile s | median / E2E-BC | target |",
+            "|---|---|---|---|---|---|"]
     for k, v in res.items():
-        rows.append(f"| {k} | {v['median']} | {v['p99']} | {v['compile_s']} | {v['ratio_to_e2e_bc']} | "
-                    f"{'median <= 100' if k != 'e2e_bc' else 'baseline'} |")
+        w = v.get("warm_start")
+        warm = f"{w['median']} / {w['p99']}" if w else "-"
+        target = "median <= 100" if k != "e2e_bc" else "baseline"
+        rows.append(f"| {k} | {v['median']} / {v['p99']} | {warm} | {v['compile_s']} | {v['ratio_to_e2e_bc']} | {target} |")
     write_section("train", f"## Training step (`benchmarks/bench_train.py`, {time.strftime('%Y-%m-%d')})\n\n"
                   f"One Adam step on {args.batch} windows of {args.window} steps, 5 x 256 networks, float64, "
                   f"forward ILQ solve of at most {cfg['max_iter']} iterations x {cfg['restarts']} restarts; "
-                  f"{args.repeats} repeats after the compile.\n\n" + "\n".join(rows))
+                  f"{args.repeats} repeats after the compile. Warm start: every window's forward solve "
+                  "starts from its equilibrium of the previous step (`nnod-train --warm-start`).\n\n"
+                  + "\n".join(rows))
     print("\n".join(rows))
 
 

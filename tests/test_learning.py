@@ -74,7 +74,7 @@ TWO_DEVICE = textwrap.dedent("""
         b = jax.device_put(batch, shard)
         assert len(b.x.sharding.device_set) == n and b.x.addressable_shards[0].data.shape[0] == B // n
         p = jax.device_put(jax.tree_util.tree_map(jnp.array, params0), repl)
-        p, o, loss = step(p, tx.init(p), jax.device_put(track, repl), b)
+        p, o, loss, _ = step(p, tx.init(p), jax.device_put(track, repl), b)
         leaf = jax.tree_util.tree_leaves(p)[0]
         assert len(leaf.sharding.device_set) == n and leaf.sharding.is_fully_replicated
         res[n] = dict(loss=float(loss), params=[np.asarray(a).tolist() for a in jax.tree_util.tree_leaves(p)],

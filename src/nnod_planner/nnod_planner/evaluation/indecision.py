@@ -114,6 +114,182 @@ def figure(r: dict, path) -> None:
     plt.close(fig)
 
 
+# ----------------------------------------------------------------------------------------
+# The game version: a symmetric overtake on a straight, three ego planners.
+# ----------------------------------------------------------------------------------------
+
+GAME_VARIANTS = ("fixed", "nod_unguarded", "nod_guarded")
+EGO_IN, EGO_OUT = 2, 3  # ego opinion slots (overtake, follow, inside, outside)
+
+
+def symmetric_track(straight: float = 1000.0, radius: float = 100.0, half_width: float = 6.0,
+                    step: float = 2.0, path=None):
+    """A stadium (two straights of `straight` m joined by half circles of `radius` m), driven
+    counter-clockwise, 2 * half_width m wide, as a TUMFTM CSV without a racing-line file, loaded
+    with `race_sim.track.load_track`: the racing line is then the centre line (e_race = 0) and
+    v_ref is the speed profile of the centre line (40 m/s, the cap, on most of a straight).
+    On the first straight (s in [0, straight], heading +x, inside = left) the inside and outside
+    basis costs are mirror images. The CSV goes to `path`, else to a temporary folder."""
+    import tempfile
+
+    from race_sim.track import load_track
+
+    n = int(round(straight / step))
+    m = int(round(np.pi * radius / step))
+    xs = np.arange(n) * (straight / n)
+    a = np.pi * np.arange(m) / m
+    pts = np.concatenate([
+        np.stack([xs, np.full(n, -radius)], 1),
+        np.stack([straight + radius * np.sin(a), -radius * np.cos(a)], 1),
+        np.stack([straight - xs, np.full(n, radius)], 1),
+        np.stack([-radius * np.sin(a), radius * np.cos(a)], 1),
+    ])
+    rows = "".join(f"{x:.6f},{y:.6f},{half_width:.3f},{half_width:.3f}\n" for x, y in pts)
+    text = "# x_m,y_m,w_tr_right_m,w_tr_left_m\n" + rows
+    if path is not None:
+        path = pathlib.Path(path)
+        path.write_text(text)
+        return load_track(path)
+    with tempfile.TemporaryDirectory() as d:
+        p = pathlib.Path(d) / "stadium.csv"
+        p.write_text(text)
+        return load_track(p)
+
+
+def game_weights(overtake: float = 2.0, lane: float = 0.5) -> np.ndarray:
+    """Symmetric fixed weights theta [2, K]: ego overtake, follow 0, inside = outside = lane;
+    rival: the default weights with block 0 (it drives its racing line, the centre line)."""
+    from ..costs import default_weights
+
+    theta = default_weights(2, block=0.0)
+    theta[0] = [overtake, 0.0, lane, lane]
+    return theta
+
+
+def game_nod_params(lam: float = 0.25, d: float = 1.5, inhibition: float = 4.0, overtake: float = 2.0):
+    """Symmetric NOD parameters of the ego's game: damping d everywhere, no self-reinforcement,
+    b = 0 except the overtake bias d * overtake (its opinion stays at `overtake`), and mutual
+    inhibition beta[in, out] = beta[out, in] = -inhibition between inside and outside (no other
+    coupling). J0 is then zero but for the inside/outside block [[0, -c], [-c, 0]], eigenvalues
+    +-c: the unstable mode is z_in - z_out (a choice), the common mode z_in + z_out decays, and
+    lam* = d / c."""
+    from .. import nod as nodm
+    from ..costs import K_OPTIONS
+
+    p = nodm.default_params(2, K_OPTIONS, d=d, b=0.0, alpha=0.0, lam=lam)
+    beta = np.zeros((2, K_OPTIONS, K_OPTIONS))
+    beta[0, EGO_IN, EGO_OUT] = beta[0, EGO_OUT, EGO_IN] = -inhibition
+    b = np.zeros((2, K_OPTIONS))
+    b[0, 0] = d * overtake
+    return p._replace(b=jnp_asarray(b, p.b.dtype), beta=jnp_asarray(beta, p.beta.dtype))
+
+
+def jnp_asarray(a, dtype):
+    import jax.numpy as jnp
+
+    return jnp.asarray(a, dtype)
+
+
+def _race_logged_impl(game_e, game_r, track, q0, args_e, args_r, steps):
+    """Ego (game_e, car 0) and rival (game_r, car 1) game planners for `steps` ticks, logging
+    the ego's opinions. Returns (q [S+1, 2, 4], z [S+1, 2, K], fallback [S, 2], collided,
+    off_track)."""
+    import jax
+    import jax.numpy as jnp
+
+    from race_sim.race import init_race, race_step
+
+    from ..policies import DT, Memory, game_step
+
+    def mem0(game, args):
+        return Memory(game.zero_controls(q0.dtype), args.z0.astype(q0.dtype), jnp.array(True))
+
+    def tick(carry, _):
+        state, me, mr = carry
+        ue, me, ie = game_step(game_e, track, args_e, me, state.q, 0.0)
+        ur, mr, ir = game_step(game_r, track, args_r, mr, state.q, 0.0)
+        new, _ = race_step(track, state, jnp.stack([ue, ur]), DT, game_e.vehicle)
+        return (new, me, mr), (new.q, me.z, jnp.stack([ie.fallback, ir.fallback]))
+
+    first = init_race(track, q0)
+    (last, _, _), (q, z, fb) = jax.lax.scan(tick, (first, mem0(game_e, args_e), mem0(game_r, args_r)), None,
+                                             length=steps)
+    q = jnp.concatenate([q0[None], q], 0)
+    z = jnp.concatenate([args_e.z0[None].astype(z.dtype), z], 0)
+    return q, z, fb, last.collided, last.off_track
+
+
+_race_logged = None
+
+
+def race_logged(game_e, game_r, track, q0, args_e, args_r, steps):
+    global _race_logged
+    if _race_logged is None:
+        import jax
+
+        _race_logged = jax.jit(_race_logged_impl, static_argnums=(0, 1, 6))
+    return _race_logged(game_e, game_r, track, q0, args_e, args_r, steps)
+
+
+def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0, s_ego: float = 250.0,
+                   horizon: int = 21, lane: float = 0.5, overtake: float = 2.0, lam: float = 0.25,
+                   d: float = 1.5, inhibition: float = 4.0, eps: float = 1e-3, margin: float = 2.0,
+                   v_scale=(0.8, 0.5), variants=GAME_VARIANTS, track=None) -> dict:
+    """The indecision study inside the racing game (see the module docstring).
+
+    Returns a dict: "t" [S+1]; per variant v in `variants`: v + "/q" [S+1, 2, 4], v + "/z"
+    [S+1, K] (the ego's opinions), v + "/lateral" [S+1] (ego minus rival lateral offset, m),
+    v + "/gap" [S+1] (ego minus rival arc length, m), v + "/collided", v + "/off_track",
+    v + "/fallbacks"; the NOD parameters' lam, lam*, growth rates and instability flags."""
+    import jax.numpy as jnp
+
+    from race_sim import track as trk
+    from race_sim.runner import grid_start
+
+    from .. import nod as nodm
+    from ..costs import CostParams, option_mask
+    from ..policies import StepArgs
+    from ..racing_game import RacingGame, constant_nod
+
+    track = symmetric_track() if track is None else track
+    mask = option_mask(2)
+    steps = int(round(duration / 0.1))
+    q0 = grid_start(track, s_ego, jnp.array([0.0, gap]), jnp.zeros(2), jnp.full(2, speed))
+    cost = CostParams(v_scale=jnp.asarray(v_scale, q0.dtype))
+    theta = jnp.asarray(game_weights(overtake, lane), q0.dtype)
+    fixed = RacingGame(n_cars=2, horizon=horizon, opinion="fixed")
+    nodg = RacingGame(n_cars=2, horizon=horizon, opinion="nod")
+    marg = jnp.asarray(2.0, q0.dtype)
+    args_r = StepArgs(jnp.asarray(1), cost, None, theta, marg)
+    p_u = game_nod_params(lam, d, inhibition, overtake)
+    p_g = nodm.break_indecision(p_u, mask, margin=margin)
+    z0 = theta.at[0, EGO_IN].add(eps).at[0, EGO_OUT].add(-eps)
+    out = {"t": np.arange(steps + 1) * 0.1, "mask": mask, "variants": tuple(variants)}
+    for v in variants:
+        if v == "fixed":
+            game, args = fixed, StepArgs(jnp.asarray(0), cost, None, theta, marg)
+        else:
+            p = p_u if v == "nod_unguarded" else p_g
+            game, args = nodg, StepArgs(jnp.asarray(0), cost, constant_nod(p, horizon), z0, marg)
+        q, z, fb, coll, off = race_logged(game, fixed, track, q0, args, args_r, steps)
+        s, e = trk.frenet(track, q[..., :2])
+        out[v + "/q"] = np.asarray(q)
+        out[v + "/z"] = np.asarray(z[:, 0])
+        out[v + "/lateral"] = np.asarray(e[:, 0] - e[:, 1])
+        out[v + "/gap"] = np.asarray(trk.wrap_ds(track, s[:, 0] - s[:, 1]))
+        out[v + "/collided"] = bool(coll[0])
+        out[v + "/off_track"] = bool(off[0])
+        out[v + "/fallbacks"] = int(np.asarray(fb[:, 0]).sum())
+    out.update(
+        lam=float(p_u.lam), lam_guarded=float(p_g.lam), lam_star=float(nodm.critical_attention(p_u, mask)),
+        growth_unguarded=float(nodm.neutral_growth_rate(p_u, mask)),
+        growth_guarded=float(nodm.neutral_growth_rate(p_g, mask)),
+        unstable_unguarded=bool(nodm.is_neutral_unstable(p_u, mask)),
+        unstable_guarded=bool(nodm.is_neutral_unstable(p_g, mask)),
+    )
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="nnod-indecision", description=__doc__.split("\n")[0])
     ap.add_argument("--lam", type=float, default=0.5, help="unguarded attention (below lam* = 1)")

@@ -10,7 +10,10 @@ synthetic but realistic for the solver: random starts (`runner.random_start`), t
 model's own equilibrium as observations, then noise on the observed states (0.1 m, 0.01 rad,
 0.1 m/s) and controls (0.5 m/s^2, 0.01 rad), so that the forward solve has to iterate as it
 does on recorded races. The first call (compile) is reported apart (compile_s); repeats are
-timed with block_until_ready. Call after `jax_setup.configure()` (float64).
+timed with block_until_ready. For the game models a second series ("warm_") starts every
+forward solve from the previous step's equilibrium of the same window (`nnod-train
+--warm-start`, the steady state of a window revisited every epoch). Call after
+`jax_setup.configure()` (float64).
 """
 from __future__ import annotations
 
@@ -72,23 +75,37 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
                          make_predictor("mlp_ig", 2, (8,)).init(jax.random.PRNGKey(seed)), track, batch, window, seed)
         else:
             w = _windows(pred, game, cost, sigma, params, track, batch, window, seed)
-        w = jax.device_put(w, NamedSharding(mesh, P("data")))
+        shard = NamedSharding(mesh, P("data"))
+        w = jax.device_put(w, shard)
         tr = jax.device_put(track, NamedSharding(mesh, P()))
         opt = tx.init(params)
         t0 = time.perf_counter()
-        params, opt, loss = step(params, opt, tr, w)
+        params, opt, loss, U = step(params, opt, tr, w)
         jax.block_until_ready(loss)
         compile_s = time.perf_counter() - t0
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            params, opt, loss = step(params, opt, tr, w)
-            jax.block_until_ready((params, loss))
-            times.append(1e3 * (time.perf_counter() - t0))
-        out[kind] = dict(median_ms=float(np.median(times)), p99_ms=float(np.percentile(times, 99)),
-                         repeats=repeats, compile_s=compile_s, batch=batch, window=window,
-                         hidden=list(hidden), devices=int(mesh.devices.size), final_loss=float(loss),
-                         max_iter=tc.max_iter, restarts=tc.restarts)
+        rec = dict(repeats=repeats, compile_s=compile_s, batch=batch, window=window, hidden=list(hidden),
+                   devices=int(mesh.devices.size), max_iter=tc.max_iter, restarts=tc.restarts)
+        modes = {"cold": w}
+        if game is not None:  # the amortised warm start of `nnod-train --warm-start`
+            modes["warm"] = w._replace(u_warm=U, warm=jax.device_put(np.ones(batch, bool), shard))
+        for mode, wb in modes.items():
+            if mode == "warm":  # another input tree: compile it outside the timed repeats
+                params, opt, loss, U = step(params, opt, tr, wb)
+                jax.block_until_ready(loss)
+                wb = wb._replace(u_warm=U)
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                params, opt, loss, U = step(params, opt, tr, wb)
+                jax.block_until_ready((params, loss))
+                times.append(1e3 * (time.perf_counter() - t0))
+                if mode == "warm":
+                    wb = wb._replace(u_warm=U)
+            key = "" if mode == "cold" else "warm_"
+            rec[f"{key}median_ms"] = float(np.median(times))
+            rec[f"{key}p99_ms"] = float(np.percentile(times, 99))
+        rec["final_loss"] = float(loss)
+        out[kind] = rec
     return out
 
 

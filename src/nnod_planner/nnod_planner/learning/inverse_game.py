@@ -71,6 +71,8 @@ class Window(NamedTuple):
     mask_x: jax.Array  # [T+1, N*4] bool
     u: jax.Array  # [T, N, 2]
     mask_u: jax.Array  # [T, N, 2] bool
+    u_warm: jax.Array | None = None  # [T, N, 2] warm start of the forward solve (previous equilibrium)
+    warm: jax.Array | None = None  # [] bool: start the forward solve from u_warm
 
 
 def check_observed(mask_x, mask_u) -> None:
@@ -234,12 +236,14 @@ def masked_gaussian(Qp, Up, w: Window, sigma: Sigma):
 
 
 def _filled(game: RacingGame, track, w: Window):
-    """Filled states Qf [T+1, N, 4] and the forward solve's warm start U0 [T, N, 2] (observed
-    controls where observed, else the centre-line cold start)."""
+    """Filled states Qf [T+1, N, 4] and the forward solve's warm start U0 [T, N, 2]: w.u_warm
+    where w.warm, else the observed controls where observed and the centre-line cold start."""
     N = game.n_cars
     Qf = fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], N, 4)
     U_cold = game.initial_controls(track, Qf[0])
     U0 = jnp.where(w.mask_u, jnp.where(w.mask_u, w.u, 0.0), U_cold)
+    if w.u_warm is not None:  # amortised warm start: the window's equilibrium of a previous step
+        U0 = jnp.where(w.warm, w.u_warm.astype(U0.dtype), U0)
     return Qf, U0
 
 

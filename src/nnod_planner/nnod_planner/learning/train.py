@@ -66,6 +66,7 @@ class TrainConfig(NamedTuple):
     patience: int = 5
     max_iter: int = 30  # forward ILQ iterations per solve
     restarts: int = 2  # forward solves from the previous solution (inverse_game.forward_solve)
+    warm_start: bool = False  # start each window's forward solve from its equilibrium of the last epoch
     tol: float = 1e-6
     sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
     sigma_u: tuple = (1.0, 0.02)
@@ -216,7 +217,9 @@ def make_mesh(devices: int = 0):
 def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
     """Jitted (train_step, eval_terms) on `mesh`: batch sharded on 'data', the rest replicated.
 
-    train_step(params, opt_state, track, batch) -> (params, opt_state, loss);
+    train_step(params, opt_state, track, batch) -> (params, opt_state, loss, U [B, T, N, 2]), U the
+    predicted controls (for the game models: the forward equilibrium, a warm start for the
+    window's next visit, `inverse_game.Window.u_warm`);
     eval_terms(params, track, batch) -> (sse sum, observed count).
     Both share one compiled loss-and-gradient function (the expensive compile: the forward
     solve and the differentiable LQ game); the optimiser update is a second, small jit."""
@@ -230,7 +233,9 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
     shard = NamedSharding(mesh, P("data"))
 
     def loss_fn(params, track, batch):
-        return batch_loss(pred, game, cost, sigma, params, track, batch, restarts=restarts)
+        loss, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
+                                        restarts=restarts)
+        return loss, (S, C, jax.lax.stop_gradient(U))
 
     grad_fn = jax.jit(jax.value_and_grad(loss_fn, has_aux=True), in_shardings=(repl, repl, shard),
                       out_shardings=repl)
@@ -242,12 +247,12 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
     update = jax.jit(_update, in_shardings=(repl, repl, repl), out_shardings=(repl, repl), donate_argnums=(0, 1))
 
     def train_step(params, opt_state, track, batch):
-        (loss, _), g = grad_fn(params, track, batch)
+        (loss, (_, _, U)), g = grad_fn(params, track, batch)
         params, opt_state = update(params, opt_state, g)
-        return params, opt_state, loss
+        return params, opt_state, loss, U
 
     def eval_terms(params, track, batch):
-        return grad_fn(params, track, batch)[0][1]
+        return grad_fn(params, track, batch)[0][1][:2]
 
     return train_step, eval_terms
 
@@ -390,6 +395,12 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
                    races=len(episodes), train_races=tr_ids, val_races=va_ids,
                    train_windows=len(w_tr), val_windows=len(w_va), devices=n_dev, batch=B),
     )
+    # Amortised warm start (cfg.warm_start, game models): each training window's forward solve
+    # starts from its equilibrium of the previous epoch (host memory; cold again after --resume).
+    warm = has_warm = None
+    if cfg.warm_start and game is not None:
+        warm = np.zeros((len(w_tr), horizon, n_cars, 2))
+        has_warm = np.zeros(len(w_tr), bool)
     t_start = time.perf_counter()
     if not state["history"]:  # the untrained model's validation loss, for reference
         state["history"].append(dict(epoch=0, train=None, val=evaluate(params, w_va), seconds=0.0))
@@ -403,8 +414,13 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         bar = tqdm(range(n_b), desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}", unit="batch",
                    disable=not progress, leave=False)
         for i in bar:
-            b = w_tr.take(order[i * B:(i + 1) * B])
-            params, opt_state, loss = train_step(params, opt_state, track_d, put(b))
+            idx = order[i * B:(i + 1) * B]
+            b = put(w_tr.take(idx))
+            if warm is not None:
+                b = b._replace(u_warm=jax.device_put(warm[idx], shard), warm=jax.device_put(has_warm[idx], shard))
+            params, opt_state, loss, U = train_step(params, opt_state, track_d, b)
+            if warm is not None:
+                warm[idx], has_warm[idx] = np.asarray(U), True
             losses.append(float(loss))
             bar.set_postfix(loss=f"{losses[-1]:.4g}")
         bar.close()
@@ -471,6 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--patience", type=int, default=d.patience)
     ap.add_argument("--max-iter", type=int, default=d.max_iter, help="forward ILQ iterations per solve")
     ap.add_argument("--restarts", type=int, default=d.restarts, help="forward solves per window (restarts)")
+    ap.add_argument("--warm-start", action="store_true",
+                    help="start each window's forward solve from its equilibrium of the previous epoch "
+                         "(fewer ILQ iterations per step; not used for the shipped checkpoints)")
     ap.add_argument("--devices", type=int, default=0, help="data-parallel devices (0 = all)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
@@ -485,7 +504,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = TrainConfig(model=a.model, hidden=tuple(a.hidden), window=a.window, horizon=a.horizon,
                       stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts,
-                      devices=a.devices)
+                      devices=a.devices, warm_start=a.warm_start)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:
