@@ -2,19 +2,34 @@
 unguarded NOD stays undecided and the guard `nod.break_indecision` makes it commit.
 
 Example: python -m nnod_planner.evaluation.indecision --out docs/results/indecision.png
+         (also writes --game-out docs/results/indecision_game.png; --no-game skips it)
 
-Scenario: the rival drives straight ahead of the ego and passing inside or outside is equally
-good, so the NOD has no bias (b = 0) and identical parameters for the two options; the
-opinions start from a tiny random perturbation z0 ~ eps * N(0, 1) of the neutral z = 0 (the
-racing game's option layout: ego overtake/follow/inside/outside, rival block/inside/outside).
-With attention lam < lam* the linearisation -D + lam J0 at z = 0 is stable: the opinions decay
-back to z ~ 0 (indecision). `break_indecision` raises lam (and alpha if needed) above lam*, so
-z = 0 becomes unstable, the perturbation grows exponentially and the opinions commit to a
-non-zero equilibrium (a pitchfork; its branch is picked by the perturbation's sign).
+Bare NOD (`run_study`): the rival drives straight ahead of the ego and passing inside or
+outside is equally good, so the NOD has no bias (b = 0) and identical parameters for the two
+options; the opinions start from a tiny random perturbation z0 ~ eps * N(0, 1) of the neutral
+z = 0 (the racing game's option layout: ego overtake/follow/inside/outside, rival
+block/inside/outside). With attention lam < lam* the linearisation -D + lam J0 at z = 0 is
+stable: the opinions decay back to z ~ 0 (indecision). `break_indecision` raises lam (and alpha
+if needed) above lam*, so z = 0 becomes unstable, the perturbation grows exponentially and the
+opinions commit to a non-zero equilibrium (a pitchfork; its branch is picked by the
+perturbation's sign).
+
+Racing game (`run_game_study`): the same question with the opinions driving the game's cost
+weights. On a straight of a symmetric stadium (`symmetric_track`, racing line = centre line)
+the rival starts 12 m ahead on the centre line, both at 15 m/s, and drives straight on
+(block weight 0). Three ego planners solve the joint game every tick: fixed weights with
+inside = outside, the NOD game with mutual inhibition between inside and outside and
+lam < lam* (`game_nod_params`), and the same NOD guarded by `break_indecision`; the NOD egos
+start at the fixed weights with inside/outside split by +-eps. Measured (6 s, horizon 21):
+the fixed-weight and the unguarded egos stay within ~0.5 m of the rival's line and follow it
+~6-7 m behind, their steering flipping sign most ticks (the symmetric plan flips sides); the
+guarded ego's choice mode z_in - z_out grows at rate 3/s, it moves ~4.5 m to the side eps
+picks and passes (`game_summary`, `game_figure`).
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pathlib
 import sys
@@ -119,17 +134,22 @@ def figure(r: dict, path) -> None:
 # ----------------------------------------------------------------------------------------
 
 GAME_VARIANTS = ("fixed", "nod_unguarded", "nod_guarded")
-EGO_IN, EGO_OUT = 2, 3  # ego opinion slots (overtake, follow, inside, outside)
+GAME_LABELS = {"fixed": "fixed-weight game (in = out)", "fixed_perturbed": "fixed-weight game (in/out +-eps)",
+               "nod_unguarded": "NOD game, unguarded", "nod_guarded": "NOD game + break_indecision"}
+EGO_IN, EGO_OUT = 2, 3  # the ego's opinion slots (overtake, follow, inside, outside)
+COMMIT_OFFSET = 1.5  # m: an ego this far to one side of the rival has picked a side
 
 
 def symmetric_track(straight: float = 1000.0, radius: float = 100.0, half_width: float = 6.0,
                     step: float = 2.0, path=None):
-    """A stadium (two straights of `straight` m joined by half circles of `radius` m), driven
-    counter-clockwise, 2 * half_width m wide, as a TUMFTM CSV without a racing-line file, loaded
-    with `race_sim.track.load_track`: the racing line is then the centre line (e_race = 0) and
-    v_ref is the speed profile of the centre line (40 m/s, the cap, on most of a straight).
-    On the first straight (s in [0, straight], heading +x, inside = left) the inside and outside
-    basis costs are mirror images. The CSV goes to `path`, else to a temporary folder."""
+    """A stadium: two straights of `straight` m joined by half circles of `radius` m, driven
+    counter-clockwise, 2 * half_width m wide, written as a TUMFTM CSV without a racing-line
+    file and read by `race_sim.track.load_track`. The racing line is then the centre line
+    (e_race = 0) and v_ref the speed profile of the centre line (40 m/s, the cap, from ~60 m
+    after a bend to ~30 m before the next). s = 0 is the start of the first straight (heading +x,
+    inside = left); in its middle the fitted centre line is straight to ~1e-7 m and both widths
+    equal, so the inside and outside basis costs are mirror images of each other.
+    The CSV goes to `path`, else to a temporary folder."""
     import tempfile
 
     from race_sim.track import load_track
@@ -144,8 +164,8 @@ def symmetric_track(straight: float = 1000.0, radius: float = 100.0, half_width:
         np.stack([straight - xs, np.full(n, radius)], 1),
         np.stack([-radius * np.sin(a), radius * np.cos(a)], 1),
     ])
-    rows = "".join(f"{x:.6f},{y:.6f},{half_width:.3f},{half_width:.3f}\n" for x, y in pts)
-    text = "# x_m,y_m,w_tr_right_m,w_tr_left_m\n" + rows
+    text = "# x_m,y_m,w_tr_right_m,w_tr_left_m\n" + "".join(
+        f"{x:.6f},{y:.6f},{half_width:.3f},{half_width:.3f}\n" for x, y in pts)
     if path is not None:
         path = pathlib.Path(path)
         path.write_text(text)
@@ -158,7 +178,7 @@ def symmetric_track(straight: float = 1000.0, radius: float = 100.0, half_width:
 
 def game_weights(overtake: float = 2.0, lane: float = 0.5) -> np.ndarray:
     """Symmetric fixed weights theta [2, K]: ego overtake, follow 0, inside = outside = lane;
-    rival: the default weights with block 0 (it drives its racing line, the centre line)."""
+    rival: the default weights with block 0 (it keeps to its racing line, the centre line)."""
     from ..costs import default_weights
 
     theta = default_weights(2, block=0.0)
@@ -166,13 +186,19 @@ def game_weights(overtake: float = 2.0, lane: float = 0.5) -> np.ndarray:
     return theta
 
 
-def game_nod_params(lam: float = 0.25, d: float = 1.5, inhibition: float = 4.0, overtake: float = 2.0):
-    """Symmetric NOD parameters of the ego's game: damping d everywhere, no self-reinforcement,
-    b = 0 except the overtake bias d * overtake (its opinion stays at `overtake`), and mutual
-    inhibition beta[in, out] = beta[out, in] = -inhibition between inside and outside (no other
-    coupling). J0 is then zero but for the inside/outside block [[0, -c], [-c, 0]], eigenvalues
-    +-c: the unstable mode is z_in - z_out (a choice), the common mode z_in + z_out decays, and
-    lam* = d / c."""
+def game_nod_params(lam: float = 0.125, d: float = 1.5, inhibition: float = 8.0, overtake: float = 2.0):
+    """Symmetric NOD parameters of the ego's opinion game: damping d on every option, no
+    self-reinforcement (alpha = 0), bias 0 except b_overtake = d * overtake (that opinion sits at
+    `overtake`), and mutual inhibition beta[in, out] = beta[out, in] = -inhibition (no other
+    coupling). J0 is zero except its inside/outside block [[0, -c], [-c, 0]] with eigenvalues
+    +-c: the mode z_in - z_out (a choice between the two) is the one that can grow, the common
+    mode z_in + z_out always decays, and lam* = d / c.
+
+    Note the sign: the paper asks beta >= 0, but with beta >= 0 the common mode's eigenvalue
+    alpha + beta is the larger one, so a symmetric pair of options would grow (or shrink)
+    together instead of splitting; inhibition needs beta < 0."""
+    import jax.numpy as jnp
+
     from .. import nod as nodm
     from ..costs import K_OPTIONS
 
@@ -181,25 +207,25 @@ def game_nod_params(lam: float = 0.25, d: float = 1.5, inhibition: float = 4.0, 
     beta[0, EGO_IN, EGO_OUT] = beta[0, EGO_OUT, EGO_IN] = -inhibition
     b = np.zeros((2, K_OPTIONS))
     b[0, 0] = d * overtake
-    return p._replace(b=jnp_asarray(b, p.b.dtype), beta=jnp_asarray(beta, p.beta.dtype))
+    return p._replace(b=jnp.asarray(b, p.b.dtype), beta=jnp.asarray(beta, p.beta.dtype))
 
 
-def jnp_asarray(a, dtype):
-    import jax.numpy as jnp
-
-    return jnp.asarray(a, dtype)
-
-
-def _race_logged_impl(game_e, game_r, track, q0, args_e, args_r, steps):
-    """Ego (game_e, car 0) and rival (game_r, car 1) game planners for `steps` ticks, logging
-    the ego's opinions. Returns (q [S+1, 2, 4], z [S+1, 2, K], fallback [S, 2], collided,
-    off_track)."""
+def _race_logged_impl(game_e, game_r, steps, track, q0, args_e, args_r):
+    """Ego (car 0, `game_e`) and rival (car 1, `game_r`) game planners (`policies.game_step`:
+    warm start, guards, fallback, exactly as `policies.game_policy`) for `steps` ticks, logging
+    what run_race does not: the ego's opinions and applied steering and its plan 1 s ahead.
+    Returns q [S+1, 2, 4], z [S+1, 2, K] (opinions used at each tick; z[S] the next ones),
+    steer [S], plan_lateral [S] (ego minus rival lateral offset in the ego's plan, 1 s ahead),
+    fallback [S, 2], collided [2], off_track [2]."""
     import jax
     import jax.numpy as jnp
 
+    from race_sim import track as trk
     from race_sim.race import init_race, race_step
 
     from ..policies import DT, Memory, game_step
+
+    ahead = min(10, game_e.horizon)
 
     def mem0(game, args):
         return Memory(game.zero_controls(q0.dtype), args.z0.astype(q0.dtype), jnp.array(True))
@@ -208,39 +234,52 @@ def _race_logged_impl(game_e, game_r, track, q0, args_e, args_r, steps):
         state, me, mr = carry
         ue, me, ie = game_step(game_e, track, args_e, me, state.q, 0.0)
         ur, mr, ir = game_step(game_r, track, args_r, mr, state.q, 0.0)
-        new, _ = race_step(track, state, jnp.stack([ue, ur]), DT, game_e.vehicle)
-        return (new, me, mr), (new.q, me.z, jnp.stack([ie.fallback, ir.fallback]))
+        u = jnp.stack([ue, ur])
+        new, _ = race_step(track, state, u, DT, game_e.vehicle)
+        _, pe = trk.frenet(track, ie.plan[:, ahead, :2])
+        logs = (new.q, me.z, u[0, 1], pe[0] - pe[1], jnp.stack([ie.fallback, ir.fallback]))
+        return (new, me, mr), logs
 
     first = init_race(track, q0)
-    (last, _, _), (q, z, fb) = jax.lax.scan(tick, (first, mem0(game_e, args_e), mem0(game_r, args_r)), None,
-                                             length=steps)
+    (last, _, _), (q, z, steer, plan_lat, fb) = jax.lax.scan(
+        tick, (first, mem0(game_e, args_e), mem0(game_r, args_r)), None, length=steps)
     q = jnp.concatenate([q0[None], q], 0)
     z = jnp.concatenate([args_e.z0[None].astype(z.dtype), z], 0)
-    return q, z, fb, last.collided, last.off_track
+    return q, z, steer, plan_lat, fb, last.collided, last.off_track
 
 
-_race_logged = None
+@functools.lru_cache(maxsize=1)
+def _race_logged():
+    import jax
+
+    return jax.jit(_race_logged_impl, static_argnums=(0, 1, 2))
 
 
-def race_logged(game_e, game_r, track, q0, args_e, args_r, steps):
-    global _race_logged
-    if _race_logged is None:
-        import jax
-
-        _race_logged = jax.jit(_race_logged_impl, static_argnums=(0, 1, 6))
-    return _race_logged(game_e, game_r, track, q0, args_e, args_r, steps)
-
-
-def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0, s_ego: float = 250.0,
-                   horizon: int = 21, lane: float = 0.5, overtake: float = 2.0, lam: float = 0.25,
-                   d: float = 1.5, inhibition: float = 4.0, eps: float = 1e-3, margin: float = 2.0,
+def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0, s_ego: float = 300.0,
+                   horizon: int = 21, overtake: float = 2.0, lane: float = 0.5, lam: float = 0.125,
+                   d: float = 1.5, inhibition: float = 8.0, eps: float = 1e-3, margin: float = 2.0,
                    v_scale=(0.8, 0.5), variants=GAME_VARIANTS, track=None) -> dict:
-    """The indecision study inside the racing game (see the module docstring).
+    """The indecision study inside the racing game.
 
-    Returns a dict: "t" [S+1]; per variant v in `variants`: v + "/q" [S+1, 2, 4], v + "/z"
-    [S+1, K] (the ego's opinions), v + "/lateral" [S+1] (ego minus rival lateral offset, m),
-    v + "/gap" [S+1] (ego minus rival arc length, m), v + "/collided", v + "/off_track",
-    v + "/fallbacks"; the NOD parameters' lam, lam*, growth rates and instability flags."""
+    Scenario (`symmetric_track`): on the first straight the rival starts `gap` m ahead of the
+    ego, both on the centre line (= racing line) at `speed` m/s; speed targets v_scale * v_ref
+    (ego 0.8 * 40 = 32 m/s, rival 20 m/s). The rival is a fixed-weight game planner with block
+    weight 0: it drives straight along the centre line and ignores the ego. The ego is one of
+      "fixed":         fixed weights theta (`game_weights`: overtake 2, inside = outside = lane);
+      "nod_unguarded": opinion game with `game_nod_params` (lam < lam*), z0 = theta with
+                       +eps on inside and -eps on outside;
+      "nod_guarded":   the same with `nod.break_indecision(params, margin)`;
+      "fixed_perturbed" (not in the default set): fixed weights split like the NOD's z0.
+    Every ego solves the joint game each tick (horizon `horizon`, 0.1 s) and applies its own
+    first control, as `policies.game_policy` does.
+
+    Returns a dict: "t" [S+1] (s); per variant v: v + "/q" [S+1, 2, 4], v + "/z" [S+1, K] (the
+    ego's opinions), v + "/lateral" [S+1] (ego minus rival lateral offset e, m, left/inside +),
+    v + "/gap" [S+1] (ego minus rival arc length, m), v + "/rival_e" [S+1], v + "/steer" [S]
+    (rad), v + "/plan_lateral" [S] (the plan's ego-minus-rival offset 1 s ahead), v +
+    "/collided", v + "/off_track", v + "/fallbacks"; and the NOD parameters' lam, lam_guarded,
+    lam_star, growth rates and neutral-instability flags (unguarded / guarded).
+    """
     import jax.numpy as jnp
 
     from race_sim import track as trk
@@ -255,28 +294,36 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
     mask = option_mask(2)
     steps = int(round(duration / 0.1))
     q0 = grid_start(track, s_ego, jnp.array([0.0, gap]), jnp.zeros(2), jnp.full(2, speed))
-    cost = CostParams(v_scale=jnp.asarray(v_scale, q0.dtype))
-    theta = jnp.asarray(game_weights(overtake, lane), q0.dtype)
+    dt = q0.dtype
+    cost = CostParams(v_scale=jnp.asarray(v_scale, dt))
+    theta = jnp.asarray(game_weights(overtake, lane), dt)
     fixed = RacingGame(n_cars=2, horizon=horizon, opinion="fixed")
-    nodg = RacingGame(n_cars=2, horizon=horizon, opinion="nod")
-    marg = jnp.asarray(2.0, q0.dtype)
-    args_r = StepArgs(jnp.asarray(1), cost, None, theta, marg)
+    opinion = RacingGame(n_cars=2, horizon=horizon, opinion="nod")
+    off_margin = jnp.asarray(2.0, dt)
+    args_r = StepArgs(jnp.asarray(1), cost, None, theta, off_margin)
     p_u = game_nod_params(lam, d, inhibition, overtake)
     p_g = nodm.break_indecision(p_u, mask, margin=margin)
     z0 = theta.at[0, EGO_IN].add(eps).at[0, EGO_OUT].add(-eps)
-    out = {"t": np.arange(steps + 1) * 0.1, "mask": mask, "variants": tuple(variants)}
+    out = {"t": np.arange(steps + 1) * 0.1, "variants": tuple(variants), "eps": eps}
     for v in variants:
         if v == "fixed":
-            game, args = fixed, StepArgs(jnp.asarray(0), cost, None, theta, marg)
-        else:
+            game, args = fixed, StepArgs(jnp.asarray(0), cost, None, theta, off_margin)
+        elif v == "fixed_perturbed":
+            game, args = fixed, StepArgs(jnp.asarray(0), cost, None, z0, off_margin)
+        elif v in ("nod_unguarded", "nod_guarded"):
             p = p_u if v == "nod_unguarded" else p_g
-            game, args = nodg, StepArgs(jnp.asarray(0), cost, constant_nod(p, horizon), z0, marg)
-        q, z, fb, coll, off = race_logged(game, fixed, track, q0, args, args_r, steps)
+            game, args = opinion, StepArgs(jnp.asarray(0), cost, constant_nod(p, horizon), z0, off_margin)
+        else:
+            raise ValueError(f"unknown variant {v!r}; use {', '.join(GAME_VARIANTS)}")
+        q, z, steer, plan_lat, fb, coll, off = _race_logged()(game, fixed, steps, track, q0, args, args_r)
         s, e = trk.frenet(track, q[..., :2])
         out[v + "/q"] = np.asarray(q)
         out[v + "/z"] = np.asarray(z[:, 0])
         out[v + "/lateral"] = np.asarray(e[:, 0] - e[:, 1])
+        out[v + "/rival_e"] = np.asarray(e[:, 1])
         out[v + "/gap"] = np.asarray(trk.wrap_ds(track, s[:, 0] - s[:, 1]))
+        out[v + "/steer"] = np.asarray(steer)
+        out[v + "/plan_lateral"] = np.asarray(plan_lat)
         out[v + "/collided"] = bool(coll[0])
         out[v + "/off_track"] = bool(off[0])
         out[v + "/fallbacks"] = int(np.asarray(fb[:, 0]).sum())
@@ -290,6 +337,85 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
     return out
 
 
+def game_summary(r: dict) -> dict:
+    """JSON-ready numbers of `run_game_study`: per variant the final and largest |lateral
+    offset| from the rival, the final gap, whether/when it committed (|lateral| >= 1.5 m) and
+    passed, the final inside/outside opinions, steering sign flips, safety; plus the NOD's
+    attention and growth rates."""
+    out = {k: r[k] for k in ("lam", "lam_star", "lam_guarded", "growth_unguarded", "growth_guarded",
+                             "unstable_unguarded", "unstable_guarded", "eps")}
+    out["neutral_unstable_unguarded"] = out.pop("unstable_unguarded")
+    out["neutral_unstable_guarded"] = out.pop("unstable_guarded")
+    t = r["t"]
+    for v in r["variants"]:
+        lat, gap, z, steer = r[v + "/lateral"], r[v + "/gap"], r[v + "/z"], r[v + "/steer"]
+        hit = np.nonzero(np.abs(lat) >= COMMIT_OFFSET)[0]
+        passed = np.nonzero(gap > 0)[0]
+        out[v] = {
+            "lateral_end_m": float(lat[-1]),
+            "max_abs_lateral_m": float(np.abs(lat).max()),
+            "gap_end_m": float(gap[-1]),
+            "committed": bool(hit.size),
+            "commit_time_s": float(t[hit[0]]) if hit.size else None,
+            "passed": bool(gap[-1] > 0),
+            "pass_time_s": float(t[passed[0]]) if passed.size else None,
+            "z_inside_end": float(z[-1, EGO_IN]),
+            "z_outside_end": float(z[-1, EGO_OUT]),
+            "z_overtake_end": float(z[-1, 0]),
+            "steer_sign_flips": int(np.sum(np.sign(steer[1:]) * np.sign(steer[:-1]) < 0)),
+            "ego_speed_end": float(r[v + "/q"][-1, 0, 3]),
+            "max_abs_rival_e_m": float(np.abs(r[v + "/rival_e"]).max()),
+            "collided": r[v + "/collided"], "off_track": r[v + "/off_track"], "fallbacks": r[v + "/fallbacks"],
+        }
+    out["duration_s"] = float(t[-1])
+    return out
+
+
+def game_figure(r: dict, path) -> None:
+    """Lateral offset of the ego from the rival, the gap, and the ego's inside/outside opinions
+    over time for the three egos (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = r["t"]
+    colors = {"fixed": "tab:blue", "nod_unguarded": "tab:orange", "nod_guarded": "tab:green"}
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for v in r["variants"]:
+        c, lab = colors.get(v, None), GAME_LABELS.get(v, v)
+        ax[0, 0].plot(t, r[v + "/lateral"], color=c, lw=1.5, label=lab)
+        ax[0, 1].plot(t, r[v + "/gap"], color=c, lw=1.5, label=lab)
+        z = r[v + "/z"]
+        ax[1, 0].plot(t, z[:, EGO_IN], color=c, lw=1.5)
+        ax[1, 0].plot(t, z[:, EGO_OUT], color=c, lw=1.5, ls="--")
+        split = np.abs(z[:, EGO_IN] - z[:, EGO_OUT])
+        if split.max() > 0:  # the fixed-weight ego has no opinion dynamics: z_in - z_out = 0
+            ax[1, 1].semilogy(t, split, color=c, lw=1.5, label=lab)
+    for y in (COMMIT_OFFSET, -COMMIT_OFFSET):
+        ax[0, 0].axhline(y, color="0.6", lw=0.8, ls=":")
+    ax[0, 0].axhline(0.0, color="k", lw=0.6)
+    ax[0, 0].set_ylabel("ego - rival lateral offset (m, inside +)")
+    ax[0, 0].set_title(f"lateral offset from the rival (dotted: +-{COMMIT_OFFSET:g} m)")
+    ax[0, 0].legend(fontsize=8)
+    ax[0, 1].axhline(0.0, color="k", lw=0.6)
+    ax[0, 1].set_ylabel("ego - rival arc length (m)")
+    ax[0, 1].set_title("gap (> 0: ego ahead)")
+    ax[1, 0].axhline(0.0, color="k", lw=0.6)
+    ax[1, 0].set_ylabel("ego opinion z (= cost weight)")
+    ax[1, 0].set_title("ego inside (solid) / outside (dashed) opinions")
+    ax[1, 1].set_ylabel("|z_in - z_out|")
+    ax[1, 1].set_title(f"choice mode of the NOD egos (z0 split 2 eps = {2 * abs(r['eps']):g})")
+    ax[1, 1].legend(fontsize=8)
+    for a in ax[1]:
+        a.set_xlabel("time (s)")
+    fig.suptitle(f"Symmetric overtake on a straight (rival 12 m ahead, in = out): lam = {r['lam']:.3g} < "
+                 f"lam* = {r['lam_star']:.3g}; guarded lam = {r['lam_guarded']:.3g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="nnod-indecision", description=__doc__.split("\n")[0])
     ap.add_argument("--lam", type=float, default=0.5, help="unguarded attention (below lam* = 1)")
@@ -298,6 +424,11 @@ def main(argv=None) -> int:
     ap.add_argument("--margin", type=float, default=0.5, help="break_indecision's eigenvalue margin")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="docs/results/indecision.png")
+    ap.add_argument("--game-out", default="docs/results/indecision_game.png",
+                    help="figure of the racing-game version (fixed-weight, NOD, guarded NOD ego); "
+                         "its numbers go to the --out JSON under 'game'")
+    ap.add_argument("--game-duration", type=float, default=6.0, help="race length of the game version (s)")
+    ap.add_argument("--no-game", action="store_true", help="only the bare-NOD study")
     args = ap.parse_args(argv)
     from race_sim.jax_setup import configure
 
@@ -307,11 +438,24 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     figure(r, out)
     s = summary(r)
-    out.with_suffix(".json").write_text(json.dumps(s, indent=2))
     print(" ".join(f"{k}={v}" for k, v in s.items()))
-    print(f"wrote {out} and {out.with_suffix('.json')}")
+    wrote = [out]
+    if not args.no_game:
+        rg = run_game_study(duration=args.game_duration, eps=args.eps)
+        game_out = pathlib.Path(args.game_out)
+        game_out.parent.mkdir(parents=True, exist_ok=True)
+        game_figure(rg, game_out)
+        s["game"] = game_summary(rg)
+        for v in rg["variants"]:
+            g = s["game"][v]
+            print(f"game {v}: lateral_end={g['lateral_end_m']:+.2f} m max|lateral|={g['max_abs_lateral_m']:.2f} m "
+                  f"gap_end={g['gap_end_m']:+.1f} m z_in={g['z_inside_end']:+.3g} z_out={g['z_outside_end']:+.3g} "
+                  f"passed={g['passed']} collided={g['collided']}")
+        wrote.append(game_out)
+    out.with_suffix(".json").write_text(json.dumps(s, indent=2))
+    wrote.append(out.with_suffix(".json"))
+    print("wrote " + ", ".join(map(str, wrote)))
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
