@@ -10,7 +10,7 @@ types and tree, the JAX version and a hash of every source file of race_sim and 
 so a code change never reuses a stale artefact.
 
 Calls under a trace (inside another jit, vmap or grad) use the plain `jax.jit` function, as do
-all calls when the compilation cache is not configured. A corrupt or unreadable artefact is
+all calls when the compilation cache is not configured or NNOD_AOT=0 is set. A corrupt or unreadable artefact is
 replaced. Artefacts are written atomically (tmp file + rename).
 """
 from __future__ import annotations
@@ -22,6 +22,7 @@ import pathlib
 from typing import Callable, Sequence
 
 import jax
+import numpy as np
 
 _PKGS = ("race_sim", "nnod_planner")
 
@@ -55,6 +56,8 @@ def _register() -> None:
 
 
 def _export_dir() -> pathlib.Path | None:
+    if os.environ.get("NNOD_AOT", "1") == "0":  # NNOD_AOT=0: plain jax.jit everywhere
+        return None
     d = jax.config.jax_compilation_cache_dir
     return pathlib.Path(d) / "export" if d else None
 
@@ -64,8 +67,26 @@ def _signature(dyn) -> str:
     return f"{tree}|" + ",".join(str(jax.typeof(x)) for x in leaves)
 
 
-def _traced(dyn) -> bool:
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(dyn))
+def _is_weak(x) -> bool:
+    return getattr(x, "weak_type", not hasattr(x, "dtype"))
+
+
+def _strong(x):
+    """x as a strong-typed (numpy) value: a weak-typed input (a Python scalar, or an output of
+    an earlier call) would otherwise give another signature for the same computation. numpy,
+    not a JAX op: this runs on every call for the Python floats of e.g. CostParams."""
+    if not _is_weak(x):
+        return x
+    if not hasattr(x, "dtype"):
+        return _scalar(type(x), x, jax.config.jax_enable_x64)
+    return np.asarray(x, dtype=x.dtype)
+
+
+@functools.lru_cache(maxsize=4096)
+def _scalar(kind, value, x64):
+    a = np.asarray(value, dtype=jax.dtypes.canonicalize_dtype(kind))
+    a.setflags(write=False)
+    return a
 
 
 def _load_or_export(path: pathlib.Path, fun: Callable, dyn) -> Callable:
@@ -85,7 +106,11 @@ def _load_or_export(path: pathlib.Path, fun: Callable, dyn) -> Callable:
             os.replace(tmp, path)
         except OSError:  # read-only cache: run the export, keep nothing
             tmp.unlink(missing_ok=True)
-    return jax.jit(exp.call)
+    # Compiled once for this signature (the persistent cache serves the XLA compile): a jitted
+    # wrapper would retrace (and recompile) when only the inputs' commitment differs.
+    # Compiled once for this signature (the persistent cache serves the XLA compile): a jitted
+    # wrapper would retrace (and recompile) when only the inputs' commitment differs.
+    return jax.jit(exp.call).lower(*dyn).compile()
 
 
 def aot_jit(fun: Callable, name: str, static_argnums: Sequence[int] = (), key: str = "") -> Callable:
@@ -101,11 +126,16 @@ def aot_jit(fun: Callable, name: str, static_argnums: Sequence[int] = (), key: s
         static = tuple(args[i] for i in static_argnums)
         dyn = tuple(a for i, a in enumerate(args) if i not in static_argnums)
         root = _export_dir()
-        if root is None or _traced(dyn):
+        leaves, tree = jax.tree_util.tree_flatten(dyn)
+        if root is None or any(isinstance(x, jax.core.Tracer) for x in leaves):
             return jitted(*args)
-        sig = _signature(dyn)
-        f = calls.get((static, sig))
+        # The hot path (every planner cycle) is this cheap key; the artefact key is built once.
+        fast = (static, tree, tuple((getattr(x, "shape", ()), getattr(x, "dtype", type(x)), _is_weak(x))
+                                    for x in leaves))
+        f = calls.get(fast)
         if f is None:
+            dyn = jax.tree_util.tree_map(_strong, dyn)
+            sig = _signature(dyn)
             full_key = "\n".join([name, key, repr(static), sig, jax.__version__, str(jax.config.jax_enable_x64),
                                   code_hash()])
             path = root / f"{name}-{hashlib.sha256(full_key.encode()).hexdigest()[:24]}.jaxexp"
@@ -116,7 +146,9 @@ def aot_jit(fun: Callable, name: str, static_argnums: Sequence[int] = (), key: s
                         for i in range(len(args))]
                 return fun(*full)
 
-            f = calls[(static, sig)] = _load_or_export(path, bound, dyn)
+            f = calls[fast] = _load_or_export(path, bound, dyn)
+        if any(_is_weak(x) for x in leaves):
+            dyn = jax.tree_util.tree_unflatten(tree, [_strong(x) for x in leaves])
         return f(*dyn)
 
     wrapper.jitted = jitted
