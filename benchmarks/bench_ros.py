@@ -115,11 +115,23 @@ def main(argv=None):
            "deadline_misses": misses, "cpu_share": share,
            "ros_bench": {"rate_factor": args.rate_factor, "sim_s": duration, "wall_s": round(wall, 1),
                          "policies": "game vs game, horizon 21"}}
-    path = pathlib.Path(args.out)
-    old = json.loads(path.read_text()) if path.exists() else {}
-    old.update(res)
-    path.write_text(json.dumps(old, indent=2) + "\n")
+    res["ros_bench"]["date"] = time.strftime("%Y-%m-%d")
+    merge_json(res, args.out)
+    write_section("ros", ros_section(res))
     print(json.dumps(res, indent=2))
+
+
+def ros_section(res: dict) -> str:
+    r, b = res["ros_loop_ms"], res["ros_bench"]
+    share = ", ".join(f"{k} {v}" for k, v in res["cpu_share"].items())
+    return (f"## ROS loop (`benchmarks/bench_ros.py`, {b.get('date', '')})\n\n"
+            f"`nnod-race` in real time x{b['rate_factor']} ({b['policies']}), {r['cycles']} control cycles: "
+            "from receiving the state of a tick to receiving the control that answers it, across "
+            "processes over DDS (includes the solve).\n\n"
+            "| figure | value | target |\n|---|---|---|\n"
+            f"| ros_loop_ms median / p99 / max | {r['median']} / {r['p99']} / {r['max']} | p99 <= 25 |\n"
+            f"| deadline misses | {res['deadline_misses']} | 0 |\n"
+            f"| CPU share (CPU s / wall s) | {share} | |")
 
 
 if __name__ == "__main__":
