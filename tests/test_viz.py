@@ -186,8 +186,8 @@ def _listening(port: int) -> set[str]:
     return found
 
 
-@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc/net/tcp")
 def test_live_viz_saves_and_serves_on_loopback(tmp_path):
+    # Linux only (as the project): the bound addresses are read from /proc/net/tcp.
     out = tmp_path / "live.rrd"
     env = dict(os.environ)
     log = open(tmp_path / "viz.log", "w")
