@@ -8,7 +8,6 @@ per-race outcomes and, with --json, writes them with the trajectories' summary.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -39,17 +38,15 @@ def main(argv=None) -> int:
     import numpy as np
 
     from race_sim.runner import random_start, run_race
-    from race_sim.track import TrackError, load_track
 
     from . import nod as nodm
+    from .cli import emit_summary, load_track_or_none
     from .costs import CostParams, default_weights
     from .policies import game_policy
     from .racing_game import RacingGame
 
-    try:
-        track = load_track(args.track)
-    except TrackError as e:
-        print(f"nnod-headless-race: {e}", file=sys.stderr)
+    track = load_track_or_none("nnod-headless-race", args.track)
+    if track is None:
         return 2
     n = 1 + args.rivals
     v_scale = jnp.array([args.ego_speed] + [args.rival_speed] * args.rivals)
@@ -80,10 +77,7 @@ def main(argv=None) -> int:
         "ego_mean_speed_mps": float(np.mean(np.asarray(res.q[:, 0, 3]))),
         "wall_s": round(wall, 2),
     }
-    print(" ".join(f"{k}={v}" for k, v in out.items()))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    emit_summary(out, args.json)
     return 0
 
 

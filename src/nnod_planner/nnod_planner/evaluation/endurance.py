@@ -14,7 +14,6 @@ race state.
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 import time
@@ -91,8 +90,8 @@ def main(argv=None) -> int:
 
     from race_sim.race import init_race, race_step
     from race_sim.runner import grid_start
-    from race_sim.track import TrackError, load_track
 
+    from ..cli import emit_summary, load_track_or_none
     from ..costs import CostParams, default_weights
     from ..policies import game_policy
     from ..racing_game import RacingGame
@@ -102,10 +101,8 @@ def main(argv=None) -> int:
     if args.method not in METHODS:
         print(f"{prog}: unknown method {args.method!r}; choose from {', '.join(METHODS)}", file=sys.stderr)
         return 2
-    try:
-        track = load_track(args.track)
-    except TrackError as e:
-        print(f"{prog}: {e}", file=sys.stderr)
+    track = load_track_or_none(prog, args.track)
+    if track is None:
         return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
     ctx = EvalContext(2, cost, args.checkpoint_dir)
@@ -175,10 +172,7 @@ def main(argv=None) -> int:
     speed_profile_png(png, log_s, log_v, log_t, passes, lap_time,
                       f"endurance lap, {args.track}: {label}, {len(passes)} overtakes, {crashes + offs} crashes")
     out["figure"] = str(png)
-    print(" ".join(f"{k}={v}" for k, v in out.items()))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    emit_summary(out, args.json)
     return 0
 
 

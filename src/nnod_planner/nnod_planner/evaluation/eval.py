@@ -379,16 +379,13 @@ def main(argv=None) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from race_sim.track import TrackError, load_track
-
+    from ..cli import load_track_or_none
     from ..costs import CostParams
     from ..racing_game import RacingGame
     from .metrics import TABLE_HEADER, format_row, race_metrics
 
-    try:
-        track = load_track(args.track)
-    except TrackError as e:
-        print(f"{prog}: {e}", file=sys.stderr)
+    track = load_track_or_none(prog, args.track)
+    if track is None:
         return 2
     n_cars = 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
