@@ -84,3 +84,44 @@ def test_faster_ego_passes_slower_rival_safely_in_a_20s_race(thunderhill):
     assert np.isfinite(np.asarray(res.q)).all()
     assert not bool(o.collided) and not bool(o.off_track), "safe"
     assert bool(o.overtook) and float(o.leading_distance) > 0
+
+
+def _joint_solve(game: RacingGame, track, q, z, U0, cost, nod):
+    """Reference: the ILQ game over the joint state (q, z), opinions stepped inside the dynamics
+    and the weights read from the state (what `RacingGame.solve` reduces to the physical block)."""
+    from nnod_planner.costs import GameArgs
+    from nnod_planner.ilq_game import solve_game
+
+    N, nq, mask = game.n_cars, 4 * game.n_cars, option_mask(game.n_cars)
+
+    def dynamics(x, u, t, args):
+        zt = x[nq:].reshape(N, 4)
+        if game.opinion == "nod":
+            eta = jax.tree_util.tree_map(lambda a: a[t], args.nod)
+            zt = nodm.nod_step(zt, eta, mask, game.dt, game.nod_method)
+        return jnp.concatenate([game.physical_dynamics(x[:nq], u, t, args), zt.reshape(-1)])
+
+    s0, _ = trk.frenet(track, q[:, :2])
+    x0 = jnp.concatenate([q.reshape(-1), jnp.where(mask, z, 0.0).reshape(-1)])
+    return solve_game(dynamics, racing_cost(N), x0, U0, GameArgs(track, s0, cost, nod), project_u=game.project_u,
+                      max_iter=game.max_iter, tol=game.tol)
+
+
+@pytest.mark.parametrize("opinion", ["fixed", "nod"])
+def test_physical_block_solve_equals_joint_state_solve(thunderhill, opinion):
+    game = RacingGame(n_cars=2, opinion=opinion, max_iter=30, tol=1e-6)
+    q = grid_start(thunderhill, 1200.0, jnp.array([0.0, 9.0]), jnp.array([-0.8, 0.6]), jnp.array([17.0, 15.0]))
+    z = jnp.asarray(default_weights(2)).at[0, 0].set(2.0)
+    nod = None
+    if opinion == "nod":
+        p = nodm.default_params(2, 4)
+        nod = constant_nod(p._replace(b=z * p.d, lam=p.lam * 1.5), game.horizon)
+    U0 = game.initial_controls(thunderhill, q)
+    sol = game.solve(thunderhill, q, z, U0, COST, nod)
+    ref = jax.jit(lambda q, U0: _joint_solve(game, thunderhill, q, z, U0, COST, nod))(q, U0)
+    assert int(sol.iterations) == int(ref.iterations) > 1
+    np.testing.assert_allclose(np.asarray(sol.X), np.asarray(ref.X), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(sol.U), np.asarray(ref.U), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(sol.P), np.asarray(ref.P[..., :8]), rtol=0, atol=1e-9)
+    if opinion == "nod":
+        assert float(jnp.abs(ref.X[-1, 8:] - ref.X[0, 8:]).max()) > 1e-3, "opinions evolve along the plan"

@@ -90,6 +90,7 @@ class GameArgs(NamedTuple):
     s0: jax.Array  # [N] each car's arc length at the start of the plan (progress origin)
     cost: CostParams
     nod: object = None  # NODParams with a leading time axis [T, ...] in opinion mode "nod"
+    Z: jax.Array | None = None  # [T+1, N, K] opinion trajectory a solve reads the weights from
 
 
 def _circles(q, p: CostParams):

@@ -9,7 +9,14 @@ player's basis costs (costs.py). Opinion modes (static):
            ILQ iterations), so the cost weights change along the plan.
   "schedule": z_t = theta_t is given per step (MLP-IG's per-step weights): pass
            theta [T+1, N, K] as `nod` (and theta[0] as z); the step sets z_{t+1} = theta_{t+1}.
-A solve is one jitted function (`RacingGame.solve`), compiled once per (game, shapes).
+Opinions are autonomous in every mode: no control or physical state moves them, so a solve
+first rolls out the opinion trajectory Z [T+1, N, K] (`RacingGame.opinions`) and then plays
+the ILQ game on the physical states alone (n = 4 N), every player's weights read from Z_t.
+That is exact: in the joint (q, z) LQ game B's opinion rows and A's physical-from-opinion
+block are zero, so the physical block of the value functions, the gains on q and the
+feed-forward terms do not depend on the opinion block (the joint solve gives bit-identical
+plans, tests/test_racing_game.py), and the Riccati recursion is 8 x 8 instead of 16 x 16 for
+two cars. A solve is one jitted function (`RacingGame.solve`), compiled once per (game, shapes).
 """
 from __future__ import annotations
 
@@ -26,7 +33,7 @@ from race_sim.vehicle import VehicleParams, clip_box, joint_step
 from . import nod as nodm
 from .aot import aot_jit
 from .costs import K_OPTIONS, CostParams, GameArgs, option_mask, racing_cost
-from .ilq_game import GameSolution, solve_game
+from .ilq_game import GameSolution, ResidualCost, solve_game
 
 
 class RacingGame(NamedTuple):
@@ -45,18 +52,30 @@ class RacingGame(NamedTuple):
     def nx(self) -> int:
         return 4 * self.n_cars + self.n_cars * K_OPTIONS
 
-    def dynamics(self, x, u, t, args: GameArgs):
+    def physical_dynamics(self, q, u, t, args: GameArgs):
+        """Joint bicycle step of the flat physical state q [N*4] under controls u [N, 2]."""
         N = self.n_cars
-        q = x[: 4 * N].reshape(N, 4)
-        z = x[4 * N:].reshape(N, K_OPTIONS)
-        q_next = joint_step(q, u, self.dt, self.vehicle, clip_speed=False)
+        return joint_step(q.reshape(N, 4), u, self.dt, self.vehicle, clip_speed=False).reshape(-1)
+
+    def opinions(self, z, nod=None):
+        """Opinion trajectory Z [T+1, N, K] from z [N, K] (inactive slots zeroed): held for
+        "fixed", the NOD rollout with per-step parameters nod [T] for "nod", z then
+        theta[1:] [T, N, K] for "schedule" (nod = theta [T+1, N, K])."""
+        mask = option_mask(self.n_cars)
+        z = jnp.where(mask, z, 0.0)
+        T = self.horizon
         if self.opinion == "nod":
-            eta = jax.tree_util.tree_map(lambda a: a[jnp.minimum(t, a.shape[0] - 1)], args.nod)
-            z = nodm.nod_step(z, eta, option_mask(N), self.dt, self.nod_method)
-        elif self.opinion == "schedule":
-            theta = args.nod[jnp.minimum(t + 1, args.nod.shape[0] - 1)]
-            z = jnp.where(option_mask(N), theta, 0.0).astype(z.dtype)
-        return jnp.concatenate([q_next.reshape(-1), z.reshape(-1)])
+            def body(zt, t):  # eta_t, the last one held if nod is shorter than the horizon
+                eta = jax.tree_util.tree_map(lambda a: a[jnp.minimum(t, a.shape[0] - 1)], nod)
+                zn = nodm.nod_step(zt, eta, mask, self.dt, self.nod_method)
+                return zn, zn
+
+            _, Z = jax.lax.scan(body, z, jnp.arange(T))
+            return jnp.concatenate([z[None], Z], 0)
+        if self.opinion == "schedule":
+            th = jnp.asarray(nod)[jnp.minimum(jnp.arange(1, T + 1), jnp.shape(nod)[0] - 1)]
+            return jnp.concatenate([z[None], jnp.where(mask, th, 0.0).astype(z.dtype)], 0)
+        return jnp.broadcast_to(z, (T + 1,) + z.shape)
 
     def project_u(self, x, u):
         # Box limits only. The lateral-acceleration limit stays a cost barrier: clipping it here
@@ -75,7 +94,9 @@ class RacingGame(NamedTuple):
     def solve(self, track: trk.Track, q, z, U0, cost: CostParams = CostParams(), nod=None) -> GameSolution:
         """Solve from physical states q [N, 4], opinions z [N, K], warm start U0 [T, N, 2].
         nod: NODParams with leading axis [T] (opinion "nod"), weights theta [T+1, N, K]
-        (opinion "schedule") or None."""
+        (opinion "schedule") or None. The solution's X [T+1, nx] holds the physical states
+        and the opinions; its gains P [T, N, 2, 4N] act on the physical states (the opinions
+        follow Z whatever the controls)."""
         return _solve(self, track, q, z, U0, cost, nod)
 
     def zero_controls(self, dtype=jnp.float64):
@@ -87,14 +108,27 @@ class RacingGame(NamedTuple):
         return _initial_controls(self, track, q)
 
 
+def planned_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCost:
+    """The racing cost over physical states x [N*4], every player's option weights read
+    from the opinion trajectory args.Z [T+1, N, K] at step t (module docstring)."""
+    rc = racing_cost(n_cars, vp)
+    nq = 4 * n_cars
+
+    def weights(x, t, args: GameArgs):
+        return rc.weights(jnp.concatenate([x[:nq], args.Z[t].reshape(-1)]), t, args)
+
+    return ResidualCost(rc.residuals, weights, rc.kinds, n_res=nq)
+
+
 def _solve_impl(game: RacingGame, track, q, z, U0, cost, nod):
-    z = jnp.where(option_mask(game.n_cars), z, 0.0)
+    Z = game.opinions(z, nod)
     s0, _ = trk.frenet(track, q[:, :2])
-    args = GameArgs(track=track, s0=s0, cost=cost, nod=nod)
-    return solve_game(
-        game.dynamics, racing_cost(game.n_cars, game.vehicle), game.pack(q, z), U0, args,
+    args = GameArgs(track=track, s0=s0, cost=cost, nod=nod, Z=Z)
+    sol = solve_game(
+        game.physical_dynamics, planned_cost(game.n_cars, game.vehicle), q.reshape(-1), U0, args,
         project_u=game.project_u, max_iter=game.max_iter, tol=game.tol,
     )
+    return sol._replace(X=jnp.concatenate([sol.X, Z.reshape(Z.shape[0], -1).astype(sol.X.dtype)], -1))
 
 
 _solve = aot_jit(_solve_impl, "racing_game.solve", static_argnums=(0,))

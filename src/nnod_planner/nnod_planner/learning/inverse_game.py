@@ -17,13 +17,13 @@ Inverse game, after Li et al. (2023) for feedback games (REFERENCE.md):
      and memory bounded and the gradient defined even where the solver stopped early.
   3. The LQ approximation is rebuilt at the converged trajectory with the *parameter-
      dependent* costs: `ilq_game.quadratize` at (X*, U*) with the player weights read from the
-     model's opinion trajectory z_t(phi) (the NOD rollout from z_0 with eta_t, or theta_t;
-     numerically equal to X*'s opinions), `ilq_game.linearize` for A, B. Opinions are
-     autonomous and the residuals do not read them, so the LQ game splits exactly and only its
-     physical block (n = 4 N) matters for the controls; it is solved differentiably with
+     model's opinion trajectory z_t(phi) (`RacingGame.opinions`: the NOD rollout from z_0 with
+     eta_t, or theta_t; numerically equal to X*'s opinions), `ilq_game.linearize` for A, B.
+     As in the forward solve, the game is played on the physical states (n = 4 N; opinions
+     are autonomous, racing_game's docstring); it is solved differentiably with
      `solve_lq_game` (ordinary autodiff through the Riccati recursion).
   4. The affine feedback policy u_t = U*_t - P_t (x_t - X*_t) - alpha_t is rolled out through
-     the game dynamics from x_0. d alpha / d phi is the first-order sensitivity of the LQ
+     the physical dynamics from x_0. d alpha / d phi is the first-order sensitivity of the LQ
      game's equilibrium to the cost weights, which is the gradient path (P propagates the
      deviations it causes). alpha's *value* at the forward solution is a solver residual
      (the ILQ stops on a small cost change, or where the box limits or the line search block
@@ -46,11 +46,10 @@ import numpy as np
 
 from race_sim import track as trk
 
-from .. import nod as nodm
-from ..costs import CostParams, GameArgs, option_mask, racing_cost
-from ..ilq_game import GameSolution, ResidualCost, linearize, quadratize
+from ..costs import CostParams, GameArgs
+from ..ilq_game import GameSolution, linearize, quadratize
 from ..lq_game import solve_lq_game
-from ..racing_game import RacingGame
+from ..racing_game import RacingGame, planned_cost
 from .networks import Predictor
 
 R_REG = 1e-3  # as ilq_game.solve_game: added to every R^{ii}
@@ -109,24 +108,6 @@ def fill_masked(x, mask):
     return jnp.where(mask, xv, interp)
 
 
-def z_trajectory(game: RacingGame, z0, opin):
-    """Opinion trajectory [T+1, N, K] implied by z0 [N, K] and the opinion inputs `opin`
-    (NODParams [T] for "nod", theta [T+1, N, K] for "schedule", ignored for "fixed")."""
-    mask = option_mask(game.n_cars)
-    z0 = jnp.where(mask, z0, 0.0)
-    T = game.horizon
-    if game.opinion == "nod":
-        def body(z, eta):
-            zn = nodm.nod_step(z, eta, mask, game.dt, game.nod_method)
-            return zn, zn
-
-        _, Z = jax.lax.scan(body, z0, opin)
-        return jnp.concatenate([z0[None], Z], 0)
-    if game.opinion == "schedule":
-        return jnp.concatenate([z0[None], jnp.where(mask, opin[1:], 0.0)], 0)
-    return jnp.broadcast_to(z0, (T + 1,) + z0.shape)
-
-
 def forward_solve(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8,
                   du_tol: float = 1e-5):
     """The forward game with gradients stopped: q0 [N, 4], z0 [N, K], U0 [T, N, 2] -> GameSolution.
@@ -138,9 +119,8 @@ def forward_solve(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, r
     sg = jax.lax.stop_gradient
     q0, z0, U0, opin = sg(q0), sg(z0), sg(U0), sg(opin)
     T, N, m = U0.shape
-    n = game.nx
     dt = U0.dtype
-    empty = GameSolution(jnp.zeros((T + 1, n), dt), U0, jnp.zeros((T, N, m, n), dt), jnp.zeros((T, N, m), dt),
+    empty = GameSolution(jnp.zeros((T + 1, game.nx), dt), U0, jnp.zeros((T, N, m, 4 * N), dt), jnp.zeros((T, N, m), dt),
                          jnp.zeros((N,), dt), jnp.array(0), jnp.array(False))
 
     def cond(s):
@@ -155,45 +135,31 @@ def forward_solve(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, r
     return sol
 
 
-def _weights_from_opinions(rc: ResidualCost, nq: int) -> ResidualCost:
-    """The racing cost with player weights read from a per-step opinion trajectory
-    args.nod = Z [T+1, N, K] instead of from the state's z entries: residuals (and their
-    Jacobians) stay at the stopped-gradient trajectory, the weights carry the parameters."""
-
-    def weights(x, t, args):
-        return rc.weights(jnp.concatenate([x[:nq], args.nod[t].reshape(-1)]), t, args)
-
-    return ResidualCost(rc.residuals, weights, rc.kinds)
-
-
 def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, opin):
     """Steps 3-4 of the module docstring: the LQ game rebuilt at the (stop-gradient) forward
     solution with the parameter-dependent opinions, solved differentiably, and its affine
-    policy rolled out from x_0 = (q0, z0). Returns (Q [T+1, N, 4], U [T, N, 2]).
+    policy rolled out from q0. Returns (Q [T+1, N, 4], U [T, N, 2]).
 
-    The opinions z are autonomous (their dynamics read neither q nor u) and the residuals do
-    not read z, so the LQ game splits: z enters the physical block only through the cost
-    weights, and the physical block's P_q, alpha are those of the LQ game over q alone with
-    A_qq, B_q and costs weighted by z_t(phi). That block (n = 4 N) is what is solved here;
-    `ilq_game.linearize` / `quadratize` build it at the stopped-gradient trajectory, with the
-    weights read from z_t(phi), so no second derivative of the residuals is ever formed."""
+    The game is the forward solve's: physical states (n = 4 N), weights read from the
+    opinion trajectory z_t(phi) (`racing_game.planned_cost`). `ilq_game.linearize` /
+    `quadratize` build it at the stopped-gradient trajectory, so z_t(phi) enters through the
+    weights only and no second derivative of the residuals is ever formed."""
     N, T = game.n_cars, game.horizon
     nq = 4 * N
     sg = jax.lax.stop_gradient
-    rc = _weights_from_opinions(racing_cost(N, game.vehicle), nq)
     s0, _ = trk.frenet(track, q0[:, :2])
-    Z = z_trajectory(game, z0, opin)  # [T+1, N, K], depends on the parameters
-    args = GameArgs(track=track, s0=sg(s0), cost=cost, nod=Z)
-    Xs, Us = sg(sol.X), sg(sol.U)
+    Z = game.opinions(z0, opin)  # [T+1, N, K], depends on the parameters
+    args = GameArgs(track=track, s0=sg(s0), cost=cost, Z=Z)
+    Xs, Us = sg(sol.X[:, :nq]), sg(sol.U)
     ts = jnp.arange(T)
-    dyn_args = GameArgs(track=track, s0=sg(s0), cost=cost, nod=sg(opin))
-    A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(game.dynamics, Xs[:-1], Us, ts, dyn_args)
+    A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(game.physical_dynamics, Xs[:-1], Us, ts, args)
     # Stages 0..T in one vmap (the terminal stage is the stage cost at u = 0, as in the solver).
     U_ext = jnp.concatenate([Us, jnp.zeros_like(Us[:1])], 0)
+    rc = planned_cost(N, game.vehicle)
     Qc, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(rc, Xs, U_ext, jnp.arange(T + 1), args)
-    Qc, l, R, r, H = Qc[..., :nq, :nq], l[..., :nq], R[:-1], r[:-1], H[:-1]
+    R, r, H = R[:-1], r[:-1], H[:-1]
     eye_R = R_REG * jnp.eye(N)[:, :, None, None] * jnp.eye(2)
-    P, alpha = solve_lq_game(sg(A[:, :nq, :nq]), sg(B[:, :, :nq]), Qc, l, R + eye_R, r, H[..., :nq], reg=S_REG)
+    P, alpha = solve_lq_game(sg(A), sg(B), Qc, l, R + eye_R, r, H, reg=S_REG)
 
     # alpha's value at the forward solution is a residual of the solver (it stops on a small
     # cost change, or with a step the box limits or the line search block): it is removed, its
@@ -201,13 +167,12 @@ def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, op
     alpha = alpha - sg(alpha)
 
     def body(q, inp):
-        t, qb, ub, zt, Pt, at = inp
+        t, qb, ub, Pt, at = inp
         u = game.project_u(None, ub - jnp.einsum("imn,n->im", Pt, q - qb) - at)
-        x_next = game.dynamics(jnp.concatenate([q, zt.reshape(-1)]), u, t, dyn_args)
-        return x_next[:nq], (q, u)
+        return game.physical_dynamics(q, u, t, args), (q, u)
 
     q_start = q0.reshape(-1).astype(Xs.dtype)
-    qT, (Qp, Up) = jax.lax.scan(body, q_start, (ts, Xs[:-1, :nq], Us, Z[:-1], P, alpha))
+    qT, (Qp, Up) = jax.lax.scan(body, q_start, (ts, Xs[:-1], Us, P, alpha))
     Qp = jnp.concatenate([Qp, qT[None]], 0)
     return Qp.reshape(T + 1, N, 4), Up
 
