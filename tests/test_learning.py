@@ -79,6 +79,16 @@ TWO_DEVICE = textwrap.dedent("""
         assert len(leaf.sharding.device_set) == n and leaf.sharding.is_fully_replicated
         res[n] = dict(loss=float(loss), params=[np.asarray(a).tolist() for a in jax.tree_util.tree_leaves(p)],
                       mu=[np.asarray(a).tolist() for a in jax.tree_util.tree_leaves(o[1][0].mu)])
+    # Fresh (unplaced) parameters, as pred.init returns them: the second step must reuse the
+    # first one's executables (it once compiled the whole inverse game again).
+    compiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda ev, d, **kw: compiles.append(ev) if ev == "/jax/core/compile/backend_compile_duration" else None)
+    p = jax.tree_util.tree_map(jnp.array, params0)
+    p, o, _, _ = step(p, tx.init(p), track, batch)
+    n_first = len(compiles)
+    step(p, o, track, batch)
+    res["compiles"] = [n_first, len(compiles) - n_first]
     json.dump(res, open(sys.argv[1], "w"))
 """)
 
@@ -316,6 +326,8 @@ def test_two_device_sharded_step_equals_single_device(two_device_run):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-6, atol=1e-7)
         moved = max(moved, float(np.abs(np.asarray(a) - np.asarray(a0)).max()))
     assert moved > 1e-3, "the step changed the parameters"
+    first, second = res["compiles"]
+    assert first >= 1 and second == 0, res["compiles"]
 
 
 def test_shipped_checkpoints_load_and_predict(track):

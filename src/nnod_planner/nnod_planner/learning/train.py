@@ -247,6 +247,9 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
     update = jax.jit(_update, in_shardings=(repl, repl, repl), out_shardings=(repl, repl), donate_argnums=(0, 1))
 
     def train_step(params, opt_state, track, batch):
+        # Placed as the step's outputs are, so that fresh arrays (e.g. pred.init's) and the
+        # step's own outputs share one compiled executable (a no-op once they are).
+        params, opt_state = jax.device_put((params, opt_state), repl)
         (loss, (_, _, U)), g = grad_fn(params, track, batch)
         params, opt_state = update(params, opt_state, g)
         return params, opt_state, loss, U
