@@ -51,8 +51,8 @@ eval: $(STAMP)
 # Regenerates the shipped checkpoints (docs/LEARNING.md): datasets, then the three models on
 # each (expert -> models/<m>, noisy-partial -> models/noisy/<m>). Seeded; resumable collection.
 MODELS := src/nnod_planner/nnod_planner/models
-GAME_TRAIN := --epochs 10 --patience 5 --batch 16 --lr 1e-3 --window 10 --horizon 21 --stride 10 --hidden 64x5 --seed 0
-BC_TRAIN := --epochs 60 --patience 10 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 64x5 --seed 0
+GAME_TRAIN := --epochs 10 --patience 5 --batch 16 --lr 1e-3 --window 10 --horizon 21 --stride 10 --hidden 64x5 --seed 0 --devices 1
+BC_TRAIN := --epochs 60 --patience 10 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 64x5 --seed 0 --devices 1
 models: $(STAMP)
 	$(VENV)/bin/nnod-collect --races 16 --out bags/expert --seed 0 --duration 15 --workers 2
 	$(VENV)/bin/nnod-collect --races 16 --out bags/noisy --seed 1 --duration 15 --noisy --workers 2

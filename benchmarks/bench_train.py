@@ -1,8 +1,9 @@
 """Training-step benchmark: `train_step_ms` of Neural NOD and MLP-IG (issue: learning).
 
 One optimiser step (inverse-game loss, gradient, Adam) on a batch of 16 windows of 20 steps
-with the paper's 5 x 256 networks (nnod_planner.learning.bench), and E2E-BC (no game) in the
-same process as the baseline the ratios refer to. Merges `train_step_ms` into
+with the paper's 5 x 256 networks (nnod_planner.learning.bench), data-parallel over the host
+devices `nnod-train` uses here (one per core, `train.host_devices`), with the one-device step
+of the game models and E2E-BC (no game, the ratios' baseline) in the same process. Merges `train_step_ms` into
 docs/benchmarks.json and writes its section of docs/BENCHMARKS.md.
 Usage: python benchmarks/bench_train.py [--repeats 10]
 """
@@ -22,13 +23,18 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--window", type=int, default=20)
     args = ap.parse_args(argv)
-    from race_sim.jax_setup import configure
+    from race_sim.jax_setup import configure, split_host
+    from nnod_planner.learning.train import host_devices
 
+    n_dev = host_devices(args.batch)  # as nnod-train does: one host device per core
+    split_host(n_dev)
     configure(float64=True)
     from nnod_planner.learning.bench import train_step_ms
 
     r = train_step_ms(models=("neural_nod", "mlp_ig", "e2e_bc"), batch=args.batch, window=args.window,
-                      repeats=args.repeats)
+                      repeats=args.repeats, devices=n_dev)
+    one = train_step_ms(models=("neural_nod", "mlp_ig"), batch=args.batch, window=args.window,
+                        repeats=args.repeats, devices=1) if n_dev > 1 else {}
     base = r["e2e_bc"]["median_ms"]
     res = {}
     for k, v in r.items():
@@ -36,20 +42,25 @@ def main(argv=None):
                   "compile_s": round(v["compile_s"], 1), "ratio_to_e2e_bc": round(v["median_ms"] / base, 1)}
         if "warm_median_ms" in v:
             res[k]["warm_start"] = {"median": round(v["warm_median_ms"], 1), "p99": round(v["warm_p99_ms"], 1)}
+        if k in one:
+            res[k]["one_device"] = {"median": round(one[k]["median_ms"], 1), "p99": round(one[k]["p99_ms"], 1)}
     cfg = r["neural_nod"]
     merge_json({"train_step_ms": {**res, "config": {
         "batch": args.batch, "window": args.window, "hidden": cfg["hidden"], "max_iter": cfg["max_iter"],
         "restarts": cfg["restarts"], "devices": cfg["devices"], "repeats": args.repeats, "float64": True,
         "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores"}}})
-    rows = ["| model | median / p99 ms | with --warm-start: median / p99 ms | compile s | median / E2E-BC | target |",
-            "|---|---|---|---|---|---|"]
+    rows = [f"| model | median / p99 ms ({n_dev} device{'s' * (n_dev > 1)}) | with --warm-start | one device, same "
+            "process | compile s | median / E2E-BC | target |", "|---|---|---|---|---|---|---|"]
     for k, v in res.items():
-        w = v.get("warm_start")
+        w, o = v.get("warm_start"), v.get("one_device")
         warm = f"{w['median']} / {w['p99']}" if w else "-"
+        single = f"{o['median']} / {o['p99']}" if o else "-"
         target = "median <= 100" if k != "e2e_bc" else "baseline"
-        rows.append(f"| {k} | {v['median']} / {v['p99']} | {warm} | {v['compile_s']} | {v['ratio_to_e2e_bc']} | {target} |")
+        rows.append(f"| {k} | {v['median']} / {v['p99']} | {warm} | {single} | {v['compile_s']} | "
+                    f"{v['ratio_to_e2e_bc']} | {target} |")
     write_section("train", f"## Training step (`benchmarks/bench_train.py`, {time.strftime('%Y-%m-%d')})\n\n"
                   f"One Adam step on {args.batch} windows of {args.window} steps, 5 x 256 networks, float64, "
+                  f"data-parallel over {n_dev} XLA host device(s) (`nnod-train`'s default here: one per core), "
                   f"forward ILQ solve of at most {cfg['max_iter']} iterations x {cfg['restarts']} restarts; "
                   f"{args.repeats} repeats after the compile. Warm start: every window's forward solve "
                   "starts from its equilibrium of the previous step (`nnod-train --warm-start`).\n\n"

@@ -351,3 +351,17 @@ def test_shipped_checkpoints_load_and_predict(track):
             assert out[0].shape == (4, 2, 2)
         assert all(np.isfinite(np.asarray(a)).all() for a in out), kind
         assert ck.game() is None or ck.game().horizon == ck.config["game"]["horizon"]
+
+
+def test_split_host_gives_one_device_per_core_before_jax_starts():
+    """nnod-train's CPU data parallelism: split_host(n) before JAX starts gives n host devices;
+    after jax is imported it leaves XLA_FLAGS alone (it would only leak into child processes)."""
+    code = ("import os\nfrom race_sim.jax_setup import split_host\n{pre}split_host(2)\nimport jax\n"
+            "print(len(jax.devices()), os.environ.get('XLA_FLAGS', ''))")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    for pre, want in (("", (2, "--xla_force_host_platform_device_count=2")), ("import jax\n", (1, ""))):
+        out = subprocess.run([sys.executable, "-c", code.format(pre=pre)], env=env, capture_output=True, text=True,
+                             timeout=120)
+        assert out.returncode == 0, out.stderr[-2000:]
+        n, _, flags = out.stdout.strip().splitlines()[-1].partition(" ")
+        assert (int(n), flags) == want, out.stdout

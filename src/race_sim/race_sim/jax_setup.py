@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import sys
 
 
 def cache_dir() -> pathlib.Path:
@@ -30,3 +31,14 @@ def configure(float64: bool = True) -> None:
     jax.config.update("jax_compilation_cache_dir", str(d))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def split_host(devices: int) -> None:
+    """Expose the CPU as `devices` XLA host devices (XLA_FLAGS
+    --xla_force_host_platform_device_count), so that data-parallel code (`nnod-train`'s
+    sharded step) runs one shard per core. Does nothing once jax is imported (the flag is
+    read when JAX starts; setting it later would only leak into child processes) or when
+    XLA_FLAGS already sets it; accelerators are unaffected (it sizes the host platform only)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if devices > 1 and "xla_force_host_platform_device_count" not in flags and "jax" not in sys.modules:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={devices}".strip()

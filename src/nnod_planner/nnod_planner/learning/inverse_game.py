@@ -177,13 +177,6 @@ def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, op
     return Qp.reshape(T + 1, N, 4), Up
 
 
-def predicted_trajectory(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8):
-    """Forward solve (stopped gradients) then the differentiable LQ rollout: the model's
-    predicted equilibrium (Q [T+1, N, 4], U [T, N, 2]) from q0 given z0 and opinion inputs."""
-    sol = forward_solve(game, track, cost, q0, z0, opin, U0, restarts)
-    return lq_policy_rollout(game, track, cost, sol, q0, z0, opin)
-
-
 def masked_gaussian(Qp, Up, w: Window, sigma: Sigma):
     """(sum of 0.5 r^2 / sigma^2 over observed entries, number of observed entries) of one
     window; states from t = 1 on (x_0 starts the rollout)."""
@@ -210,14 +203,6 @@ def _filled(game: RacingGame, track, w: Window):
     if w.u_warm is not None:  # amortised warm start: the window's equilibrium of a previous step
         U0 = jnp.where(w.warm, w.u_warm.astype(U0.dtype), U0)
     return Qf, U0
-
-
-def window_nll(game: RacingGame, track, cost: CostParams, sigma: Sigma, z0, opin, w: Window, restarts: int = 8):
-    """Inverse-game terms (sse, count) of one window given the model's opinion inputs
-    (z0 [N, K] and NODParams [T] for "nod"; theta [T+1, N, K] for "schedule", z0 = theta[0])."""
-    Qf, U0 = _filled(game, track, w)
-    Qp, Up = predicted_trajectory(game, track, cost, Qf[0], z0, opin, U0, restarts)
-    return masked_gaussian(Qp, Up, w, sigma)
 
 
 def opinion_inputs(pred: Predictor, params, track, Qf):
@@ -263,48 +248,63 @@ def game_for(kind: str, n_cars: int, horizon: int, max_iter: int = 50, tol: floa
     return RacingGame(n_cars=n_cars, horizon=horizon, opinion=opinion, max_iter=max_iter, tol=tol)
 
 
-def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams, params, track, w: Window,
-                      restarts: int = 8):
-    """A model's predictions for one window: (Q [T+1, N, 4], U [T, N, 2]). The inverse game's
-    equilibrium for neural_nod / mlp_ig; for e2e_bc the filled observed states and h(x_t)."""
+def forward_batch(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8, mesh=None):
+    """`forward_solve` of every window of a batch (leading axis B of q0, z0, opin, U0) ->
+    GameSolution with leading axis B. With a `mesh` of several devices the solves run inside
+    `jax.shard_map` over its 'data' axis, so each device iterates until its own windows are
+    done: a `vmap`ped `while_loop` under plain SPMD sharding has one global loop condition and
+    keeps every device iterating for the slowest window of the whole batch."""
+    sg = jax.lax.stop_gradient
+    q0, z0, opin, U0 = sg(q0), sg(z0), sg(opin), sg(U0)
+
+    def solve(track, cost, q0, z0, opin, U0):
+        one = lambda q, z, o, u: forward_solve(game, track, cost, q, z, o, u, restarts)
+        return jax.vmap(one)(q0, z0, opin, U0)
+
+    if mesh is None or mesh.devices.size == 1:
+        return solve(track, cost, q0, z0, opin, U0)
+    from jax.sharding import PartitionSpec as P
+
+    return jax.shard_map(solve, mesh=mesh, in_specs=(P(), P()) + (P("data"),) * 4, out_specs=P("data"),
+                         check_vma=False)(track, cost, q0, z0, opin, U0)
+
+
+def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams, params, track, batch: Window,
+                      restarts: int = 8, mesh=None):
+    """A model's predictions for a batch (leading axis B) of windows: (Q [B, T+1, N, 4],
+    U [B, T, N, 2]). The inverse game's equilibrium for neural_nod / mlp_ig (`forward_batch`,
+    then `lq_policy_rollout`); for e2e_bc the filled observed states and h(x_t)."""
     N = pred.n_cars
     if pred.kind == "e2e_bc":
-        Qf = fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], N, 4)
-        return Qf, pred.control(params, track, Qf[:-1])
-    Qf, U0 = _filled(game, track, w)
-    z0, opin = opinion_inputs(pred, params, track, Qf)
-    return predicted_trajectory(game, track, cost, Qf[0], z0, opin, U0, restarts)
+        def bc(w):
+            Qf = fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], N, 4)
+            return Qf, pred.control(params, track, Qf[:-1])
 
+        return jax.vmap(bc)(batch)
 
-def model_terms(pred: Predictor, game: RacingGame | None, cost: CostParams, sigma: Sigma, params, track,
-                w: Window, predictions: bool = False, restarts: int = 8):
-    """(sse, count) of one window for a model: the inverse game (neural_nod, mlp_ig) or
-    behaviour cloning (e2e_bc, controls only); with `predictions` also (Q, U). `restarts`
-    bounds the forward solves (`forward_solve`)."""
-    Qp, Up = model_predictions(pred, game, cost, params, track, w, restarts)
-    if pred.kind == "e2e_bc":
-        w = w._replace(mask_x=jnp.zeros_like(w.mask_x))
-    sse, n = masked_gaussian(Qp, Up, w, sigma)
-    return (sse, n, Qp, Up) if predictions else (sse, n)
+    def inputs(w):
+        Qf, U0 = _filled(game, track, w)
+        return (Qf[0], U0) + opinion_inputs(pred, params, track, Qf)
+
+    q0, U0, z0, opin = jax.vmap(inputs)(batch)
+    sol = forward_batch(game, track, cost, q0, z0, opin, U0, restarts, mesh)
+    return jax.vmap(lambda s, q, z, o: lq_policy_rollout(game, track, cost, s, q, z, o))(sol, q0, z0, opin)
 
 
 def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, track, batch: Window,
-               predictions: bool = False, restarts: int = 8):
-    """Mean NLL per observed entry over a batch (leading axis B) of windows, with aux (sse sum,
-    count) (and the predictions Q [B, T+1, N, 4], U [B, T, N, 2] with `predictions`).
-    Raises ValueError for a window with nothing observed when the masks are concrete (outside
-    jit); under jit such a window simply contributes nothing."""
+               predictions: bool = False, restarts: int = 8, mesh=None):
+    """Mean NLL per observed entry over a batch (leading axis B) of windows: the inverse game
+    (neural_nod, mlp_ig) or behaviour cloning (e2e_bc, controls only). Returns (loss, aux) with
+    aux = (sse sum, observed count) and, with `predictions`, the predictions Q [B, T+1, N, 4],
+    U [B, T, N, 2]. `restarts` bounds the forward solves (`forward_solve`); `mesh`: see
+    `forward_batch`. Raises ValueError for a window with nothing observed when the masks are
+    concrete (outside jit); under jit such a window simply contributes nothing."""
     if _concrete(batch.mask_x, batch.mask_u):
         check_observed(batch.mask_x, batch.mask_u)
-    out = jax.vmap(lambda w: model_terms(pred, game, cost, sigma, params, track, w, predictions, restarts))(batch)
-    S, C = jnp.sum(out[0]), jnp.sum(out[1])
-    aux = (S, C) + tuple(out[2:])
+    Qp, Up = model_predictions(pred, game, cost, params, track, batch, restarts, mesh)
+    if pred.kind == "e2e_bc":
+        batch = batch._replace(mask_x=jnp.zeros_like(batch.mask_x))
+    sse, n = jax.vmap(lambda q, u, w: masked_gaussian(q, u, w, sigma))(Qp, Up, batch)
+    S, C = jnp.sum(sse), jnp.sum(n)
+    aux = (S, C) + ((Qp, Up) if predictions else ())
     return S / jnp.maximum(C, 1), aux
-
-
-def nll(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, track, window: Window):
-    """The NLL (per observed entry) of one window; ValueError if nothing in it is observed."""
-    if _concrete(window.mask_x, window.mask_u):
-        check_observed(window.mask_x, window.mask_u)
-    sse, n = model_terms(pred, game, cost, sigma, params, track, window)
-    return sse / jnp.maximum(n, 1)

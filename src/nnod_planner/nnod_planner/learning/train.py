@@ -15,8 +15,11 @@ validation loss; the best parameters are the checkpoint.
 
 Data parallel: the batch axis is sharded over a 1-D mesh ('data') of `--devices` devices
 (NamedSharding(mesh, P('data'))), parameters and optimiser state are replicated; the loss is a
-global mean over observed entries, so the step equals the single-device step. The batch size
-is rounded down to a multiple of the device count.
+global mean over observed entries, so the step equals the single-device step (to rounding).
+The forward solves run per device (`inverse_game.forward_batch`, shard_map). The batch size
+is rounded down to a multiple of the device count. On a CPU-only machine `nnod-train` splits
+the host into one XLA device per core (at most one per window of a batch; `--devices 1`
+keeps one device, as the shipped checkpoints were trained).
 
 Files in --out:
   model.msgpack  best parameters (flax.serialization.to_bytes; msgpack, never pickle)
@@ -202,6 +205,13 @@ def load_checkpoint(path: Path | str, kind: str | None = None) -> Checkpoint:
 
 # ---------------------------------------------------------------------------- training
 
+def host_devices(batch: int) -> int:
+    """How many XLA host devices `nnod-train` splits a CPU into: one per core, at most one per
+    window of a batch, and a divisor of the batch (so no shard is padded)."""
+    cores = os.cpu_count() or 1
+    return max(d for d in range(1, min(cores, batch) + 1) if batch % d == 0)
+
+
 def make_mesh(devices: int = 0):
     """1-D mesh ('data',) over the first `devices` devices (0 = all)."""
     import jax
@@ -234,7 +244,7 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
 
     def loss_fn(params, track, batch):
         loss, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
-                                        restarts=restarts)
+                                        restarts=restarts, mesh=mesh)
         return loss, (S, C, jax.lax.stop_gradient(U))
 
     grad_fn = jax.jit(jax.value_and_grad(loss_fn, has_aux=True), in_shardings=(repl, repl, shard),
@@ -493,7 +503,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--warm-start", action="store_true",
                     help="start each window's forward solve from its equilibrium of the previous epoch "
                          "(fewer ILQ iterations per step; not used for the shipped checkpoints)")
-    ap.add_argument("--devices", type=int, default=0, help="data-parallel devices (0 = all)")
+    ap.add_argument("--devices", type=int, default=0,
+                    help="data-parallel devices (0 = all; on a CPU one host device per core, see the docstring)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -501,8 +512,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    from ..jax_setup import configure
+    from ..jax_setup import configure, split_host
 
+    if a.devices != 1:  # before JAX starts
+        split_host(host_devices(a.batch))
     configure(float64=True)
     cfg = TrainConfig(model=a.model, hidden=tuple(a.hidden), window=a.window, horizon=a.horizon,
                       stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
