@@ -8,15 +8,16 @@ player's basis costs (costs.py). Opinion modes (static):
            physical states of the warm-start plan, once per solve, and holds them over the
            ILQ iterations), so the cost weights change along the plan.
   "schedule": z_t = theta_t is given per step (MLP-IG's per-step weights): pass
-           theta [T+1, N, K] as `nod` (and theta[0] as z); the step sets z_{t+1} = theta_{t+1}.
+           theta [T+1, N, K] as `nod` (and theta[0] as z); z_{t+1} = theta_{t+1}.
 Opinions are autonomous in every mode: no control or physical state moves them, so a solve
 first rolls out the opinion trajectory Z [T+1, N, K] (`RacingGame.opinions`) and then plays
 the ILQ game on the physical states alone (n = 4 N), every player's weights read from Z_t.
 That is exact: in the joint (q, z) LQ game B's opinion rows and A's physical-from-opinion
 block are zero, so the physical block of the value functions, the gains on q and the
-feed-forward terms do not depend on the opinion block (the joint solve gives bit-identical
-plans, tests/test_racing_game.py), and the Riccati recursion is 8 x 8 instead of 16 x 16 for
-two cars. A solve is one jitted function (`RacingGame.solve`), compiled once per (game, shapes).
+feed-forward terms do not depend on the opinion block (tests/test_racing_game.py: the joint
+solve's plans agree to 1e-9, bit for bit in practice), and the Riccati recursion is 8 x 8
+instead of 16 x 16 for two cars. A solve is one jitted function (`RacingGame.solve`),
+compiled once per (game, shapes).
 """
 from __future__ import annotations
 
