@@ -87,12 +87,12 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
                    devices=int(mesh.devices.size), max_iter=tc.max_iter, restarts=tc.restarts)
         modes = {"cold": w}
         if game is not None:  # the amortised warm start of `nnod-train --warm-start`
-            modes["warm"] = w._replace(u_warm=jax.device_put(U, shard), warm=jax.device_put(np.ones(batch, bool), shard))
+            modes["warm"] = w._replace(u_warm=U, warm=jax.device_put(np.ones(batch, bool), shard))
         for mode, wb in modes.items():
             if mode == "warm":  # another input tree: compile it outside the timed repeats
                 params, opt, loss, U = step(params, opt, tr, wb)
                 jax.block_until_ready(loss)
-                wb = wb._replace(u_warm=jax.device_put(U, shard))
+                wb = wb._replace(u_warm=U)
             times = []
             for _ in range(repeats):
                 t0 = time.perf_counter()
@@ -100,7 +100,7 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
                 jax.block_until_ready((params, loss))
                 times.append(1e3 * (time.perf_counter() - t0))
                 if mode == "warm":
-                    wb = wb._replace(u_warm=jax.device_put(U, shard))
+                    wb = wb._replace(u_warm=U)
             key = "" if mode == "cold" else "warm_"
             rec[f"{key}median_ms"] = float(np.median(times))
             rec[f"{key}p99_ms"] = float(np.percentile(times, 99))

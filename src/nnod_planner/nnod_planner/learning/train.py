@@ -247,8 +247,9 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
                                         restarts=restarts, mesh=mesh)
         return loss, (S, C, jax.lax.stop_gradient(U))
 
+    # ((loss, (S, C, U)), grad): U [B, ...] stays sharded like the batch it may warm-start
     grad_fn = jax.jit(jax.value_and_grad(loss_fn, has_aux=True), in_shardings=(repl, repl, shard),
-                      out_shardings=repl)
+                      out_shardings=((repl, (repl, repl, shard)), repl))
 
     def _update(params, opt_state, g):
         updates, opt_state = tx.update(g, opt_state, params)
