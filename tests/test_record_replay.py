@@ -100,10 +100,13 @@ def test_record_sigint_gives_complete_bag(tmp_path, procs):
     stamps = [m.log_time_ns for m in msgs]
     assert stamps == sorted(stamps)
     assert T0 <= stamps[0] and stamps[-1] <= T0 + (ticks - 1) * DT  # sim time, not wall time
-    for m in msgs:  # stamped by the node clock (sim time): within two ticks of the header
+    # Stamped by the node clock (sim time, the range check above): near the header. /clock and
+    # /race/state reach the recorder over separate DDS topics, so on a loaded 2-core machine its
+    # clock can lag a few ticks at 50 Hz (6 seen in CI); wall time would be seconds off.
+    for m in msgs:
         if m.topic == "/race/state":
             header = m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
-            assert abs(m.log_time_ns - header) <= 2 * DT
+            assert abs(m.log_time_ns - header) <= 10 * DT
 
     with AnyReader([bag]) as any_reader:  # an independent reader
         conns = {c.topic: c for c in any_reader.connections}
