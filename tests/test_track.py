@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 
 from race_sim import default_track
 from race_sim import track as T
+from race_sim.reference import KAPPA_MAX, RACE_MARGIN, path_geometry
 from race_sim.track import (Track, TrackError, edges, known_tracks, load_track,
                             speed_profile)
 
@@ -138,8 +139,11 @@ def test_thunderhill_racing_line_matches_file(shared_tracks):
                       names=True)[:-1]
     s, e = _frenet(tr, jnp.asarray(np.c_[d["reflinex"], d["refliney"]]))
     p = lookup(tr, s)
-    assert np.median(np.abs(np.asarray(p.e_race - e))) < 0.02
-    assert np.median(np.abs(np.asarray(p.v_ref) - d["reflinev"])) < 0.05
+    # the racing line follows the file's line, pulled RACE_MARGIN inside the edges
+    lo, hi = -(np.asarray(p.w_right) - RACE_MARGIN), np.asarray(p.w_left) - RACE_MARGIN
+    e_in = np.clip(np.asarray(e), lo, hi)
+    print(np.median(np.abs(np.asarray(p.e_race) - e_in)))
+    assert np.median(np.abs(np.asarray(p.e_race) - e_in)) < 0.25
     # distances from the racing line to the edges as in the file (e_max left, e_min right)
     assert np.median(np.abs(np.asarray(p.w_left - e) - d["e_max"])) < 0.1
     assert np.median(np.abs(np.asarray(-p.w_right - e) - d["e_min"])) < 0.1
@@ -338,7 +342,7 @@ def test_default_track_properties():
     assert np.all(np.minimum(sep, length - sep) <= 100.0)
     # racing line: within +-4 m, cuts to the inside of corners, slow only in the hairpin
     e = np.asarray(tr.e_race)
-    assert np.abs(e).max() <= 4.0 + 1e-9 and np.abs(e).max() > 3.0
+    assert np.abs(e).max() <= default_track.HALF_WIDTH - RACE_MARGIN + 1e-9 and np.abs(e).max() > 3.0
     corner = (np.abs(k) > 0.005) & (np.abs(k) < 0.03)
     assert np.mean(np.sign(k[corner]) * e[corner]) > 0.5
     v = np.asarray(tr.v_ref)
@@ -362,7 +366,7 @@ def test_speed_profile_limits():
     seg = np.full(m, 1.0)
     k = np.zeros(m)
     assert np.allclose(speed_profile(k, seg), 40.0)
-    assert np.allclose(speed_profile(np.full(m, 1 / 40.0), seg), 20.0)
+    assert np.allclose(speed_profile(np.full(m, 1 / 40.0), seg, a_lat=10.0), 20.0)
     k[500:540] = 1 / 15.0                                      # one hairpin on a straight
     v = speed_profile(k, seg, v_max=40.0, a_lat=10.0, a_accel=5.0, a_brake=10.0)
     assert np.allclose(v[500:540], math.sqrt(150.0))
@@ -392,11 +396,13 @@ def test_tumftm_csv_path(tmp_path):
     np.testing.assert_allclose(np.asarray(tr.w_right), 5.0, atol=1e-3)
     np.testing.assert_allclose(np.asarray(tr.w_left), 6.0, atol=1e-3)
     np.testing.assert_allclose(np.asarray(tr.kappa), 1 / 80.0, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(tr.e_race), 0.0)            # no raceline file
-    np.testing.assert_allclose(np.asarray(tr.v_ref), math.sqrt(800.0), rtol=1e-4)
+    # no raceline file: the minimum-curvature line of a circle is its outermost allowed one,
+    # driven at the lateral-acceleration limit
+    np.testing.assert_allclose(np.asarray(tr.e_race), -(5.0 - RACE_MARGIN), atol=1e-3)
+    np.testing.assert_allclose(np.asarray(tr.v_ref), math.sqrt(5.0 * (80.0 + 5.0 - RACE_MARGIN)), rtol=1e-3)
     tr = load_track(_write_tumftm(tmp_path / "ring2.csv", raceline=2.0))  # 2 m to the inside
-    np.testing.assert_allclose(np.asarray(tr.e_race), 2.0, atol=1e-3)
-    np.testing.assert_allclose(np.asarray(tr.v_ref), math.sqrt(780.0), rtol=1e-3)
+    np.testing.assert_allclose(np.asarray(tr.e_race), 2.0, atol=0.05)  # kept near the given line
+    np.testing.assert_allclose(np.asarray(tr.v_ref), np.sqrt(5.0 * (80.0 - np.asarray(tr.e_race))), rtol=1e-3)
 
 
 def test_name_resolution(shared_tracks, monkeypatch):

@@ -19,6 +19,7 @@ setup(
         "nnod-race = nnod_planner.launch:main",
         "nnod-eval = nnod_planner.evaluation.eval:main",
         "nnod-endurance = nnod_planner.evaluation.endurance:main",
+        "nnod-lap = nnod_planner.evaluation.lap:main",
         "nnod-indecision = nnod_planner.evaluation.indecision:main",
         "nnod-collect = nnod_planner.learning.data:main",
         "nnod-train = nnod_planner.learning.train:main",

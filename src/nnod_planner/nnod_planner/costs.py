@@ -62,10 +62,9 @@ def default_weights(n_cars: int, block: float = 30.0) -> np.ndarray:
 class CostParams(NamedTuple):
     """Weights and shapes of the residual costs (floats; a traced pytree)."""
 
-    contour: float = 50.0  # on (e - e_race)^2
-    speed: float = 2.0  # on (v - v_target)^2, v_target = min(v_scale v_ref, sqrt(corner_alat/|kappa|))
+    contour: float = 10.0  # on (e - e_race)^2
+    speed: float = 2.0  # on (v - v_scale v_ref)^2; v_ref is the track's feasible speed profile
     v_scale: float = 0.7  # scalar or [N], per car
-    corner_alat: float = 4.5  # m/s^2: the speed target respects the lateral-acceleration limit
     progress: float = 1.0  # on -(s - s0)
     accel: float = 1.0  # on a^2
     steer: float = 1.0  # on delta^2
@@ -141,7 +140,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
         e_out = 0.5 * (tp.e_race - tp.w_right)
         car = jnp.stack([
             e - tp.e_race,
-            q[:, 3] - jnp.minimum(p.v_scale * tp.v_ref, jnp.sqrt(p.corner_alat / jnp.maximum(jnp.abs(tp.kappa), 1e-4))),
+            q[:, 3] - p.v_scale * tp.v_ref,
             -prog,
             u[:, 0],
             u[:, 1],

@@ -11,10 +11,7 @@ Layout (3.37 km): a 793 m main straight (about 900 m with |kappa| < 1e-3) into a
 250 m, flat out at 40 m/s), a medium left (R 60 m), a left-right-left chicane (R 30 m), a
 left (R 80 m), a 430 m back straight and a medium-fast left (R 110 m) onto the main straight.
 
-The racing line is a minimum-curvature offset e_race(s) (left positive) within +-4 m of the
-centre line (leaves 2 m for the car's half-width and a margin): outside-inside-outside
-through the corners (e_race has the sign of kappa at the apexes), and round the outside of
-the hairpin, where that is the largest radius. See `racing_offset`.
+Its racing line is computed at load time like every track's (`race_sim.reference`).
 """
 from __future__ import annotations
 
@@ -22,10 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Centreline", "centreline", "racing_offset", "HALF_WIDTH", "RACE_OFFSET_MAX"]
+__all__ = ["Centreline", "centreline", "HALF_WIDTH"]
 
 HALF_WIDTH = 6.0      # m, w_left = w_right
-RACE_OFFSET_MAX = 4.0  # m, |e_race| bound
 
 # Elements: ("S", length m) or ("C", angle deg (+ left), radius m, transition length m).
 # The two straights marked by _ADJUST are resized to close the loop exactly.
@@ -99,31 +95,33 @@ def _integrate(s_kn, k_kn, s):
     return xy, th, kap
 
 
-def _closed_layout():
-    """Layout with the _ADJUST straights resized so that the end point meets the start."""
-    lay = [list(el) for el in _LAYOUT]
+def _closed_layout(layout=_LAYOUT, adjust=_ADJUST, min_straight: float = 50.0):
+    """Layout with the `adjust` straights resized so that the end point meets the start
+    (raises ValueError if one would be shorter than min_straight metres)."""
+    lay = [list(el) for el in layout]
     for _ in range(2):  # linear in the two lengths: one solve plus one refinement
         s_kn, k_kn = _knots(lay)
         s = np.linspace(0.0, s_kn[-1], int(s_kn[-1] / 0.05) + 1)
         xy, th, _ = _integrate(s_kn, k_kn, s)
         gap = xy[-1] - xy[0]
         dirs = []
-        for i in _ADJUST:  # heading along straight i
+        for i in adjust:  # heading along straight i
             s0 = _knots(lay[:i])[0][-1]
             t = np.interp(s0, s, th)
             dirs.append([np.cos(t), np.sin(t)])
         d = np.linalg.solve(np.asarray(dirs).T, -gap)
-        for i, di in zip(_ADJUST, d):
+        for i, di in zip(adjust, d):
             lay[i][1] += di
-            if lay[i][1] <= 50.0:
-                raise ValueError("default layout cannot be closed")
+            if lay[i][1] <= min_straight:
+                raise ValueError("layout cannot be closed")
     return [tuple(el) for el in lay]
 
 
-def centreline(ds: float = 1.0) -> Centreline:
-    """Centre line of the built-in circuit sampled at (about) ds metres, start of the main
-    straight at s = 0, closed exactly (first point not repeated)."""
-    s_kn, k_kn = _knots(_closed_layout())
+def centreline(ds: float = 1.0, layout=None) -> Centreline:
+    """Centre line of the built-in circuit (or of a closed `layout`, as `_closed_layout`
+    returns) sampled at (about) ds metres, start of the first element at s = 0, closed
+    exactly (first point not repeated)."""
+    s_kn, k_kn = _knots(_closed_layout() if layout is None else layout)
     length = float(s_kn[-1])
     m = max(int(round(length / ds)), 8)
     ds = length / m
@@ -134,39 +132,3 @@ def centreline(ds: float = 1.0) -> Centreline:
     xy = xy - (s_fine / length)[:, None] * (xy[-1] - xy[0])[None, :]
     return Centreline(s=s_fine[:-1:sub], xy=xy[:-1:sub], heading=th[:-1:sub],
                       kappa=kap[:-1:sub], ds=ds, length=length)
-
-
-def racing_offset(kappa: np.ndarray, ds: float, e_max: float = RACE_OFFSET_MAX,
-                  reg: float = 1e-6, max_iter: int = 200) -> np.ndarray:
-    """Minimum-curvature racing-line offset e [M] (m, left positive) for a closed centre line
-    with curvature kappa [M] (1/m) and spacing ds (m), subject to |e| <= e_max.
-
-    Minimises sum_k (kappa_k + e''_k + kappa_k^2 e_k)^2 ds + reg |e|^2, the linearised
-    curvature of the offset path c + e n (periodic second differences), a box-constrained
-    quadratic program solved by a primal-dual active-set method (the last iterate is
-    clipped to the box if the active set has not settled within max_iter).
-    """
-    from scipy.sparse import diags, eye
-    from scipy.sparse.linalg import spsolve
-
-    m = len(kappa)
-    one = np.ones(m)
-    d2 = diags([one, -2 * one, one, one, one], [-1, 0, 1, m - 1, -(m - 1)], shape=(m, m))
-    a = (d2 / ds**2 + diags(kappa**2)).tocsr()
-    h = (a.T @ a * ds + reg * eye(m)).tocsr()
-    g = -(a.T @ kappa) * ds
-    e, mu = np.zeros(m), np.zeros(m)
-    prev = None
-    for _ in range(max_iter):
-        up, dn = mu + (e - e_max) > 0, mu + (e + e_max) < 0
-        key = (up.tobytes(), dn.tobytes())
-        if key == prev:
-            break
-        prev = key
-        free = ~(up | dn)
-        e = np.where(up, e_max, np.where(dn, -e_max, 0.0))
-        rhs = g[free] - h[free][:, ~free] @ e[~free]
-        e[free] = spsolve(h[free][:, free].tocsc(), rhs)
-        mu = g - h @ e
-        mu[free] = 0.0
-    return np.clip(e, -e_max, e_max)

@@ -30,20 +30,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .reference import KAPPA_MAX, path_geometry, racing_line, speed_profile
+
 __all__ = [
     "Track", "TrackPoint", "TrackError", "load_track", "known_tracks", "tracks_dir",
     "frenet", "frenet_pose", "lookup", "to_xy", "wrap_ds", "wrap_angle", "edges",
-    "speed_profile", "V_MAX", "A_LAT_REF", "A_ACCEL", "A_BRAKE",
+    "speed_profile",
 ]
-
-# Reference-speed model for tracks without a given speed (see `speed_profile`).
-V_MAX = 40.0       # m/s
-A_LAT_REF = 10.0   # m/s^2, lateral acceleration at the curvature limit
-A_ACCEL = 5.0      # m/s^2, longitudinal acceleration limit
-A_BRAKE = 10.0     # m/s^2, braking limit
 
 _MIN_POINTS = 8
 _DENSE = 0.2       # m, spacing of the dense polylines used at load time
+_REF_DS = 1.0      # m, spacing at which the racing line and its speed are computed
 
 
 class TrackError(ValueError):
@@ -254,34 +251,8 @@ def edges(track: Track) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 # ----------------------------------------------------------------------------------------
-# numpy: speed profile, splines, projection (load time only).
+# numpy: splines, projection (load time only).
 # ----------------------------------------------------------------------------------------
-
-def speed_profile(kappa: np.ndarray, seg: np.ndarray, *, v_max: float = V_MAX,
-                  a_lat: float = A_LAT_REF, a_accel: float = A_ACCEL,
-                  a_brake: float = A_BRAKE) -> np.ndarray:
-    """Reference speed [M] (m/s) around a closed path with curvature kappa [M] (1/m) and
-    segment lengths seg [M] (m, seg[k] from point k to k+1, the last one closing the loop).
-
-    v_lim = min(v_max, sqrt(a_lat / |kappa|)), then a forward pass limiting acceleration,
-    v_{k+1}^2 <= v_k^2 + 2 a_accel seg_k, and a backward pass limiting braking,
-    v_k^2 <= v_{k+1}^2 + 2 a_brake seg_k (longitudinal and lateral limits are treated
-    separately, no friction circle). Both passes are exact on the closed loop: each is a
-    running minimum, done over two laps.
-    """
-    kappa, seg = np.asarray(kappa, float), np.asarray(seg, float)
-    m = len(kappa)
-    w_lim = np.minimum(v_max**2, a_lat / np.maximum(np.abs(kappa), 1e-12))
-    s = np.concatenate([[0.0], np.cumsum(np.tile(seg, 2))])[:-1]   # [2M] distance
-    lim2 = np.tile(w_lim, 2)
-    # forward: w_k = min_{j<=k} (lim_j + 2a (s_k - s_j))
-    fwd = 2 * a_accel * s + np.minimum.accumulate(lim2 - 2 * a_accel * s)
-    w = fwd[m:]
-    w2 = np.tile(w, 2)
-    # backward: w_k = min_{j>=k} (w_j + 2b (s_j - s_k))
-    bwd = np.minimum.accumulate((w2 + 2 * a_brake * s)[::-1])[::-1] - 2 * a_brake * s
-    return np.sqrt(np.maximum(bwd[:m], 0.0))
-
 
 def _chord_param(p: np.ndarray) -> np.ndarray:
     """Cumulative chord length [N+1] of a closed polyline p [N, 2] (last entry = perimeter)."""
@@ -442,31 +413,42 @@ def _assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, length, grid_c
         grid_index=jnp.asarray(nearest, dtype=jnp.int32))
 
 
-def _race_from_points(centre: _Polyline, s_k, race, race_v, smoothing, src):
-    """e_race [M], v_ref [M] at centre arc lengths s_k from racing-line points race [N, 2]
-    (and optional speeds race_v [N])."""
+def _given_line(centre: _Polyline, s_k, race, smoothing, src):
+    """Offset e [M] (m, left +) at centre arc lengths s_k of a given racing line race [N, 2]."""
     keep = _dedup(race)
     if len(keep) < _MIN_POINTS:
         raise TrackError(f"{src}: too few racing-line points ({len(keep)}, need >= {_MIN_POINTS})")
-    race = race[keep]
-    spl, period = _fit_closed(race, smoothing)
+    spl, period = _fit_closed(race[keep], smoothing)
     curve = _arc_curve(spl, period)
     n = max(int(round(curve.length / 0.5)), _MIN_POINTS)
-    s_r = np.arange(n) * (curve.length / n)
-    pts, _, k_r = _eval_curve(curve, s_r)
+    pts = _eval_curve(curve, np.arange(n) * (curve.length / n))[0]
     s_c, e_c = centre.project(pts)
-    e_race = _periodic_interp(s_k, s_c, e_c, centre.length)
-    if race_v is not None:
-        u_raw = _chord_param(race)[:-1]
-        v = np.interp(curve.u_at(s_r), u_raw, race_v[keep], period=period)
-    else:
-        v = speed_profile(k_r, np.full(n, curve.length / n))
-    return e_race, _periodic_interp(s_k, s_c, v, centre.length)
+    return _periodic_interp(s_k, s_c, e_c, centre.length)
 
 
-def _from_points(centre, left, right, race, race_v, *, ds, grid_cell, smoothing, src) -> Track:
+def _reference(xy, heading, kappa, w_left, w_right, ds, e_given, src):
+    """Racing line e_race [M] and its feasible speed v_ref [M] (m/s) on a uniformly sampled
+    centre line (race_sim.reference): the minimum-curvature line within the track, kept near
+    e_given [M] if a racing line was given. Computed on every k-th sample (~1 m apart, so
+    the result does not depend on ds) and interpolated back."""
+    m = len(kappa)
+    k = max(1, int(round(_REF_DS / ds)))
+    idx = np.arange(0, m, k)
+    pick = lambda a: None if a is None else np.asarray(a)[idx]
+    e_c = racing_line(pick(kappa), k * ds, pick(w_left), pick(w_right), e_ref=pick(e_given))
+    _, k_r, seg = path_geometry(pick(xy), pick(heading), e_c)
+    if np.max(np.abs(k_r)) > KAPPA_MAX:
+        j = int(np.argmax(np.abs(k_r)))
+        raise TrackError(f"{src}: no racing line within the car's turning radius near "
+                         f"s = {idx[j] * ds:.1f} m (radius {1 / abs(k_r[j]):.1f} m < {1 / KAPPA_MAX:.1f} m)")
+    v_c = speed_profile(k_r, seg)
+    s_c, s_all, period = idx * ds, np.arange(m) * ds, m * ds
+    return _periodic_interp(s_all, s_c, e_c, period), _periodic_interp(s_all, s_c, v_c, period)
+
+
+def _from_points(centre, left, right, race, *, ds, grid_cell, smoothing, src) -> Track:
     """Track from raw closed centre points [N, 2] and matching left/right edge points [N, 2];
-    optional racing line race [R, 2] with speeds race_v [R]."""
+    optional racing line race [R, 2]."""
     keep = _dedup(centre)
     if len(keep) < _MIN_POINTS:
         raise TrackError(f"{src}: too few points ({len(keep)}, need >= {_MIN_POINTS})")
@@ -491,13 +473,9 @@ def _from_points(centre, left, right, race, race_v, *, ds, grid_cell, smoothing,
         k = int(np.argmin(np.minimum(w_left, w_right)))
         raise TrackError(f"{src}: non-positive track width near s = {s_k[k]:.1f} m "
                          "(edges on the wrong side of the centre line?)")
-    if race is None:
-        e_race = np.zeros(m)
-        seg = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
-        v_ref = speed_profile(kappa, seg)
-    else:
-        # Racing lines are smooth already: half the smoothing (less corner cutting).
-        e_race, v_ref = _race_from_points(dense, s_k, race, race_v, 0.5 * smoothing, src)
+    # Racing lines are smooth already: half the smoothing (less corner cutting).
+    e_given = None if race is None else _given_line(dense, s_k, race, 0.5 * smoothing, src)
+    e_race, v_ref = _reference(xy, heading, kappa, w_left, w_right, length / m, e_given, src)
     return _assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, length, grid_cell)
 
 
@@ -505,18 +483,24 @@ def _from_points(centre, left, right, race, race_v, *, ds, grid_cell, smoothing,
 def _default_arrays(ds: float):
     from . import default_track as dtk
     c = dtk.centreline(ds)
-    m = len(c.s)
-    w = np.full(m, dtk.HALF_WIDTH)
-    # Racing line: minimum-curvature offset on a fixed 2 m grid (independent of ds).
-    cc = dtk.centreline(2.0)
-    e_c = dtk.racing_offset(cc.kappa, cc.ds)
-    nc = np.stack([-np.sin(cc.heading), np.cos(cc.heading)], axis=-1)
-    race = cc.xy + e_c[:, None] * nc
-    dd = dtk.centreline(_DENSE)
-    dense = _Polyline(dd.xy, dd.s, dd.length)
-    e_race, v_ref = _race_from_points(dense, c.s, race, None, None, "default track")
-    e_race = np.clip(e_race, -dtk.RACE_OFFSET_MAX, dtk.RACE_OFFSET_MAX)
+    w = np.full(len(c.s), dtk.HALF_WIDTH)
+    e_race, v_ref = _reference(c.xy, c.heading, c.kappa, w, w, c.ds, None, "default track")
     return c.xy, c.heading, c.kappa, w, w, e_race, v_ref, c.length
+
+
+@functools.lru_cache(maxsize=32)
+def _random_arrays(seed: int, ds: float):
+    from . import circuits
+    from . import default_track as dtk
+    lay, k = circuits.random_layout(seed)
+    while True:
+        c = dtk.centreline(ds, lay)
+        w = circuits.random_widths(seed, c.s, c.length)
+        try:
+            e_race, v_ref = _reference(c.xy, c.heading, c.kappa, w, w, c.ds, None, f"random:{seed}")
+            return c.xy, c.heading, c.kappa, w, w, e_race, v_ref, c.length
+        except TrackError:  # racing line too tight for the car: the next draw
+            lay, k = circuits.random_layout_after(seed, k)
 
 
 # ----------------------------------------------------------------------------------------
@@ -613,7 +597,7 @@ def _load_csv(path: Path, *, ds, grid_cell, smoothing) -> Track:
         a = _columns(path, header, rows, _TH_COLS)
         inner, outer = a[:, 3:5], a[:, 5:7]
         # Driven counter-clockwise: inner edge on the left.
-        return _from_points(0.5 * (inner + outer), inner, outer, a[:, 0:2], a[:, 2], **kw)
+        return _from_points(0.5 * (inner + outer), inner, outer, a[:, 0:2], **kw)
     if tuple(cols) == _TUM_COLS:
         a = _columns(path, header, rows, _TUM_COLS, positive=("w_tr_right_m", "w_tr_left_m"))
         p = a[:, :2]
@@ -629,7 +613,7 @@ def _load_csv(path: Path, *, ds, grid_cell, smoothing) -> Track:
                 raise TrackError(f"{race_path}, line {rh[0]}: unknown racing-line header "
                                  f"{','.join(rh[1])!r}, expected '# x_m,y_m'")
             race = _columns(race_path, rh, rr, _RACE_COLS)
-        return _from_points(p, left, right, race, None, **kw)
+        return _from_points(p, left, right, race, **kw)
     raise TrackError(
         f"{path}, line {no_h}: unknown header {','.join(cols)!r}; expected a Thunderhill CSV "
         f"(s,kappa,dt,refline/x,...) or TUMFTM '# x_m,y_m,w_tr_right_m,w_tr_left_m'")
@@ -639,17 +623,21 @@ def load_track(spec: str | os.PathLike = "default", *, ds: float = 1.0, grid_cel
                smoothing: float = 5.0) -> Track:
     """Load a track and resample it every ~ds metres (ds is adjusted so M * ds = length).
 
-    spec: "default" (the built-in circuit, `race_sim.default_track`), "thunderhill", a
+    spec: "default" (the built-in circuit, `race_sim.default_track`), "random:SEED" (a
+    seeded random circuit, `race_sim.circuits`), "thunderhill", a
     TUMFTM name ("Monza", "Spa", ...; case-insensitive) from `tracks_dir()`, or a CSV path.
     CSV formats (detected from the header line):
       * Thunderhill (s,kappa,dt,refline/x,...): centre = midpoint of inner/outer edge, inner
-        edge on the left (driven counter-clockwise), racing line = refline, v_ref = refline/v.
+        edge on the left (driven counter-clockwise), given racing line = refline (its
+        surveyed speeds refline/v are a real car's and are not used).
       * TUMFTM `# x_m,y_m,w_tr_right_m,w_tr_left_m`, with NAME_raceline.csv (`# x_m,y_m`)
-        beside it as the racing line if present (else the centre line).
-    Centre and racing lines are fitted with periodic cubic splines (penalised regression
-    with a ~smoothing-metre smoothing length; the widths are re-measured from the edges to
-    the fitted centre line). Without a given speed, v_ref = `speed_profile` of the racing
-    line's curvature. grid_cell (m) sets the lookup grid used by `frenet`.
+        beside it as the given racing line if present.
+    Centre and given racing lines are fitted with periodic cubic splines (penalised
+    regression with a ~smoothing-metre smoothing length; the widths are re-measured from the
+    edges to the fitted centre line). The racing line e_race is the minimum-curvature line
+    within RACE_MARGIN of the edges, kept near the given line if there is one, and v_ref is
+    its feasible speed profile for the car (`race_sim.reference`). grid_cell (m) sets the
+    lookup grid used by `frenet`.
     Raises TrackError (a ValueError) naming the file (and line) on any problem.
     """
     if ds <= 0 or grid_cell <= 0:
@@ -657,6 +645,12 @@ def load_track(spec: str | os.PathLike = "default", *, ds: float = 1.0, grid_cel
     if isinstance(spec, str) and spec.lower() == "default":
         arrays = _default_arrays(float(ds))
         return _assemble(*arrays, grid_cell=grid_cell)
+    if isinstance(spec, str) and spec.lower().startswith("random:"):
+        try:
+            seed = int(spec.split(":", 1)[1])
+        except ValueError:
+            raise TrackError(f"{spec!r}: expected random:SEED with an integer seed") from None
+        return _assemble(*_random_arrays(seed, float(ds)), grid_cell=grid_cell)
     s = os.fspath(spec)
     looks_like_path = (not isinstance(spec, str) or s.lower().endswith(".csv")
                        or os.sep in s or "/" in s)
