@@ -77,7 +77,7 @@ class CostParams(NamedTuple):
     prox_radius: float = 1.6  # m, two circles per car at +-prox_offset along the heading (cover the 5 x 2 m footprint)
     prox_offset: float = 1.25  # m
     prox_margin: float = 0.6  # m
-    lane: float = 100.0  # scale of the inside / outside terms
+    lane: float = 20.0  # scale of the inside / outside terms (2 x contour, as KLGame: 100 vs 50)
     overtake_cap: float = 20.0  # m
     follow_gap: float = 5.0  # m
 

@@ -17,13 +17,14 @@ from race_sim.runner import Policy
 from race_sim.vehicle import clip_controls
 
 from . import nod as nodm
+from . import stall
 from .costs import CostParams, option_mask
 from .ilq_game import shift_controls
 from .racing_game import RacingGame, constant_nod
 
 DT = 0.1  # s, the control period
 REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
-           "idle", "outside_recording")
+           "idle", "outside_recording", "stall_recovery", "no_way_forward")
 
 
 class Memory(NamedTuple):
@@ -72,8 +73,14 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     off = (e > tp.w_left + args.margin) | (e < -(tp.w_right + args.margin))
     diverged = ~sol.converged & jnp.any(off)
     reason = jnp.where(~state_ok, 1, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
-    fallback = reason > 0
+    # No silent stalls (stall.py): creep forward, or brake and say there is no way forward.
+    stalled, can_creep, u_creep = stall.check(track, q, car, jnp.moveaxis(qp, 1, 0), game.dt, vp)
+    stalled = stalled & (reason == 0)
+    reason = jnp.where(stalled, jnp.where(can_creep, REASONS.index("stall_recovery"),
+                                          REASONS.index("no_way_forward")), reason)
+    fallback = (reason > 0) & (reason != REASONS.index("stall_recovery"))
     u = jnp.where(fallback, minimal_risk_control(track, q[car], vp), sol.U[0, car])
+    u = jnp.where(stalled & can_creep, u_creep, u)
     u = clip_controls(q[car], u, vp)
     mask = option_mask(game.n_cars)
     if game.opinion == "nod":
@@ -82,6 +89,8 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
         z_next = mem.z
     z_next = jnp.where(fallback, args.z0, jnp.where(mask, z_next, 0.0))
     U_next = jnp.where(fallback, jnp.zeros_like(mem.U), shift_controls(sol.U))
+    # After a creep step the next solve starts from a plan that keeps accelerating.
+    U_next = jnp.where(stalled & can_creep, U_next.at[:, car, 0].max(stall.CREEP_ACCEL), U_next)
     info = StepInfo(jnp.moveaxis(qp, 1, 0), mem.z, sol.iterations, sol.converged, fallback, reason)
     return u, Memory(U_next, z_next, fallback), info
 

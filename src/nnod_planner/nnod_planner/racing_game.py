@@ -79,9 +79,14 @@ class RacingGame(NamedTuple):
         return jnp.broadcast_to(z, (T + 1,) + z.shape)
 
     def project_u(self, x, u):
-        # Box limits only. The lateral-acceleration limit stays a cost barrier: clipping it here
-        # would hide from the solver that it must slow down to turn.
-        return clip_box(u, self.vehicle)
+        """Box limits, and the acceleration limited so that the speed stays in [v_min, v_max]
+        (as the simulator does: a plan that reverses would be applied as "stay stopped").
+        The lateral-acceleration limit stays a cost barrier: clipping it here would hide from
+        the solver that it must slow down to turn. x [4N] physical states, u [N, 2]."""
+        vp, v = self.vehicle, x[: 4 * self.n_cars].reshape(self.n_cars, 4)[:, 3]
+        u = clip_box(u, vp)
+        a = jnp.clip(u[:, 0], (vp.v_min - v) / self.dt, (vp.v_max - v) / self.dt)
+        return jnp.stack([a, u[:, 1]], -1)
 
     def pack(self, q, z):
         """Game state from physical states q [N, 4] and opinions z [N, K] -> [nx]."""
