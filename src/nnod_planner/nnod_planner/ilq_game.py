@@ -19,8 +19,9 @@ indefinite (collision penalties, negative opinion weights), which is what keeps 
 Riccati recursion finite. Each iteration: linearise the dynamics and quadratise the costs along
 the current trajectory (vmap over the horizon), solve the LQ game (`lq_game`), and search the
 step eps in ls_base^(-k^2), k < ls_steps, accepting the first whose rollout is finite and does
-not raise the players' summed cost by more than `tol` (relative); stop when that cost changes by
-less than `tol`. (A Nash step may raise the summed cost; the allowance lets such a step end the
+not raise the players' summed cost by more than `tol` (relative); stop when a full step
+(eps = 1) changes that cost by less than `tol` (a short step that changes little means the
+LQ model is poor there, not that the game is solved). (A Nash step may raise the summed cost; the allowance lets such a step end the
 iteration as converged instead of stalling the line search.)
 """
 from __future__ import annotations
@@ -192,7 +193,7 @@ def solve_game(
 
         c0 = jnp.zeros((N,), x0.dtype)
         k, ok, Xn, Un, c, Jn = jax.lax.while_loop(cond, body, (0, False, X, U, c0, J))
-        return ok, Xn, Un, c, Jn
+        return ok, Xn, Un, c, Jn, k == 1
 
     X = rollout(dynamics, x0, U0, args, project_u)
     U0 = U0 if project_u is None else jax.vmap(project_u)(X[:-1], U0)
@@ -206,8 +207,10 @@ def solve_game(
 
     def it_body(s):
         P, alpha = lq_step(s["X"], s["U"])
-        ok, Xn, Un, cn, Jn = line_search(s["X"], s["U"], s["J"], P, alpha)
-        conv = ok & (jnp.abs(Jn - s["J"]) <= tol * jnp.maximum(jnp.abs(s["J"]), 1.0))
+        ok, Xn, Un, cn, Jn, full = line_search(s["X"], s["U"], s["J"], P, alpha)
+        # Converged: the full LQ step was taken and changed the cost by less than tol. A short
+        # step that changes little is not convergence (the LQ model is poor there): iterate on.
+        conv = ok & full & (jnp.abs(Jn - s["J"]) <= tol * jnp.maximum(jnp.abs(s["J"]), 1.0))
         keep = lambda new, old: jnp.where(ok, new, old)
         return dict(
             X=keep(Xn, s["X"]), U=keep(Un, s["U"]), c=keep(cn, s["c"]), J=keep(Jn, s["J"]),

@@ -37,6 +37,11 @@ from .costs import K_OPTIONS, CostParams, GameArgs, option_mask, racing_cost
 from .ilq_game import GameSolution, ResidualCost, solve_game
 
 
+COLD_SPEED = 0.6  # fraction of Track.v_ref the cold start tracks
+COLD_GAIN = 1.0  # 1/s
+COLD_ACCEL = 5.0  # m/s^2
+
+
 class RacingGame(NamedTuple):
     """Static description of a racing game (hashable: usable as a jit static argument)."""
 
@@ -109,8 +114,10 @@ class RacingGame(NamedTuple):
         return jnp.zeros((self.horizon, self.n_cars, 2), dtype)
 
     def initial_controls(self, track: trk.Track, q) -> jax.Array:
-        """Cold-start controls [T, N, 2]: every car follows the centre line at constant speed
-        (steering = curvature feed-forward with heading and offset feedback)."""
+        """Cold-start controls [T, N, 2]: every car follows the centre line (steering =
+        curvature feed-forward with heading and offset feedback) and tracks COLD_SPEED times
+        the track's feasible speed (gain COLD_GAIN 1/s, |a| <= COLD_ACCEL): a start that
+        neither overspeeds into the next corner nor stays at rest."""
         return _initial_controls(self, track, q)
 
 
@@ -145,8 +152,9 @@ def _initial_controls_impl(game: RacingGame, track, q):
 
     def body(q, t):
         s, e, dpsi = trk.frenet_pose(track, q[:, :2], q[:, 2])
-        kappa = trk.lookup(track, s).kappa
-        u = clip_box(jnp.stack([jnp.zeros_like(s), jnp.arctan(L * kappa) - 0.5 * dpsi - 0.05 * e], -1), game.vehicle)
+        tp = trk.lookup(track, s)
+        a = jnp.clip(COLD_GAIN * (COLD_SPEED * tp.v_ref - q[:, 3]), -COLD_ACCEL, COLD_ACCEL)
+        u = clip_box(jnp.stack([a, jnp.arctan(L * tp.kappa) - 0.5 * dpsi - 0.05 * e], -1), game.vehicle)
         return joint_step(q, u, game.dt, game.vehicle), u
 
     _, U = jax.lax.scan(body, q, jnp.arange(game.horizon))

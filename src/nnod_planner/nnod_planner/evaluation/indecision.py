@@ -143,10 +143,11 @@ COMMIT_OFFSET = 1.5  # m: an ego this far to one side of the rival has picked a 
 def symmetric_track(straight: float = 1000.0, radius: float = 100.0, half_width: float = 6.0,
                     step: float = 2.0, path=None):
     """A stadium: two straights of `straight` m joined by half circles of `radius` m, driven
-    counter-clockwise, 2 * half_width m wide, written as a TUMFTM CSV without a racing-line
-    file and read by `race_sim.track.load_track`. The racing line is then the centre line
-    (e_race = 0) and v_ref the speed profile of the centre line (40 m/s, the cap, from ~60 m
-    after a bend to ~30 m before the next). s = 0 is the start of the first straight (heading +x,
+    counter-clockwise, 2 * half_width m wide, written as a TUMFTM CSV and read by
+    `race_sim.track.load_track`. By design of the study its racing line is the centre line
+    (e_race = 0, replacing the computed minimum-curvature line, which swings wide through the
+    bends) and v_ref the feasible speed of the centre line (40 m/s, the cap, from ~110 m after
+    a bend to ~60 m before the next). s = 0 is the start of the first straight (heading +x,
     inside = left); in its middle the fitted centre line is straight to ~1e-7 m and both widths
     equal, so the inside and outside basis costs are mirror images of each other.
     The CSV goes to `path`, else to a temporary folder."""
@@ -169,11 +170,25 @@ def symmetric_track(straight: float = 1000.0, radius: float = 100.0, half_width:
     if path is not None:
         path = pathlib.Path(path)
         path.write_text(text)
-        return load_track(path)
+        return _centre_reference(load_track(path))
     with tempfile.TemporaryDirectory() as d:
         p = pathlib.Path(d) / "stadium.csv"
         p.write_text(text)
-        return load_track(p)
+        return _centre_reference(load_track(p))
+
+
+def _centre_reference(tr):
+    """The track with the centre line as its racing line and that line's feasible speed."""
+    import jax.numpy as jnp
+
+    from race_sim.reference import speed_profile
+
+    v = speed_profile(np.asarray(tr.kappa), np.full(tr.kappa.shape[0], float(tr.ds)))
+    return tr._replace(e_race=jnp.zeros_like(tr.e_race), v_ref=jnp.asarray(v, tr.v_ref.dtype))
+
+
+STUDY_CONTOUR = 50.0  # CostParams.contour of the study's games
+STUDY_LANE = 100.0  # CostParams.lane of the study's games
 
 
 def game_weights(overtake: float = 2.0, lane: float = 0.5) -> np.ndarray:
@@ -295,7 +310,10 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
     steps = int(round(duration / 0.1))
     q0 = grid_start(track, s_ego, jnp.array([0.0, gap]), jnp.zeros(2), jnp.full(2, speed))
     dt = q0.dtype
-    cost = CostParams(v_scale=jnp.asarray(v_scale, dt))
+    # The scenario is posed with KLGame's lateral weights (contour 50, lane scale 100; the
+    # racing default is 10 / 20): strong symmetric lane terms hold the undecided ego centred
+    # behind the rival, the indecision the study is about.
+    cost = CostParams(v_scale=jnp.asarray(v_scale, dt), contour=STUDY_CONTOUR, lane=STUDY_LANE)
     theta = jnp.asarray(game_weights(overtake, lane), dt)
     fixed = RacingGame(n_cars=2, horizon=horizon, opinion="fixed")
     opinion = RacingGame(n_cars=2, horizon=horizon, opinion="nod")
