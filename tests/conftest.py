@@ -4,10 +4,14 @@ import os
 import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-SHARED_TRACKS = ROOT.parent / "shared" / "tracks"
+# The real tracks ship inside the repository as race_sim package data (nothing outside the
+# clone is read).
+PACKAGED_TRACKS = ROOT / "src" / "race_sim" / "race_sim" / "tracks"
 
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".cache" / "jax"))
 os.environ.setdefault("JAX_ENABLE_X64", "1")
+# Tests read the tracks shipped in the repository, whatever the caller's environment says.
+os.environ.pop("NNOD_TRACKS_DIR", None)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 # One DDS domain per test run so that parallel runs never hear each other.
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
@@ -23,6 +27,7 @@ import pytest  # noqa: E402
 
 @pytest.fixture(scope="session")
 def shared_tracks() -> pathlib.Path:
-    """The folder of real tracks (../shared/tracks). Tests that need it fail loudly without it."""
-    assert SHARED_TRACKS.is_dir(), f"real tracks expected at {SHARED_TRACKS}"
-    return SHARED_TRACKS
+    """The folder of real tracks shipped with race_sim (src/race_sim/race_sim/tracks; the name
+    is historical: they used to come from a sibling folder). Fails loudly if missing."""
+    assert PACKAGED_TRACKS.is_dir(), f"packaged real tracks expected at {PACKAGED_TRACKS}"
+    return PACKAGED_TRACKS

@@ -34,7 +34,7 @@ def _track(name: str, ds: float = 1.0) -> Track:
 @pytest.fixture(params=ALL)
 def name(request):
     if request.param != "default":
-        request.getfixturevalue("shared_tracks")  # fail loudly without ../shared/tracks
+        request.getfixturevalue("shared_tracks")  # fail loudly without the packaged tracks
     return request.param
 
 

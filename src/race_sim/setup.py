@@ -6,7 +6,9 @@ setup(
     name=PKG,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={PKG: ["data/*.csv", "config/*.yaml"]},
+    # The real tracks ship as package data (licences and sources in race_sim/tracks/README.md).
+    package_data={PKG: ["data/*.csv", "config/*.yaml", "tracks/README.md",
+                        "tracks/*/*.csv", "tracks/*/LICENSE"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PKG}"]),
         (f"share/{PKG}", ["package.xml"]),

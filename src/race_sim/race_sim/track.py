@@ -529,25 +529,29 @@ _TUM_COLS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
 _RACE_COLS = ("x_m", "y_m")
 
 
+PACKAGED_TRACKS = Path(__file__).resolve().parent / "tracks"
+
+
 def tracks_dir() -> Path | None:
-    """The folder of real tracks: $NNOD_TRACKS_DIR, else the first `shared/tracks` found
-    beside this package's repository (walking up from this file, then from the cwd)."""
+    """The folder of real tracks: $NNOD_TRACKS_DIR when set (it replaces the shipped ones),
+    else the tracks shipped as race_sim package data (`race_sim/tracks/`: Thunderhill and
+    five TUMFTM circuits, licences and sources in its README). None when neither exists."""
     env = os.environ.get("NNOD_TRACKS_DIR")
     if env:
         return Path(env)
-    for base in (*Path(__file__).resolve().parents, *Path.cwd().resolve().parents, Path.cwd()):
-        cand = base / "shared" / "tracks"
-        if cand.is_dir():
-            return cand
-    return None
+    return PACKAGED_TRACKS if PACKAGED_TRACKS.is_dir() else None
 
 
 def _named_files() -> dict[str, Path]:
+    """{name: CSV path} of the named real tracks in `tracks_dir()`: "thunderhill" and every
+    TUMFTM circuit (tumftm/NAME.csv, its NAME_raceline.csv is read alongside)."""
     root = tracks_dir()
     out: dict[str, Path] = {}
     if root is None:
         return out
-    out["thunderhill"] = root / "thunderhill" / "thunderhill_track.csv"
+    th = root / "thunderhill" / "thunderhill_track.csv"
+    if th.is_file():
+        out["thunderhill"] = th
     for p in sorted((root / "tumftm").glob("*.csv")):
         if not p.stem.endswith("_raceline"):
             out[p.stem] = p
