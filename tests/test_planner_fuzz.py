@@ -18,6 +18,7 @@ from race_sim import track as trk
 from race_sim.vehicle import VehicleParams
 
 from nnod_planner.planner_node import Memory, PlannerConfigError, PlannerCore, check_policy
+from nnod_planner.policies import V_TOL
 
 VP = VehicleParams()
 CARS = ("ego", "rival")
@@ -120,8 +121,12 @@ def test_fuzz_vectorised(planner, track):
     check(core, u, mem, q)
     ok = np.all(np.isfinite(q), axis=(1, 2))
     assert np.all(np.asarray(info.fallback)[~ok])
-    # Most clean states near the track get a real (not fallback) plan.
-    assert np.mean(~np.asarray(info.fallback)[ok]) > 0.5
+    # Speeds beyond the plausibility gate are rejected (minimal-risk control) ...
+    v = np.where(np.isfinite(q[..., 3]), q[..., 3], 0.0)
+    plausible = ok & np.all((v >= VP.v_min - V_TOL) & (v <= VP.v_max + V_TOL), axis=1)
+    assert np.all(np.asarray(info.fallback)[ok & ~plausible])
+    # ... and most plausible states near the track get a real (not fallback) plan.
+    assert np.mean(~np.asarray(info.fallback)[plausible]) > 0.5
 
 
 def test_host_step_sequence(track):

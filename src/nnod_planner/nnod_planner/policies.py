@@ -23,7 +23,13 @@ from .racing_game import RacingGame, constant_nod
 
 DT = 0.1  # s, the control period
 REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
-           "idle", "outside_recording")
+           "idle", "outside_recording", "implausible_heading", "implausible_speed", "off_map",
+           "malformed_state")
+# Plausibility gate on every joint state a planner acts on (`state_gate`): a state outside
+# these bounds is physically impossible for the simulated cars, so it is rejected like NaN.
+V_TOL = 5.0        # m/s: speeds outside [v_min - V_TOL, v_max + V_TOL] are implausible
+PSI_MAX = 1e5      # rad: |heading| beyond this (~16000 turns) is implausible
+OFF_MAP = 30.0     # m: a car farther than this from the track surface is off the map
 
 
 class Memory(NamedTuple):
@@ -55,13 +61,32 @@ class StepInfo(NamedTuple):
     nod: Any = None  # NODParams of the plan's first step (learned neural_nod), else None
 
 
+def state_gate(track, q, vp):
+    """Reason index (into REASONS; 0 = plausible) of joint state q [N, 4], checked in this
+    order: any value non-finite (1), a heading beyond +-PSI_MAX (7), a speed outside
+    [v_min - V_TOL, v_max + V_TOL] (8), a car more than OFF_MAP m from the track surface (9;
+    distance to the nearest centre-line sample minus that sample's larger half-width, exact
+    for any point however far, where the Frenet chart clips)."""
+    finite = jnp.isfinite(q)
+    qs = jnp.where(finite, q, 0.0)
+    heading_ok = jnp.all(jnp.abs(qs[:, 2]) <= PSI_MAX)
+    v = qs[:, 3]
+    speed_ok = jnp.all((v >= vp.v_min - V_TOL) & (v <= vp.v_max + V_TOL))
+    d2 = jnp.sum((qs[:, None, :2] - track.xy[None]) ** 2, axis=-1)            # [N, M]
+    reach = jnp.maximum(track.w_left, track.w_right) + OFF_MAP                 # [M]
+    on_map = jnp.all(jnp.any(d2 <= reach[None] ** 2, axis=-1))
+    return jnp.where(~jnp.all(finite), 1, jnp.where(~heading_ok, 7, jnp.where(
+        ~speed_ok, 8, jnp.where(~on_map, 9, 0))))
+
+
 def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     """One game-planner cycle. q [N, 4] joint physical state, t [] sim time (unused).
     Returns (u [2] this car's control within every limit, Memory, StepInfo)."""
 
     vp = game.vehicle
     car = args.car
-    state_ok = jnp.all(jnp.isfinite(q))
+    gate = state_gate(track, q, vp)
+    state_ok = gate == 0
     U0 = jnp.where(mem.cold, game.initial_controls(track, jnp.where(jnp.isfinite(q), q, 0.0)), mem.U)
     sol = game.solve(track, q, mem.z, U0, args.cost, args.nod)
     sol_ok = jnp.all(jnp.isfinite(sol.X)) & jnp.all(jnp.isfinite(sol.U))
@@ -71,7 +96,7 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     tp = trk.lookup(track, s)
     off = (e > tp.w_left + args.margin) | (e < -(tp.w_right + args.margin))
     diverged = ~sol.converged & jnp.any(off)
-    reason = jnp.where(~state_ok, 1, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
+    reason = jnp.where(~state_ok, gate, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
     fallback = reason > 0
     u = jnp.where(fallback, minimal_risk_control(track, q[car], vp), sol.U[0, car])
     u = clip_controls(q[car], u, vp)

@@ -30,7 +30,7 @@ from race_sim.vehicle import clip_controls, joint_step
 
 from .. import nod as nodm
 from ..costs import K_OPTIONS, CostParams, option_mask
-from ..policies import Memory, StepArgs, StepInfo, game_step
+from ..policies import Memory, StepArgs, StepInfo, game_step, state_gate
 from ..racing_game import RacingGame
 from .networks import MODEL_KINDS, Predictor
 
@@ -68,12 +68,13 @@ def learned_step(game: RacingGame, pred: Predictor, guard: bool, track, args: St
     qs = jnp.where(jnp.isfinite(q), q, 0.0)
     if pred.kind == "e2e_bc":
         u = pred.control(params, track, qs)[args.car]
-        ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(u))
+        gate = state_gate(track, q, game.vehicle)
+        ok = (gate == 0) & jnp.all(jnp.isfinite(u))
         u = jnp.where(ok, u, minimal_risk_control(track, qs[args.car], game.vehicle))
         u = clip_controls(qs[args.car], u, game.vehicle)
         N, T = game.n_cars, game.horizon
         plan = jnp.full((N, T + 1, 4), jnp.nan, q.dtype)
-        reason = jnp.where(jnp.all(jnp.isfinite(q)), jnp.where(ok, 0, 2), 1)
+        reason = jnp.where(gate == 0, jnp.where(ok, 0, 2), gate)
         info = StepInfo(plan, mem.z, jnp.array(0), jnp.array(True), ~ok, reason)
         return u, mem._replace(cold=~ok), info
 
