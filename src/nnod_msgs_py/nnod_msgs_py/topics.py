@@ -139,8 +139,10 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType({
         "lap, respawn, stale_control, planner_fallback, node_died, summary)."),
     "diagnostics": TopicSpec(
         "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT_QOS, "solve_ms: ms",
-        "Planner health: one DiagnosticStatus nnod_planner/<agent> with key-values solve_ms, "
-        "iterations, converged, fallback_used, deadline_misses, policy."),
+        "Node health. Planner: one DiagnosticStatus nnod_planner/<agent> with key-values solve_ms, "
+        "iterations, converged, fallback_used, deadline_misses, policy, and running counts of "
+        "rejected and dropped /race/state messages (rejected, dropped, rejected.<reason>, "
+        "dropped.<reason>). Simulator: nnod_sim with ticks and rejected controls (total and per car)."),
 })
 """Every topic of the stack, by key."""
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import enum
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -22,6 +23,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from .topics import AGENT_RE, TOPICS
+
+
+_COUNT_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 
 
 class MessageError(ValueError):
@@ -430,7 +434,9 @@ class RaceEvent:
 class PlannerDiagnostics:
     """One planner's health on ``/diagnostics``: a DiagnosticStatus ``nnod_planner/<agent>``
     (level OK, WARN if it fell back or did not converge) with key-values solve_ms [ms],
-    iterations, converged, fallback_used, deadline_misses (count), policy."""
+    iterations, converged, fallback_used, deadline_misses (count), policy, and ``counts``:
+    running totals of the inputs it rejected or dropped, one key-value each (``rejected``,
+    ``dropped``, ``rejected.<reason>``, ``dropped.<reason>``; keys are dotted tokens)."""
 
     stamp_ns: int
     agent: str
@@ -440,6 +446,7 @@ class PlannerDiagnostics:
     fallback_used: bool
     deadline_misses: int
     policy: str
+    counts: dict = field(default_factory=dict)
 
     KEY = "diagnostics"
     PREFIX = "nnod_planner/"
@@ -466,6 +473,14 @@ class PlannerDiagnostics:
             set_(self, name, bool(getattr(self, name)))
         if not isinstance(self.policy, str) or not self.policy:
             raise MessageError(where, "policy", f"must be a non-empty string, got {self.policy!r}")
+        counts = {}
+        for key, value in dict(self.counts).items():
+            if not isinstance(key, str) or not _COUNT_KEY.fullmatch(key):
+                raise MessageError(where, "counts", f"keys are dotted tokens, got {key!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise MessageError(where, f"counts[{key}]", f"must be an int >= 0, got {value!r}")
+            counts[key] = int(value)
+        set_(self, "counts", counts)
 
     def to_msg(self) -> DiagnosticArray:
         ok = self.converged and not self.fallback_used
@@ -479,7 +494,8 @@ class PlannerDiagnostics:
                     KeyValue(key="converged", value=str(self.converged).lower()),
                     KeyValue(key="fallback_used", value=str(self.fallback_used).lower()),
                     KeyValue(key="deadline_misses", value=str(self.deadline_misses)),
-                    KeyValue(key="policy", value=self.policy)],
+                    KeyValue(key="policy", value=self.policy)]
+            + [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())],
         )
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = stamp_from_ns(self.stamp_ns)
@@ -522,7 +538,8 @@ class PlannerDiagnostics:
                             ("converged", parse("converged", boolean)),
                             ("fallback_used", parse("fallback_used", boolean)),
                             ("deadline_misses", parse("deadline_misses", int)),
-                            ("policy", kv["policy"])):
+                            ("policy", kv["policy"]),
+                            ("counts", {k: parse(k, int) for k in kv if k not in need})):
             object.__setattr__(out, name, value)
         out._validate(where)
         return out

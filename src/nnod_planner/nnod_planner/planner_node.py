@@ -30,10 +30,17 @@ car `replay_car`'s recorded /race/state in `bag`, by sim time; brakes outside th
 idle (the minimal-risk control: brake to a stop holding the lane). Car 0 is the ego; every
 planner solves the joint game from its own perspective and applies its own row U[0, car].
 
-Safety: a non-finite state, a non-finite solution, an unconverged plan that leaves the track
-by more than `diverge_margin` m, or (real time only) a cycle longer than `deadline_ms` gives
-the minimal-risk control in the same cycle (reported in diagnostics and as an event). After a
-fallback, and when the sim flags a respawn, the warm start and opinions are reset.
+Safety: a state that fails the plausibility gate (non-finite values, |psi| beyond PSI_MAX, a
+speed outside the vehicle limits by more than V_TOL, a car more than OFF_MAP m from the track
+surface: `policies.state_gate`) or that breaks the layout (duplicated or missing names, a
+wrong set of cars), a non-finite solution, an unconverged plan that leaves the track by more
+than `diverge_margin` m, or (real time only) a cycle longer than `deadline_ms` gives the
+minimal-risk control in the same cycle (reported in diagnostics and as an event). After a
+fallback, and when the sim flags a respawn, the warm start and opinions are reset, so the
+next valid state is solved as by a fresh planner. Every state is counted on /diagnostics
+(received, answered, repeated, skipped.sub_step, rejected.<reason>, dropped.<reason>:
+unreadable, out_of_order, backlog, new_race), and each reason is logged at least once per
+episode.
 
 Parameters (defaults in nnod_planner/config/planner.yaml): agent, cars, policy, track, horizon,
 max_iter, tol, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
@@ -64,6 +71,21 @@ CONTROL_PERIOD_NS = 10**8  # 10 Hz control grid
 RESTART_NS = 10**9  # a state this much older than the last one: the sim restarted
 from .policies import (DT, REASONS, Memory, StepArgs, StepInfo, game_step, idle_step,  # noqa: E402,F401
                        replay_step)
+
+# Reasons that reject the input state itself (counted as rejected.<reason> on /diagnostics).
+REJECTED = tuple(REASONS.index(r) for r in ("non_finite_state", "implausible_heading",
+                                             "implausible_speed", "off_map", "malformed_state"))
+
+
+def _gate_text(reason: int, q) -> str:
+    """What the plausibility gate saw, for the log."""
+    from .policies import OFF_MAP, PSI_MAX, V_TOL
+
+    what = {"non_finite_state": "a non-finite value",
+            "implausible_heading": f"|psi| > {PSI_MAX:g} rad",
+            "implausible_speed": f"v outside [v_min - {V_TOL:g}, v_max + {V_TOL:g}] m/s",
+            "off_map": f"a car more than {OFF_MAP:g} m off the track"}[REASONS[reason]]
+    return f"{what} in {np.array2string(np.asarray(q), precision=3, max_line_width=200)}"
 
 
 class PlannerConfigError(ValueError):
@@ -321,31 +343,49 @@ def load_recording(bag: str, car: str):
 
 
 def parse_state(msg, cars):
-    """(stamp_ns, q [N, 4], status [N]) for `cars` from a /race/state message. A message that
-    breaks the layout is read leniently: what cannot be read becomes NaN (the core then
-    answers with the minimal-risk control). Returns (..., error or None)."""
+    """(stamp_ns, q [N, 4], status [N], error or None) for `cars` from a /race/state message.
+
+    A state the planner must not act on comes back with q all NaN (the core then answers with
+    the minimal-risk control and clears its warm start) and an error naming why: a duplicated
+    or missing name, a car the planner does not model or a missing one (wrong car count), or
+    values that cannot be read. The one lenient case: every name present exactly once but not
+    in the canonical car-major order (values are taken by name). stamp_ns is None when even
+    the stamp is unreadable."""
     from nnod_msgs_py.wrappers import STATE_FIELDS, RaceState, ns_from_stamp
 
     N = len(cars)
+    bad = np.full((N, 4), np.nan)
+    status = np.zeros(N, np.int64)
+    try:
+        stamp = ns_from_stamp(msg.header.stamp)
+        names, pos = list(msg.name), [float(v) for v in msg.position]
+    except Exception as exc:  # noqa: BLE001 - anything unreadable
+        return None, bad, status, exc
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        return stamp, bad, status, ValueError(f"duplicated names {dup[:4]}")
+    if len(names) != len(pos):
+        return stamp, bad, status, ValueError(f"{len(names)} names but {len(pos)} positions")
+    seen = tuple(dict.fromkeys(n.split("/", 1)[0] for n in names))
+    if set(seen) != set(cars):
+        return stamp, bad, status, ValueError(
+            f"wrong cars: expected {list(cars)}, got {list(seen)} ({len(seen)} cars, not {N})")
     try:
         st = RaceState.from_msg(msg)
         idx = [st.cars.index(c) for c in cars]
         return st.stamp_ns, np.asarray(st.x)[idx], np.asarray(st.status)[idx], None
     except (ValueError, KeyError) as exc:
         err = exc
-    q = np.full((N, 4), np.nan)
-    status = np.zeros(N, np.int64)
-    try:
-        stamp = ns_from_stamp(msg.header.stamp)
-        vals = dict(zip(msg.name, msg.position))
-        for i, c in enumerate(cars):
-            for k, f in enumerate(STATE_FIELDS[:4]):
-                q[i, k] = float(vals.get(f"{c}/{f}", np.nan))
-            s = vals.get(f"{c}/status", 0.0)
-            status[i] = int(s) if np.isfinite(s) and 0 <= s <= 15 else 0
-    except Exception as exc:  # noqa: BLE001 - anything unreadable
-        return None, q, status, exc
-    return stamp, q, status, err
+    vals = dict(zip(names, pos))
+    missing = [f"{c}/{f}" for c in cars for f in STATE_FIELDS if f"{c}/{f}" not in vals]
+    if missing or len(names) != N * len(STATE_FIELDS):
+        return stamp, bad, status, ValueError(f"missing names {missing[:4]}" if missing else
+                                              f"unexpected names ({err})")
+    q = np.array([[vals[f"{c}/{f}"] for f in STATE_FIELDS[:4]] for c in cars])
+    for i, c in enumerate(cars):
+        s = vals[f"{c}/status"]
+        status[i] = int(s) if np.isfinite(s) and 0 <= s <= 15 else 0
+    return stamp, q, status, None
 
 
 # ------------------------------------------------------------------ the node
@@ -411,6 +451,11 @@ class PlannerNode:
         self.first_solve_ms = None
         self.pending = None  # (stamp, q, status, parse error, receive time) of the newest grid state
         self.received = 0
+        # Every /race/state is accounted for on /diagnostics: answered, repeated (the cached
+        # control again), skipped (sub-steps), dropped.<reason> or rejected.<reason>; each
+        # reason is logged the first time it occurs in an episode (then at most every 5 s).
+        self.counts: dict[str, int] = {}
+        self._logged: set[str] = set()
         self._setup_subscription()
 
     def _setup_publishers(self):
@@ -438,34 +483,66 @@ class PlannerNode:
         self.sub = self.node.create_subscription(JointState, topic_name("race_state"), self._on_state,
                                                  qos_profile("race_state"))
 
+    def count(self, key: str, reason: str | None = None, text: str | None = None) -> None:
+        """Count one input under `key` (and `key.reason`); log `text` the first time this
+        reason occurs in the episode, later at most every 5 s."""
+        self.counts[key] = self.counts.get(key, 0) + 1
+        if reason is None:
+            return
+        k = f"{key}.{reason}"
+        self.counts[k] = self.counts.get(k, 0) + 1
+        if text is None:
+            return
+        log = self.node.get_logger()
+        if k not in self._logged:
+            self._logged.add(k)
+            log.warn(f"{self.agent}: {key} /race/state ({reason}): {text}")
+        else:
+            log.warn(f"{self.agent}: {key} /race/state ({reason}): {text}", throttle_duration_sec=5.0)
+
     def _on_state(self, msg):
-        """Sort a state: sub-steps are ignored, a re-sent state gets the cached control again,
-        a new grid state becomes `pending` (the newest wins; `process_pending` solves it)."""
+        """Sort a state: sub-steps are skipped, a re-sent state gets the cached control again,
+        a new grid state becomes `pending` (the newest wins; `spin` solves it)."""
         self.received += 1
+        self.counts["received"] = self.counts.get("received", 0) + 1
         try:
             stamp, q, status, err = parse_state(msg, self.cars)
             if stamp is None:
-                self.node.get_logger().warn(f"unreadable /race/state ignored: {err}", throttle_duration_sec=5.0)
+                self.count("dropped", "unreadable", f"ignored: {err}")
                 return
             if stamp % CONTROL_PERIOD_NS:
-                return  # a sim sub-step: planners act at 10 Hz
+                self.count("skipped", "sub_step")  # a sim sub-step: planners act at 10 Hz
+                return
             if stamp == self.last_stamp:  # the sim re-sent the state it waits on
+                self.count("repeated")
                 if self.cached is not None:
                     self.pub_control.publish(self.cached)
                 return
             if stamp < self.last_stamp:
                 if self.last_stamp - stamp < RESTART_NS:
-                    self.node.get_logger().warn(f"state at {stamp / 1e9:.1f} s is older than "
-                                                f"{self.last_stamp / 1e9:.1f} s; ignored", throttle_duration_sec=5.0)
+                    self.count("dropped", "out_of_order", f"state at {stamp / 1e9:.1f} s is older than "
+                                                          f"{self.last_stamp / 1e9:.1f} s; ignored")
                     return
                 self.node.get_logger().warn(f"sim time went back to {stamp / 1e9:.1f} s: a new race")
                 self.core.reset()
                 self.last_stamp = -1
-            if self.pending is not None and self.pending[0] > stamp:
-                return
+                if self.pending is not None:
+                    self.count("dropped", "new_race")
+                self.pending = None
+                self._logged.clear()  # a new episode: every reason is logged again
+            if self.pending is not None:
+                if self.pending[0] == stamp:
+                    self.count("repeated")
+                elif self.pending[0] > stamp:
+                    self.count("dropped", "out_of_order", f"state at {stamp / 1e9:.1f} s arrived after "
+                                                          f"{self.pending[0] / 1e9:.1f} s; ignored")
+                    return
+                if self.pending[0] < stamp:
+                    self.count("dropped", "backlog", f"state at {self.pending[0] / 1e9:.1f} s skipped: "
+                                                     f"a newer one arrived before it was solved")
             self.pending = (stamp, q, status, err, time.perf_counter())
         except Exception as exc:  # noqa: BLE001 - never die on one message
-            self.node.get_logger().error(f"{self.agent}: bad state message: {exc!r}")
+            self.count("dropped", "error", f"bad state message: {exc!r}")
 
     def spin(self, ex) -> None:
         """Main loop: take every queued callback, then solve the newest pending state (in real
@@ -491,17 +568,23 @@ class PlannerNode:
 
         log = self.node.get_logger()
         if stamp <= self.last_stamp:
+            self.count("dropped", "out_of_order")
             return
-        if err is not None:
-            log.warn(f"malformed /race/state at {stamp / 1e9:.1f} s ({err}); unreadable values are NaN",
-                     throttle_duration_sec=5.0)
         if np.any(status.astype(np.int64) & int(CarStatus.RESPAWNED)):
             self.core.reset()
         t0 = time.perf_counter()
-        u, info = self.core.step(q, stamp / 1e9)
+        u, info = self.core.step(q, stamp / 1e9)  # err: q is all NaN, the core rejects it
         solve_ms = (time.perf_counter() - t0) * 1e3
         reason = int(info["reason"])
         fallback = bool(info["fallback"])
+        if err is not None:
+            reason = REASONS.index("malformed_state")
+        if reason in REJECTED:
+            self.count("rejected", REASONS[reason],
+                       f"at {stamp / 1e9:.1f} s: {err if err is not None else _gate_text(reason, q)}; "
+                       f"minimal-risk control, warm start cleared")
+        else:
+            self.count("answered")
         if self.deadline_ms > 0 and (time.perf_counter() - t_recv) * 1e3 > self.deadline_ms:
             self.deadline_misses += 1
             u = self.core.minimal_risk(q[self.core.car])
@@ -515,6 +598,7 @@ class PlannerNode:
             log.info(f"{self.agent}: first solve {solve_ms:.1f} ms")
         if fallback:
             self.fallbacks += 1
+            self.counts["fallbacks"] = self.fallbacks
             if reason != self.prev_reason:
                 log.warn(f"{self.agent}: minimal-risk fallback at {stamp / 1e9:.1f} s ({REASONS[reason]})")
                 self.pub_events.publish(RaceEvent(stamp, "planner_fallback", (self.agent,),
@@ -533,7 +617,7 @@ class PlannerNode:
                 self.pub_plan.publish(Plan(self.cars, plan).to_msg())
         self.pub_diag.publish(PlannerDiagnostics(
             stamp, self.agent, max(solve_ms, 0.0), int(info["iterations"]), bool(info["converged"]),
-            fallback, self.deadline_misses, self.p["policy"]).to_msg())
+            fallback, self.deadline_misses, self.p["policy"], dict(self.counts)).to_msg())
 
 
 def main(argv: list[str] | None = None) -> int:
