@@ -16,6 +16,7 @@ setup(
         "nnod-replay = nnod_msgs_py.replay_node:main",
         "nnod-viz = nnod_msgs_py.viz_node:main",
         "nnod-bag2rerun = nnod_msgs_py.bag2rerun:main",
+        "nnod-bag = nnod_msgs_py.bag_tool:main",
     ]},
     python_requires=">=3.10",
 )

@@ -414,21 +414,27 @@ class BagWriter:
             os.fsync(self._file.fileno())
 
     def _rosbag2_metadata(self) -> str:
-        start = self._start_ns or 0
-        duration = self._end_ns - start if self._count else 0
-        name = self.path.name
-        topics = [{"topic_metadata": {"name": topic, "type": c.ros_type, "serialization_format": "cdr",
-                                      "offered_qos_profiles": [_qos_dict(q) for q in c.qos],
-                                      "type_description_hash": c.hash or ""},
-                   "message_count": c.count} for topic, c in self._channels.items()]
-        doc = {"version": ROSBAG2_VERSION, "storage_identifier": "mcap",
-               "duration": {"nanoseconds": duration}, "starting_time": {"nanoseconds_since_epoch": start},
-               "message_count": self._count, "topics_with_message_count": topics,
-               "compression_format": "", "compression_mode": "", "relative_file_paths": [name],
-               "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": start},
-                          "duration": {"nanoseconds": duration}, "message_count": self._count}],
-               "custom_data": {}, "ros_distro": "jazzy"}
-        return yaml.safe_dump(doc, sort_keys=False, default_flow_style=False)
+        topics = [(topic, c.ros_type, [_qos_dict(q) for q in c.qos], c.hash, c.count)
+                  for topic, c in self._channels.items()]
+        return rosbag2_metadata(self.path.name, topics, self._start_ns or 0, self._end_ns, self._count)
+
+
+def rosbag2_metadata(name: str, topics: Sequence[tuple[str, str, list, str | None, int]],
+                     start_ns: int, end_ns: int, count: int) -> str:
+    """The ``rosbag2`` metadata record's ``serialized_metadata`` (YAML, version 9) of a one-file
+    bag ``name``; topics: (topic, ros_type, offered QoS dicts, type hash or None, count)."""
+    duration = end_ns - start_ns if count else 0
+    rows = [{"topic_metadata": {"name": topic, "type": ros_type, "serialization_format": "cdr",
+                                "offered_qos_profiles": qos, "type_description_hash": digest or ""},
+             "message_count": n} for topic, ros_type, qos, digest, n in topics]
+    doc = {"version": ROSBAG2_VERSION, "storage_identifier": "mcap",
+           "duration": {"nanoseconds": duration}, "starting_time": {"nanoseconds_since_epoch": start_ns},
+           "message_count": count, "topics_with_message_count": rows,
+           "compression_format": "", "compression_mode": "", "relative_file_paths": [name],
+           "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": start_ns},
+                      "duration": {"nanoseconds": duration}, "message_count": count}],
+           "custom_data": {}, "ros_distro": "jazzy"}
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=False)
 
 
 # ------------------------------------------------------------------------------ reading
@@ -454,9 +460,16 @@ class BagReader:
             raise BagError(f"no such bag file: {self.path}")
         with open(self.path, "rb") as f:
             head = f.read(len(MAGIC))
+            first = f.read(9)
         if head != MAGIC:
             what = "empty or cut inside the magic" if MAGIC.startswith(head) else "bad magic"
             raise BagError(f"{self.path} is not an MCAP file ({what})")
+        # The MCAP spec puts a Header record right after the magic: anything else is not a bag
+        # (e.g. the magic followed by garbage), however it might happen to parse further on. A
+        # file cut inside the Header (a writer killed at once) is a truncated, empty bag.
+        if len(first) == 9 and first[0] != Opcode.HEADER:
+            raise BagError(f"{self.path} is not a readable MCAP bag (no Header record after the "
+                           f"magic: opcode {first[0]:#04x})")
         self.truncated: bool | None = None
 
     def __iter__(self) -> Iterator[BagMessage]:
@@ -486,6 +499,11 @@ class BagReader:
                 entry = out.setdefault(channel.topic, [schema.name if schema is not None else "", 0])
                 entry[1] += kind == "message"
         return {t: (typ, n) for t, (typ, n) in out.items()}
+
+    def records(self) -> Iterator[tuple[str, Channel | None, Schema | None, Any]]:
+        """Every readable record in file order: ("channel", channel, schema, None),
+        ("message", channel, schema, mcap Message) and ("metadata", None, None, Metadata)."""
+        return self._scan()
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """MCAP Metadata records by name (e.g. ``rosbag2``), last one wins."""

@@ -7,7 +7,9 @@ registry topic it can draw with ``viz.RaceViz`` (plans on their bag log time, ev
 on its header stamp; timeline ``sim_time``) and the track of ``--track`` (a
 ``race_sim.track.load_track`` spec), and writes OUT.rrd with ``viz.default_blueprint()``.
 Deterministic: no wall-clock timelines, recording id derived from the bag's file name.
-Exit 0, or 1 with a message for a missing/corrupt bag or an unknown track.
+Exit 0, or 1 with a message for a missing, corrupt or empty bag (no messages), a file that
+is not an MCAP bag (e.g. the magic followed by garbage), or an unknown track; nothing is
+written then.
 """
 from __future__ import annotations
 
@@ -28,7 +30,10 @@ def convert(bag: Path | str, out: Path | str, track: str | None = None) -> dict[
     from .viz import RaceViz, default_blueprint, log_track_spec, make_recording
 
     reader = BagReader(bag)
-    agents = sorted({found[2] for t in reader.topics() if (found := find_topic(t)) and found[0] == "opinion"})
+    topics = reader.topics()
+    if not any(n for _, n in topics.values()):
+        raise BagError(f"{bag}: holds no messages")
+    agents = sorted({found[2] for t in topics if (found := find_topic(t)) and found[0] == "opinion"})
     rec = make_recording(recording_id=f"bag:{Path(bag).name}", wall_timelines=False)
     rec.set_sinks(rr.FileSink(str(out)), default_blueprint=default_blueprint(agents))
     viz = RaceViz(rec)

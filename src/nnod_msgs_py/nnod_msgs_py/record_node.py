@@ -19,10 +19,13 @@ for good (a sim that starts late is fine: nothing is decided before data arrives
 backwards by less than ``RESET_S`` (the ordering of /clock and data callbacks is clamped);
 a larger jump back is a sim reset and is kept as is.
 
-Crash safety: ``BagWriter`` closes a chunk once it spans 1 s of log time, and the recorder
-also closes the open chunk every ``FLUSH_S`` of wall time, so a SIGKILL loses at most the
-last FLUSH_S with a /clock (up to CLOCK_WAIT_S + FLUSH_S while messages are held for one). SIGINT / SIGTERM write the summary and indexes, print one line of message
-counts per topic and exit 0.
+Crash safety: ``BagWriter`` closes a chunk once it spans ``CHUNK_SPAN_S`` of log (sim) time,
+and the recorder also closes the open chunk every ``FLUSH_S`` of wall time, so a SIGKILL loses
+at most min(CHUNK_SPAN_S of sim time, FLUSH_S of wall time) with a /clock (up to CLOCK_WAIT_S +
+FLUSH_S while messages are held for one), however fast the sim runs. Each channel's QoS
+(``offered_qos_profiles``) and type hash are written with its first message, so a cut bag has
+them too; ``nnod-bag repair`` turns such a bag into a complete one. SIGINT / SIGTERM write the
+summary and indexes, print one line of message counts per topic and exit 0.
 """
 from __future__ import annotations
 
@@ -41,6 +44,7 @@ from .topics import DEFAULT_QOS, QosSpec, find_topic
 
 SCAN_S = 0.5        # graph scan period [s, wall]
 FLUSH_S = 0.25      # close the open chunk at least this often [s, wall]
+CHUNK_SPAN_S = 0.25  # ... and once it spans this much log time [s, sim]
 CLOCK_WAIT_S = 1.0  # hold messages this long for a first /clock, then use wall time [s]
 RESET_S = 1.0       # a stamp more than this far behind the last one is a sim reset [s]
 EXCLUDED = frozenset({"/rosout", "/parameter_events"})
@@ -277,7 +281,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        writer = BagWriter(out, overwrite=args.overwrite)
+        writer = BagWriter(out, overwrite=args.overwrite, chunk_flush_s=CHUNK_SPAN_S)
     except (BagError, OSError) as exc:
         print(f"nnod-record: error: {exc}", file=sys.stderr)
         return 1
