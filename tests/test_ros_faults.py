@@ -160,8 +160,8 @@ def test_faults(tmp_path, track):
 
 
 def test_launcher_ends_the_race_when_a_child_dies(tmp_path):
-    """nnod-race: a planner that dies mid-race is named, the rest is shut down, exit code 1,
-    and no child process is left running."""
+    """nnod-race --on-node-death stop: a planner that dies mid-race is named, the rest is shut
+    down, exit code 1, and no child process is left running."""
     import os
     import re
     import subprocess
@@ -172,6 +172,7 @@ def test_launcher_ends_the_race_when_a_child_dies(tmp_path):
 
     with Listener({"/race/state": (JointState, qos_profile("race_state"))}, name="test_launcher") as lis, \
             NodeProcess("nnod-race", [script("nnod-race"), "--duration", "0", "--seed", "1",
+                                      "--on-node-death", "stop",
                                       "--log-dir", str(tmp_path / "logs")], tmp_path) as race:
         lis.wait_for(lambda: any(_stamp(m) >= 5 * 10**8 for m in lis.get("/race/state")), STARTUP_S + 30,
                      "the race to run", alive=(race,))

@@ -13,9 +13,17 @@ skipped with a warning. The launcher itself subscribes to /race/state and /race/
 
 End: when the sim exits 0 after --duration, the others get SIGINT, then SIGTERM, then SIGKILL
 (after timeouts); the summary (safe, overtook, end leading distance, lap time) comes from the
-sim's summary file, else from the states the launcher saw. If any child dies first, the
-launcher says which, publishes a node_died event, stops the rest and exits 1. Ctrl-C stops
-everything the same way (exit 130).
+sim's summary file, else from the states the launcher saw. If a child dies first, the launcher
+says which and publishes a node_died event; then, with `--on-node-death brake` (the default)
+and a planner that died, the race goes on while the sim brakes that planner's car (its
+minimal-risk stop on stale control), and ends once the car has stopped (or after
+--stop-timeout wall s); with `--on-node-death stop`, or when any other child (sim, recorder,
+viewer) dies, it stops the rest at once. Ctrl-C stops everything the same way.
+
+Exit codes: 0 the race ran to its end; 3 a planner died and its car made a safe minimal-risk
+stop (no collision, not off track): the race ended early; 1 anything else that ended it (a
+child died under `stop`, the sim or another child died, the stop was unsafe or did not happen,
+--timeout); 130 Ctrl-C. The summary says which (`ended`, `dead_nodes`, `stopped`).
 """
 from __future__ import annotations
 
@@ -128,6 +136,11 @@ def parse_args(argv=None):
     p.add_argument("--no-stagger", action="store_true",
                    help="start the rival planners together with the ego's (default: once it has compiled)")
     p.add_argument("--timeout", type=float, default=0.0, help="wall s after which the race is aborted (0 = none)")
+    p.add_argument("--on-node-death", choices=("brake", "stop"), default="brake",
+                   help="a planner that dies: brake = its car makes the minimal-risk stop and the race "
+                        "ends once it has stopped (default); stop = end the race at once (exit 1)")
+    p.add_argument("--stop-timeout", type=float, default=60.0,
+                   help="wall s to wait for a dead planner's car to stop (brake mode)")
     a = p.parse_args(argv)
     if a.rivals < 1:
         p.error("--rivals must be >= 1")
@@ -202,6 +215,14 @@ class Monitor:
         except ValueError:
             pass
 
+    def car_state(self, car: str):
+        """(stamp_ns, v, status) of `car` in the newest state, or None."""
+        st = self.last
+        if st is None or car not in st.cars:
+            return None
+        i = st.cars.index(car)
+        return st.stamp_ns, float(st.x[i, 3]), int(st.status[i])
+
     def node_died(self, name: str, rc) -> None:
         from nnod_msgs_py.wrappers import RaceEvent
 
@@ -244,6 +265,12 @@ def print_summary(s: dict | None, a, wall: float, monitor: Monitor | None) -> No
           f"lap time: {'%.2f s' % lap if lap is not None else 'n/a (no full lap)'}")
     if counts:
         print("  events: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    if s.get("ended") == "planner_died":
+        for car, st in s.get("stopped", {}).items():
+            print(f"  ended early: {car}'s planner died at sim {st['died_s']:.1f} s; "
+                  + (f"{car} braked to a stop at sim {st['stopped_s']:.1f} s, "
+                     f"{'safely' if st['safe'] else 'NOT safely (collided or off track)'}"
+                     if st.get("stopped_s") is not None else f"{car} did not stop in time"))
     print("RESULT " + json.dumps(dict(s, wall_s=round(wall, 3), events=counts), separators=(",", ":")))
     sys.stdout.flush()
 
@@ -305,6 +332,9 @@ def main(argv=None) -> int:
     ex.add_node(monitor.node)
     children: list[Child] = []
     rc = 0
+    handled: set[str] = set()  # dead children already reported
+    braking: dict[str, dict] = {}  # car of a dead planner -> {died_s, stopped_s, safe, since}
+    outcome: dict = {}
     t0 = time.monotonic()
     interrupted = False
 
@@ -344,14 +374,56 @@ def main(argv=None) -> int:
                     print(f"nnod-race: child nnod_sim died (exit code {sim.poll()})", flush=True)
                     monitor.node_died("nnod_sim", sim.poll())
                     rc = 1
+                elif braking:  # the race reached its end while a dead planner's car was braking
+                    ok = all(b["stopped_s"] is not None and b["safe"] for b in braking.values())
+                    rc = 3 if ok else 1
+                    outcome = {"ended": "planner_died", "dead_nodes": sorted(handled),
+                               "stopped": {car: {k: v for k, v in b.items() if k != "since"}
+                                           for car, b in braking.items()}}
                 break
-            dead = [c for c in children if c is not sim and c.poll() is not None]
-            if dead:
-                for c in dead:
+            dead = [c for c in children if c is not sim and c.poll() is not None and c.name not in handled]
+            end_now = False
+            for c in dead:
+                handled.add(c.name)
+                monitor.node_died(c.name, c.poll())
+                car = c.name[:-len("_planner")] if c.name.endswith("_planner") else None
+                if car in cars and a.on_node_death == "brake":
+                    now = monitor.car_state(car)
+                    braking[car] = {"died_s": (now[0] if now else 0) / 1e9, "stopped_s": None,
+                                    "safe": None, "since": time.monotonic()}
+                    print(f"nnod-race: child {c.name} died (exit code {c.poll()}); {car} makes its "
+                          f"minimal-risk stop, the race ends when it has stopped (--on-node-death brake)",
+                          flush=True)
+                else:
                     print(f"nnod-race: child {c.name} died (exit code {c.poll()}); ending the race", flush=True)
-                    monitor.node_died(c.name, c.poll())
+                    end_now = True
+            if end_now:
                 rc = 1
                 break
+            if braking:
+                from nnod_msgs_py.wrappers import CarStatus
+
+                for car, b in braking.items():
+                    st = monitor.car_state(car)
+                    if b["stopped_s"] is None and st is not None and st[0] / 1e9 > b["died_s"] and st[1] < 0.05:
+                        b["stopped_s"] = st[0] / 1e9
+                        b["safe"] = not st[2] & (int(CarStatus.COLLIDED) | int(CarStatus.OFF_TRACK))
+                        print(f"nnod-race: {car} stopped at sim {b['stopped_s']:.1f} s "
+                              f"({'safe' if b['safe'] else 'collided or off track'})", flush=True)
+                late = [car for car, b in braking.items() if b["stopped_s"] is None
+                        and time.monotonic() - b["since"] > a.stop_timeout]
+                if late or all(b["stopped_s"] is not None for b in braking.values()):
+                    if late:
+                        print(f"nnod-race: {', '.join(late)} did not stop within --stop-timeout "
+                              f"{a.stop_timeout} s; ending the race", flush=True)
+                    else:
+                        print("nnod-race: every car of a dead planner has stopped; ending the race", flush=True)
+                    ok = all(b["stopped_s"] is not None and b["safe"] for b in braking.values())
+                    rc = 3 if ok else 1
+                    outcome = {"ended": "planner_died", "dead_nodes": sorted(handled),
+                               "stopped": {car: {k: v for k, v in b.items() if k != "since"}
+                                           for car, b in braking.items()}}
+                    break
             if a.timeout and time.monotonic() - t0 > a.timeout:
                 print(f"nnod-race: --timeout {a.timeout} s reached; ending the race", flush=True)
                 rc = 1
@@ -377,6 +449,10 @@ def main(argv=None) -> int:
                 summary = None
         if summary is None:
             summary = monitor.summary_from_states()
+        if summary is not None:
+            if handled and not outcome:
+                outcome = {"ended": "node_died", "dead_nodes": sorted(handled)}
+            summary.update(outcome)
         if not interrupted or summary is not None:
             print_summary(summary, a, wall, monitor)
         for c in children:
