@@ -42,7 +42,7 @@ eval: $(STAMP)
 	$(EVAL) --setting noisy_data --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_noisy_data_100.json
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
 	for m in game neural_nod mlp_ig e2e_bc; do \
-	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --json docs/results/endurance_thunderhill_$$m.json || exit 1; \
+	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --json docs/results/endurance_thunderhill_$$m.json --out-dir docs/results || exit 1; \
 	done
 	$(VENV)/bin/nnod-collect --races 16 --out bags/expert --seed 0 --duration 15 --workers 2  # fig 4's recorded race (skipped if there)
 	$(VPY) -m nnod_planner.evaluation.figures --out-dir docs/results

@@ -7,8 +7,12 @@ leads the rival by more than `--pass-margin` m (an overtake), the rival is remov
 one spawns `--spawn-gap` m ahead of the ego on the racing line; the ego's opinions and warm
 start are reset then (policy init; with a trained Neural NOD that is the z_0 network). The lap
 ends when the ego has driven one lap length. Reports lap time, overtakes and crashes (rising
-edges of ego collisions and of ego off-track) and writes a speed-profile PNG under
-docs/results/. A Python loop over jitted policy acts and race steps, since respawns change the
+edges of ego collisions and of ego off-track) and writes a speed-profile PNG: into --out-dir
+if given, else beside --json, else into a new run folder runs/endurance_<track>_<method>_<UTC
+time>/ under the cwd (never over the shipped docs/results figures by default; `make eval` names
+docs/results explicitly). A lap that ends early says why (`ended`: lap, stalled or max_time) and,
+for a stall, where and how (`stall`: sim time, progress, speed, lateral offset, collided /
+off-track, gap to the rival). A Python loop over jitted policy acts and race steps, since respawns change the
 race state.
 """
 from __future__ import annotations
@@ -35,7 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--start-speed", type=float, default=15.0, help="m/s of both cars at (re)spawn")
     ap.add_argument("--max-time", type=float, default=400.0, help="s; give up after this")
     ap.add_argument("--stall-time", type=float, default=5.0, help="s below 1 m/s after which the lap is a DNF")
-    ap.add_argument("--out-dir", default="docs/results")
+    ap.add_argument("--out-dir", help="folder for the PNG (default: beside --json, else a new run "
+                                      "folder runs/endurance_<track>_<method>_<time>/)")
     ap.add_argument("--json", help="also write the summary here")
     return ap
 
@@ -88,6 +93,7 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
+    from race_sim import track as trk
     from race_sim.race import init_race, race_step
     from race_sim.runner import grid_start
 
@@ -129,6 +135,7 @@ def main(argv=None) -> int:
     prev_coll = prev_off = False
     lap_time = None
     slow_ticks, stalled = 0, False
+    stall = None
     t0 = time.perf_counter()
     for k in range(n_max):
         u0, m_ego = ego_act(m_ego, state, track)
@@ -150,6 +157,12 @@ def main(argv=None) -> int:
         slow_ticks = slow_ticks + 1 if log_v[-1] < 1.0 else 0
         if slow_ticks * dt >= args.stall_time:
             stalled = True
+            s_e, e_e = (float(x) for x in trk.frenet(track, state.q[0, :2]))
+            stall = {"at_s": round((k + 1) * dt, 2), "since_s": round((k + 1 - slow_ticks) * dt, 2),
+                     "progress_m": round(prog_ego, 1), "speed_mps": round(log_v[-1], 3),
+                     "lateral_offset_m": round(e_e, 2), "collided": coll, "off_track": off,
+                     "gap_to_rival_m": round(float(state.position[1] - state.position[0]), 1),
+                     "ego_control": [round(float(c), 3) for c in u0]}
             break
         pos = state.position
         if float(pos[0] - pos[1]) > args.pass_margin:
@@ -161,17 +174,29 @@ def main(argv=None) -> int:
     out = {
         "track": args.track, "method": args.method, "label": label, "lap_length_m": lap_len,
         "lap_time_s": None if lap_time is None else round(lap_time, 2),
-        "finished": lap_time is not None, "stalled": stalled, "sim_time_s": round(log_t[-1], 1),
+        "finished": lap_time is not None, "stalled": stalled,
+        "ended": "lap" if lap_time is not None else ("stalled" if stalled else "max_time"),
+        "stall": stall, "sim_time_s": round(log_t[-1], 1),
         "progress_m": round(log_s[-1], 1), "overtakes": len(passes),
         "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs,
         "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1),
     }
-    out_dir = pathlib.Path(args.out_dir)
+    if args.out_dir:
+        out_dir = pathlib.Path(args.out_dir)
+    elif args.json:
+        out_dir = pathlib.Path(args.json).resolve().parent
+    else:
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        out_dir = pathlib.Path("runs") / f"endurance_{pathlib.Path(args.track).stem}_{args.method}_{stamp}"
     out_dir.mkdir(parents=True, exist_ok=True)
     png = out_dir / f"endurance_{pathlib.Path(args.track).stem}_{args.method}.png"
     speed_profile_png(png, log_s, log_v, log_t, passes, lap_time,
                       f"endurance lap, {args.track}: {label}, {len(passes)} overtakes, {crashes + offs} crashes")
     out["figure"] = str(png)
+    if stalled:
+        print(f"{prog}: stalled: ego below 1 m/s since sim {stall['since_s']} s (at {stall['progress_m']} m of "
+              f"{lap_len:.0f} m, e = {stall['lateral_offset_m']} m, collided={stall['collided']}, "
+              f"off_track={stall['off_track']}, rival {stall['gap_to_rival_m']} m ahead)", file=sys.stderr)
     emit_summary(out, args.json)
     return 0
 

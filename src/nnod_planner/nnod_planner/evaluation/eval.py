@@ -227,8 +227,13 @@ def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2):
     return jax.vmap(one)(jnp.arange(trials))
 
 
-def evaluate(policies: tuple, track, q0s, thetas, steps: int, batch: int, desc: str = "", progress: bool = True):
-    """Race every trial (B at a time) -> (outcome dict of numpy arrays [n], timing dict)."""
+def evaluate(policies: tuple, track, q0s, thetas, steps: int, batch: int, desc: str = "", progress: bool = True,
+             done: dict | None = None, on_batch=None, log=None):
+    """Race every trial (B at a time) -> (outcome dict of numpy arrays [n], timing dict).
+
+    done: {first trial of a batch: {field: per-trial values}} of batches already raced (a
+    resumed run; they are not raced again); on_batch(first trial, {field: numpy [k]}) is called
+    after each batch that is raced (partial results); log(text) gets one line per batch."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -236,26 +241,39 @@ def evaluate(policies: tuple, track, q0s, thetas, steps: int, batch: int, desc: 
 
     n = q0s.shape[0]
     batch = max(1, min(batch, n))
-    fn = _batched(policies, steps)
+    done = done or {}
+    starts = list(range(0, n, batch))
+    todo = [i for i in starts if i not in done]
+    compile_s, compiled = 0.0, None
+    if todo:
+        fn = _batched(policies, steps)
+        t0 = time.perf_counter()
+        compiled = fn.lower(track, q0s[:batch], thetas[:batch]).compile()
+        compile_s = time.perf_counter() - t0
+    chunks = {i: {f: np.asarray(v) for f, v in done[i].items()} for i in starts if i in done}
     t0 = time.perf_counter()
-    compiled = fn.lower(track, q0s[:batch], thetas[:batch]).compile()
-    compile_s = time.perf_counter() - t0
-    chunks = []
-    t0 = time.perf_counter()
-    for i in tqdm(range(0, n, batch), desc=desc, disable=not progress, unit="batch"):
+    for b, i in enumerate(tqdm(todo, desc=desc, disable=not progress, unit="batch")):
         q, th = q0s[i:i + batch], thetas[i:i + batch]
         k = q.shape[0]
         if k < batch:  # pad the last batch (same compiled shapes), drop the padding after
             q = jnp.concatenate([q, jnp.repeat(q[-1:], batch - k, 0)])
             th = jnp.concatenate([th, jnp.repeat(th[-1:], batch - k, 0)])
         out = jax.block_until_ready(compiled(track, q, th))
-        chunks.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out))
+        o, v, fb = jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
+        chunk = {f: np.asarray(getattr(o, f)) for f in o._fields}
+        chunk["ego_mean_speed"] = v
+        chunk["ego_fallbacks"] = fb
+        chunks[i] = chunk
+        if on_batch is not None:
+            on_batch(i, chunk)
+        if log is not None:
+            log(f"{desc}: batch {starts.index(i) + 1}/{len(starts)} done (trials {i}-{i + k - 1}, "
+                f"{time.perf_counter() - t0:.1f} s)")
     run_s = time.perf_counter() - t0
-    o, v, fb = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *chunks)
-    res = {f: np.asarray(getattr(o, f)) for f in o._fields}
-    res["ego_mean_speed"] = v
-    res["ego_fallbacks"] = fb
-    return res, {"compile_s": compile_s, "run_s": run_s, "races_per_s": n / run_s if run_s > 0 else float("inf")}
+    res = {f: np.concatenate([chunks[i][f] for i in starts]) for f in chunks[starts[0]]}
+    raced = sum(min(batch, n - i) for i in todo)
+    return res, {"compile_s": compile_s, "run_s": run_s, "resumed_trials": n - raced,
+                 "races_per_s": raced / run_s if run_s > 0 else float("inf")}
 
 
 # ----------------------------------------------------------------------------------------
@@ -356,7 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/); "
                     "default: the shipped nnod_planner/models")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
-    ap.add_argument("--json", help="write config, per-method metrics and per-trial outcomes here")
+    ap.add_argument("--json", help="write config, per-method metrics and per-trial outcomes here "
+                                   "(default: runs/eval_<setting>_seed<seed>/eval.json)")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     ap.add_argument("--ros", action="store_true",
                     help="race each trial through the ROS stack (nnod-race --lockstep: sim and planners as "
@@ -409,8 +428,18 @@ def main(argv=None) -> int:
     config.update(steps=steps, dt=game.dt, n_cars=n_cars, block_range=BLOCK_RANGE[args.setting],
                   ego_weights=ego_weights(n_cars).tolist(), rival="fixed-weight game" if args.setting != "bc_rival" else "e2e_bc")
     report = {"config": config, "methods": {}}
+    out_path = pathlib.Path(args.json) if args.json else (
+        pathlib.Path("runs") / f"eval_{args.setting}_seed{args.seed}" / "eval.json")
+    partial = Partial(out_path.with_name(out_path.name + ".partial"), config)
+    try:
+        partial.load()
+    except ValueError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 2
     print(f"nnod-eval: setting={args.setting} track={args.track} trials={args.trials} duration={args.duration}s "
-          f"seed={args.seed} batch={args.batch}")
+          f"seed={args.seed} batch={args.batch}; results to {out_path} (partial results per batch in "
+          f"{partial.path}{'; resuming: ' + partial.describe() if partial.batches else ''})", flush=True)
+    say = None if not args.no_progress else (lambda text: print(f"nnod-eval: {text}", flush=True))
     rows = []
     for m in methods:
         label = method_label(m, ctx)
@@ -419,7 +448,8 @@ def main(argv=None) -> int:
                                        args.setting == "bc_rival", progress=not args.no_progress)
         else:
             res, timing = evaluate((egos[m], rival), track, q0s, thetas, steps, args.batch, desc=m,
-                                   progress=not args.no_progress)
+                                   progress=not args.no_progress, done=partial.batches.get(m),
+                                   on_batch=functools.partial(partial.add, m), log=say)
         met = race_metrics(res, seed=args.seed)
         per_trial = [{"trial": i, "block_weight": float(blocks[i]),
                       **{k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in res.items()}}
@@ -429,12 +459,50 @@ def main(argv=None) -> int:
     print(TABLE_HEADER)
     for r in rows:
         print(r)
-    if args.json:
-        pathlib.Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=1)
-        print(f"wrote {args.json}")
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_name(out_path.name + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(report, f, indent=1)
+    tmp.replace(out_path)
+    partial.path.unlink(missing_ok=True)
+    print(f"wrote {out_path}")
     return 0
+
+
+class Partial:
+    """Per-batch results of an unfinished run (JSON at `path`, rewritten atomically after each
+    batch): {"config": ..., "methods": {method: {first trial: {field: values}}}}. A run with the
+    same config resumes from it; another config refuses to run over it."""
+
+    def __init__(self, path: pathlib.Path, config: dict):
+        self.path, self.config = path, json.loads(json.dumps(config))
+        self.batches: dict[str, dict[int, dict]] = {}
+
+    def load(self) -> None:
+        if not self.path.is_file():
+            return
+        try:
+            doc = json.loads(self.path.read_text())
+        except ValueError:
+            raise ValueError(f"{self.path}: unreadable partial results; delete it to start afresh") from None
+        if doc.get("config") != self.config:
+            diff = sorted(k for k in set(self.config) | set(doc.get("config") or {})
+                          if (doc.get("config") or {}).get(k) != self.config.get(k))
+            raise ValueError(f"{self.path} holds partial results of another configuration (differs in "
+                             f"{', '.join(diff)}); delete it or choose another --json")
+        self.batches = {m: {int(i): v for i, v in b.items()} for m, b in doc.get("methods", {}).items()}
+
+    def describe(self) -> str:
+        return ", ".join(f"{m} {sum(len(next(iter(v.values()))) for v in b.values())} trials"
+                         for m, b in self.batches.items())
+
+    def add(self, method: str, first: int, chunk: dict) -> None:
+        self.batches.setdefault(method, {})[first] = {f: v.tolist() for f, v in chunk.items()}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text(json.dumps({"config": self.config, "methods": {
+            m: {str(i): v for i, v in b.items()} for m, b in self.batches.items()}}))
+        tmp.replace(self.path)
 
 
 if __name__ == "__main__":
