@@ -11,6 +11,9 @@ Children: nnod-sim (node nnod_sim), nnod-planner for the ego (ego_planner) and f
 nnod-record --output PATH (--record) and nnod-viz --save PATH (--rerun); missing ones are
 skipped with a warning. The launcher itself subscribes to /race/state and /race/events.
 
+At the end it prints where the recording went (--record, --rerun) and the commands that replay
+the bag and open the rerun view.
+
 End: when the sim exits 0 after --duration, the others get SIGINT, then SIGTERM, then SIGKILL
 (after timeouts); the summary (safe, overtook, end leading distance, lap time) comes from the
 sim's summary file, else from the states the launcher saw. If a child dies first, the launcher
@@ -275,6 +278,41 @@ def print_summary(s: dict | None, a, wall: float, monitor: Monitor | None) -> No
     sys.stdout.flush()
 
 
+def print_next_steps(a, children: list[Child]) -> None:
+    """Where the recording went and the commands that open it (the bag, the .rrd)."""
+    lines = []
+    names = {c.name: c for c in children}
+    if a.record and "nnod-record" in names:
+        bag = Path(a.record)
+        if bag.is_file():
+            from nnod_msgs_py.bag import BagError, BagReader
+
+            try:
+                reader = BagReader(bag)
+                n = sum(k for _, k in reader.topics().values())
+                complete = reader.truncated is False
+            except (BagError, OSError):
+                n, complete = 0, False
+            lines.append(f"  bag:    {bag} ({n} messages{'' if complete else ', cut short'})")
+            if not complete:
+                lines.append(f"          repair it first: nnod-bag repair {bag}")
+            lines.append(f"          replay it: nnod-replay {bag}   (then e.g. nnod-viz, or any ROS 2 tool)")
+            if not a.rerun:
+                lines.append(f"          view it: nnod-bag2rerun {bag} {bag.with_suffix('.rrd')} && "
+                             f"rerun {bag.with_suffix('.rrd')}")
+        else:
+            lines.append(f"  bag:    {bag} was not written (see the recorder's log)")
+    if a.rerun and "nnod-viz" in names:
+        rrd = Path(a.rerun)
+        if rrd.is_file():
+            lines.append(f"  rerun:  {rrd}")
+            lines.append(f"          open it: rerun {rrd}   (the viewer from rerun-sdk, in {Path(sys.executable).parent})")
+        else:
+            lines.append(f"  rerun:  {rrd} was not written (see the viewer's log)")
+    if lines:
+        print("Next:\n" + "\n".join(lines), flush=True)
+
+
 def main(argv=None) -> int:
     a = parse_args(argv)
     cars, doc, per = race_plan(a)
@@ -455,6 +493,7 @@ def main(argv=None) -> int:
             summary.update(outcome)
         if not interrupted or summary is not None:
             print_summary(summary, a, wall, monitor)
+        print_next_steps(a, children)
         for c in children:
             if c.poll() not in (0, None, -signal.SIGINT) and c.name != "nnod_sim" and rc == 0:
                 print(f"nnod-race: note: {c.name} exited with {c.poll()} on shutdown", flush=True)
