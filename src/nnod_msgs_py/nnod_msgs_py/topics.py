@@ -142,7 +142,9 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType({
         "Node health. Planner: one DiagnosticStatus nnod_planner/<agent> with key-values solve_ms, "
         "iterations, converged, fallback_used, deadline_misses, policy, and running counts of "
         "rejected and dropped /race/state messages (rejected, dropped, rejected.<reason>, "
-        "dropped.<reason>). Simulator: nnod_sim with ticks and rejected controls (total and per car)."),
+        "dropped.<reason>). Simulator: nnod_sim with ticks, stale cars and every control message "
+        "accounted for, in total and per car (controls[.<car>].received, accepted, rejected, "
+        "rejected.<reason>, dropped.out_of_order, superseded, repeated, lost)."),
 })
 """Every topic of the stack, by key."""
 

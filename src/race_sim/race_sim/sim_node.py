@@ -30,7 +30,14 @@ minimal-risk control and is flagged (status bit 4, one stale_control event per e
   Both modes first hold t = 0 until every car has sent its first control (planners compile),
   at most `startup_timeout` wall s.
 Malformed controls (wrong names or length, non-finite values, stamps from the future) are
-rejected: logged, counted in /diagnostics, and the previous control is kept.
+rejected and the previous control is kept. Every control message is accounted for on
+/diagnostics, per car (`controls.<car>.<key>`) and in total (`controls.<key>`): received,
+accepted, rejected and rejected.<reason> (bad_layout, non_finite, future_stamp, unreadable),
+dropped.out_of_order (older than the held one), superseded (accepted, then replaced before
+any tick used it), repeated (the same stamp again), and lost: messages DDS never delivered,
+from gaps in the publishers' sequence numbers (exact with one publisher per control topic).
+The subscriptions are deep and drained every loop, so a flood is counted rather than lost.
+Each reason is logged the first time it occurs in an episode, later every 100th.
 
 Parameters (defaults in race_sim/config/sim.yaml): track, cars, sim_hz, lockstep,
 rate_factor, control_timeout, startup_timeout, lockstep_timeout, republish_period, seed
@@ -55,6 +62,9 @@ CONTROL_HZ = 10
 CONTROL_PERIOD_NS = 10**9 // CONTROL_HZ
 CONFIG = Path(__file__).resolve().parent / "config" / "sim.yaml"
 NODE_NAME = "nnod_sim"
+CONTROL_QUEUE = 1000  # depth of the control subscriptions (keep_last): a flood is queued, not lost
+LOST_GAP_MAX = 10**6  # a larger jump in publication sequence numbers is another publisher
+DRAIN_MAX = 2000  # callbacks taken per loop iteration at most
 
 
 # ------------------------------------------------------------------ shared node helpers
@@ -284,6 +294,11 @@ class SimNode:
         self.active = [True] * N  # lockstep: waited for
         self.stale = [False] * N
         self.rejected = [0] * N
+        self.counts = [dict() for _ in range(N)]  # control accounting per car (module docstring)
+        self.applied = [True] * N  # the held control was used by a tick
+        self.last_seq = [None] * N  # publication sequence number of the last control
+        self.logged: set = set()  # (car, reason) logged this episode
+        self.n_controls = 0
         self.stale_events = 0
         self.finished = False
         self.wall_start = None
@@ -321,8 +336,10 @@ class SimNode:
         self.pub_diag = n.create_publisher(DiagnosticArray, topic_name("diagnostics"), qos_profile("diagnostics"))
         self.pub_odom = [n.create_publisher(Odometry, topic_name("odom", c), qos_profile("odom"))
                          for c in self.cars]
+        deep = qos_profile("control")
+        deep.depth = max(deep.depth, CONTROL_QUEUE)  # a flood is queued and counted, not overwritten
         self.subs = [n.create_subscription(JointState, topic_name("control", c),
-                                           functools.partial(self._on_control, i), qos_profile("control"))
+                                           functools.partial(self._on_control, i), deep)
                      for i, c in enumerate(self.cars)]
         self.srv_reset = n.create_service(Trigger, service_name("reset"), self._on_reset)
         self.reset_pending = False
@@ -339,6 +356,7 @@ class SimNode:
         self.lap_done_ns = None  # sim ns when the ego's progress first reached one lap
         self.e = self.np.asarray(self._frenet_e(self.track, self.state.q))
         self.t0_ns = getattr(self, "k", 0) * 10**9 // self.sim_hz
+        self.logged = set()  # a new episode: every reason is logged again
 
     # -- time
     def stamp_ns(self, k=None) -> int:
@@ -348,22 +366,57 @@ class SimNode:
         return (self.k if k is None else k) % self.sub_steps == 0
 
     # -- callbacks
-    def _on_control(self, i, msg):
-        from nnod_msgs_py.wrappers import Control
+    def _count(self, i, key, n=1):
+        self.counts[i][key] = self.counts[i].get(key, 0) + n
+
+    def _on_control(self, i, msg, info=None):
+        from nnod_msgs_py.wrappers import Control, MessageError
 
         car = self.cars[i]
+        self.n_controls += 1
+        self._count(i, "received")
+        seq = (info or {}).get("publication_sequence_number") if isinstance(info, dict) else None
+        if isinstance(seq, int):
+            last = self.last_seq[i]
+            if last is not None and last < seq <= last + LOST_GAP_MAX:
+                self._count(i, "lost", seq - last - 1)
+            self.last_seq[i] = seq  # a step back: another publisher or a restart (not counted)
         try:
             c = Control.from_msg(msg, topic=f"/{car}/control")
             if c.stamp_ns > self.stamp_ns():
                 raise ValueError(f"stamp {c.stamp_ns} ns is ahead of sim time {self.stamp_ns()} ns")
-        except Exception as exc:  # MessageError, or anything odd: never crash
+            reason = None
+        except MessageError as exc:
+            reason, err = ("non_finite" if "finite" in str(exc) else "bad_layout"), exc
+        except ValueError as exc:
+            reason, err = "future_stamp", exc
+        except Exception as exc:  # noqa: BLE001 - anything odd: never crash
+            reason, err = "unreadable", exc
+        if reason is not None:
             self.rejected[i] += 1
-            r = self.rejected[i]
-            if r <= 5 or r % 100 == 0:
-                self.node.get_logger().warn(f"rejected control #{r} from {car}: {exc}")
+            self._count(i, "rejected")
+            self._count(i, f"rejected.{reason}")
+            r = self.counts[i][f"rejected.{reason}"]
+            if (car, reason) not in self.logged or r % 100 == 0:
+                self.logged.add((car, reason))
+                self.node.get_logger().warn(f"rejected control from {car} ({reason}, #{r} of this kind, "
+                                            f"{self.rejected[i]} in all): {err}")
             return
-        if self.ctrl[i] is not None and c.stamp_ns < self.ctrl[i].stamp_ns:
+        held = self.ctrl[i]
+        if held is not None and c.stamp_ns < held.stamp_ns:
+            self._count(i, "dropped")
+            self._count(i, "dropped.out_of_order")
+            if (car, "out_of_order") not in self.logged:
+                self.logged.add((car, "out_of_order"))
+                self.node.get_logger().warn(f"dropped control from {car} (out_of_order): stamp {c.stamp_ns} ns "
+                                            f"is older than the held {held.stamp_ns} ns")
             return  # out of order: keep the newer one
+        self._count(i, "accepted")
+        if held is not None and c.stamp_ns == held.stamp_ns:
+            self._count(i, "repeated")
+        elif held is not None and not self.applied[i]:
+            self._count(i, "superseded")
+        self.applied[i] = self.applied[i] and held is not None and c.stamp_ns == held.stamp_ns
         self.ctrl[i] = c
         if c.stamp_ns == self.grid_stamp() and not self.active[i]:
             self.active[i] = True
@@ -416,6 +469,9 @@ class SimNode:
         sim = (self.stamp_ns() - 0) / 1e9
         kv = [("ticks", self.k), ("sim_time_s", f"{sim:.3f}"), ("rejected_controls", sum(self.rejected))]
         kv += [(f"rejected_controls/{c}", r) for c, r in zip(self.cars, self.rejected)]
+        keys = sorted({k for c in self.counts for k in c})
+        kv += [(f"controls.{k}", sum(c.get(k, 0) for c in self.counts)) for k in keys]
+        kv += [(f"controls.{car}.{k}", c.get(k, 0)) for car, c in zip(self.cars, self.counts) for k in keys]
         kv += [("stale_events", self.stale_events), ("stale_cars", ",".join(c for c, s in zip(self.cars, self.stale) if s)),
                ("real_time_factor", f"{sim / wall:.3f}" if wall > 0 else "nan"),
                ("mode", "lockstep" if self.p["lockstep"] else "real_time")]
@@ -446,6 +502,7 @@ class SimNode:
                 reason = f"latest control is {(now - c.stamp_ns) / 1e9:.2f} s old"
             if reason is None:
                 u[i] = (c.a, c.delta)
+                self.applied[i] = True
             else:
                 brake[i] = True
                 if not self.stale[i]:
@@ -566,6 +623,11 @@ class SimNode:
         while rclpy.ok() and not self.finished:
             wait = 0.01 if lockstep or not started else min(0.01, max(0.0, next_wall - time.monotonic()))
             ex.spin_once(timeout_sec=wait)
+            for _ in range(DRAIN_MAX):  # take every control that is waiting, not one per loop
+                before = self.n_controls
+                ex.spin_once(timeout_sec=0.0)
+                if self.n_controls == before:
+                    break
             now = time.monotonic()
             fresh = [c is not None and c.stamp_ns == self.grid_stamp() for c in self.ctrl]
             if not started:

@@ -1,0 +1,88 @@
+"""Every control message is accounted for (issue #12): a 1 kHz flood of controls on
+/ego/control (valid ones mixed with each kind of malformed one) from this test process to a
+real nnod-sim process over real DDS. The sim's /diagnostics then account for every message
+sent: received + lost == sent, and received == accepted + rejected + dropped; every rejection
+reason is counted and logged. Before, about 31 % of such a flood was never counted anywhere
+and only the first 5 and every 100th rejection reached the log."""
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+
+import yaml
+
+from rosutil import Listener, NodeProcess, script
+
+N_SENT = 2000
+
+
+def test_control_flood_is_fully_accounted_for(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from nnod_msgs_py.topics import qos_profile
+    from nnod_msgs_py.wrappers import stamp_from_ns
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {
+        "cars": ["ego", "rival"], "lockstep": False, "track": "default", "duration": 0.0,
+        "startup_timeout": 0.5, "diagnostics_period": 0.5}}}))
+    deep = qos_profile("diagnostics")
+    deep.depth = 1000
+    with contextlib.ExitStack() as stack:
+        lis = stack.enter_context(Listener({"/diagnostics": (DiagnosticArray, deep),
+                                            "/clock": (Clock, qos_profile("clock"))}, name="test_flood"))
+        sim = stack.enter_context(NodeProcess("nnod_sim", [script("nnod-sim"), "--ros-args", "--params-file",
+                                                           str(params)], tmp_path))
+        lis.wait_for(lambda: lis.get("/clock") and lis.get("/clock")[-1].clock.sec >= 1, 120,
+                     "the sim to run for 1 s", alive=(sim,))
+        pub = lis.publisher("/ego/control", JointState, qos_profile("control"))
+        lis.wait_for(lambda: pub.get_subscription_count() >= 1, 20, "the sim to subscribe", alive=(sim,))
+
+        def sim_diag():
+            for m in reversed(lis.get("/diagnostics")):
+                for s in m.status:
+                    if s.name == "nnod_sim":
+                        return {k.key: k.value for k in s.values}
+            return {}
+
+        kinds = {"bad_layout": 0, "non_finite": 0, "future_stamp": 0}
+        t_start = time.monotonic()
+        for k in range(N_SENT):
+            m = JointState(name=["accel", "steer"], position=[-1.0, 0.0])
+            m.header.stamp = stamp_from_ns(0)
+            if k % 10 == 3:
+                m.name = ["a", "b"]
+                kinds["bad_layout"] += 1
+            elif k % 10 == 6:
+                m.position = [math.nan, 0.0]
+                kinds["non_finite"] += 1
+            elif k % 10 == 9:
+                m.header.stamp = stamp_from_ns(10**15)
+                kinds["future_stamp"] += 1
+            pub.publish(m)
+            # ~1 kHz
+            while time.monotonic() < t_start + (k + 1) * 1e-3:
+                pass
+
+        def done():
+            d = sim_diag()
+            got = int(d.get("controls.ego.received", 0)) + int(d.get("controls.ego.lost", 0))
+            return d if got >= N_SENT else None
+
+        d = lis.wait_for(done, 30, f"the sim to account for {N_SENT} controls", alive=(sim,))
+        c = lambda key: int(d.get(f"controls.ego.{key}", 0))
+        assert c("received") + c("lost") == N_SENT, d
+        assert c("received") == c("accepted") + c("rejected") + c("dropped"), d
+        assert c("received") >= 0.5 * N_SENT, d        # the queue is drained, not overwritten
+        if c("lost") == 0:
+            for kind, n in kinds.items():
+                assert c(f"rejected.{kind}") == n, (kind, d)
+        for kind in kinds:
+            assert c(f"rejected.{kind}") > 0, (kind, d)
+            assert f"({kind}," in sim.output(), kind
+        assert int(d["controls.received"]) == c("received")  # the rival sent nothing
+        assert int(d["rejected_controls/ego"]) == c("rejected")
+        assert sim.alive
