@@ -15,6 +15,7 @@ import yaml
 from rosutil import Listener, NodeProcess, script
 
 N_SENT = 2000
+N_BURST = 20000
 
 
 def test_control_flood_is_fully_accounted_for(tmp_path):
@@ -48,6 +49,12 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
                         return {k.key: k.value for k in s.values}
             return {}
 
+        def marker():
+            time.sleep(0.5)
+            m = JointState(name=["accel", "steer"], position=[-1.0, 0.0])
+            m.header.stamp = stamp_from_ns(0)
+            pub.publish(m)
+
         kinds = {"bad_layout": 0, "non_finite": 0, "future_stamp": 0}
         t_start = time.monotonic()
         for k in range(N_SENT):
@@ -66,15 +73,16 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
             # ~1 kHz
             while time.monotonic() < t_start + (k + 1) * 1e-3:
                 pass
+        marker()  # a loss is seen at the next message that arrives: one more, after a pause
 
         def done():
             d = sim_diag()
             got = int(d.get("controls.ego.received", 0)) + int(d.get("controls.ego.lost", 0))
-            return d if got >= N_SENT else None
+            return d if got >= N_SENT + 1 else None
 
-        d = lis.wait_for(done, 30, f"the sim to account for {N_SENT} controls", alive=(sim,))
-        c = lambda key: int(d.get(f"controls.ego.{key}", 0))
-        assert c("received") + c("lost") == N_SENT, d
+        d = lis.wait_for(done, 30, f"the sim to account for {N_SENT + 1} controls", alive=(sim,))
+        c = lambda key: int(d.get(f"controls.ego.{key}", 0))  # noqa: E731 (reads the latest d)
+        assert c("received") + c("lost") == N_SENT + 1, d
         assert c("received") == c("accepted") + c("rejected") + c("dropped"), d
         assert c("received") >= 0.5 * N_SENT, d        # the queue is drained, not overwritten
         if c("lost") == 0:
@@ -85,4 +93,22 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
             assert f"({kind}," in sim.output(), kind
         assert int(d["controls.received"]) == c("received")  # the rival sent nothing
         assert int(d["rejected_controls/ego"]) == c("rejected")
+
+        # A burst as fast as this process can publish: whatever DDS drops (the publisher's
+        # keep_last history overwrites unsent samples) is counted as lost.
+        for _ in range(N_BURST):
+            m = JointState(name=["accel", "steer"], position=[-1.0, 0.0])
+            m.header.stamp = stamp_from_ns(0)
+            pub.publish(m)
+        marker()
+        total = N_SENT + 1 + N_BURST + 1
+
+        def done2():
+            d = sim_diag()
+            got = int(d.get("controls.ego.received", 0)) + int(d.get("controls.ego.lost", 0))
+            return d if got >= total else None
+
+        d = lis.wait_for(done2, 30, f"the sim to account for {total} controls", alive=(sim,))
+        assert c("received") + c("lost") == total, d
+        assert c("received") == c("accepted") + c("rejected") + c("dropped"), d
         assert sim.alive

@@ -35,7 +35,8 @@ rejected and the previous control is kept. Every control message is accounted fo
 accepted, rejected and rejected.<reason> (bad_layout, non_finite, future_stamp, unreadable),
 dropped.out_of_order (older than the held one), superseded (accepted, then replaced before
 any tick used it), repeated (the same stamp again), and lost: messages DDS never delivered,
-from gaps in the publishers' sequence numbers (exact with one publisher per control topic).
+from gaps in the publishers' sequence numbers (exact with one publisher per control topic;
+a loss is counted when the next message from that publisher arrives).
 The subscriptions are deep and drained every loop, so a flood is counted rather than lost.
 Each reason is logged the first time it occurs in an episode, later every 100th.
 
@@ -369,7 +370,7 @@ class SimNode:
     def _count(self, i, key, n=1):
         self.counts[i][key] = self.counts[i].get(key, 0) + n
 
-    def _on_control(self, i, msg, info=None):
+    def _on_control(self, i, msg, info):
         from nnod_msgs_py.wrappers import Control, MessageError
 
         car = self.cars[i]
