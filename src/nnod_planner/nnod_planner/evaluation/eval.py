@@ -310,9 +310,11 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
     return doc
 
 
-def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_rival: bool, progress: bool = True):
+def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_rival: bool, progress: bool = True,
+                 done: dict | None = None, on_batch=None, log=None):
     """Race every trial as a lockstep nnod-race (sim, two planners, separate processes over DDS)
-    -> (outcome dict of numpy arrays [n], timing dict), as `evaluate`."""
+    -> (outcome dict of numpy arrays [n], timing dict), as `evaluate` (done / on_batch / log
+    per trial: a batch of one)."""
     import os
     import subprocess
     import tempfile
@@ -322,10 +324,12 @@ def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_riva
     from tqdm import tqdm
 
     exe = pathlib.Path(sys.executable).parent / "nnod-race"
-    rows = []
+    done = done or {}
+    chunks = {i: {f: np.asarray(v) for f, v in done[i].items()} for i in range(len(q0s)) if i in done}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="nnod-eval-ros-") as work:
-        for i in tqdm(range(len(q0s)), desc=f"{method} (ros)", disable=not progress, unit="race"):
+        for i in tqdm([i for i in range(len(q0s)) if i not in done], desc=f"{method} (ros)",
+                      disable=not progress, unit="race"):
             doc = ros_trial_params(method, ctx, q0s[i], cost, args.horizon, args.float32, bc_rival)
             pfile = os.path.join(work, f"trial{i}.yaml")
             with open(pfile, "w") as f:
@@ -343,13 +347,20 @@ def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_riva
                 logs = "".join(p.read_text()[-1500:] for p in pathlib.Path(work, f"t{i}", "logs").glob("*.log"))
                 print(f"nnod-eval: warning: trial {i} had stale or rejected controls "
                       f"({row.get('stale_events')} stale, {row.get('rejected_controls')}):\n{logs}", file=sys.stderr)
-            rows.append(row)
+            chunk = {k: np.asarray([row[src]]) for k, src in OUTCOME_KEYS.items()}
+            chunk["leading_distance"] = chunk["leading_distance"].astype(float)
+            chunk["ego_mean_speed"] = np.full(1, np.nan)  # not in the race summary
+            chunk["ego_fallbacks"] = np.zeros(1, int)
+            chunks[i] = chunk
+            if on_batch is not None:
+                on_batch(i, chunk)
+            if log is not None:
+                log(f"{method} (ros): trial {i + 1}/{len(q0s)} done ({time.perf_counter() - t0:.1f} s)")
     run_s = time.perf_counter() - t0
-    res = {k: np.asarray([r[src] for r in rows]) for k, src in OUTCOME_KEYS.items()}
-    res["leading_distance"] = res["leading_distance"].astype(float)
-    res["ego_mean_speed"] = np.full(len(rows), np.nan)  # not in the race summary
-    res["ego_fallbacks"] = np.zeros(len(rows), int)
-    return res, {"compile_s": 0.0, "run_s": run_s, "races_per_s": len(rows) / run_s}
+    res = {f: np.concatenate([chunks[i][f] for i in range(len(q0s))]) for f in chunks[0]}
+    raced = len(q0s) - len(done)
+    return res, {"compile_s": 0.0, "run_s": run_s, "resumed_trials": len(done),
+                 "races_per_s": raced / run_s if run_s > 0 else float("inf")}
 
 
 # ----------------------------------------------------------------------------------------
@@ -445,7 +456,9 @@ def main(argv=None) -> int:
         label = method_label(m, ctx)
         if args.ros:
             res, timing = ros_evaluate(m, ctx, np.asarray(q0s), np.asarray(blocks), cost, args,
-                                       args.setting == "bc_rival", progress=not args.no_progress)
+                                       args.setting == "bc_rival", progress=not args.no_progress,
+                                       done=partial.batches.get(m), on_batch=functools.partial(partial.add, m),
+                                       log=say)
         else:
             res, timing = evaluate((egos[m], rival), track, q0s, thetas, steps, args.batch, desc=m,
                                    progress=not args.no_progress, done=partial.batches.get(m),
