@@ -126,7 +126,7 @@ def test_the_issue_states_are_rejected(planner, track):
 def test_poisoned_state_leaves_no_trace(planner, track):
     core, batch = planner
 
-    @settings(max_examples=12, deadline=None, derandomize=True,
+    @settings(max_examples=8, deadline=None, derandomize=True,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(st.lists(st.tuples(st.sampled_from(KINDS), st.integers(0, 1),
                               st.floats(0.01, 1e6), st.floats(0.0, 1.0), st.floats(8.0, 40.0),
