@@ -139,8 +139,12 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType({
         "lap, respawn, stale_control, planner_fallback, node_died, summary)."),
     "diagnostics": TopicSpec(
         "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT_QOS, "solve_ms: ms",
-        "Planner health: one DiagnosticStatus nnod_planner/<agent> with key-values solve_ms, "
-        "iterations, converged, fallback_used, deadline_misses, policy."),
+        "Node health. Planner: one DiagnosticStatus nnod_planner/<agent> with key-values solve_ms, "
+        "iterations, converged, fallback_used, deadline_misses, policy, and running counts of "
+        "rejected and dropped /race/state messages (rejected, dropped, rejected.<reason>, "
+        "dropped.<reason>). Simulator: nnod_sim with ticks, stale cars and every control message "
+        "accounted for, in total and per car (controls[.<car>].received, accepted, rejected, "
+        "rejected.<reason>, dropped.out_of_order, superseded, repeated, lost)."),
 })
 """Every topic of the stack, by key."""
 
