@@ -96,7 +96,7 @@ def path_geometry(xy: np.ndarray, heading: np.ndarray, e: np.ndarray):
 
 
 def racing_line(kappa: np.ndarray, ds: float, w_left, w_right, *, margin: float = RACE_MARGIN,
-                e_ref: np.ndarray | None = None, w_ref: float = 1e-4, reg: float = 1e-9,
+                e_ref: np.ndarray | None = None, w_ref: float = 1e-4, reg: float = 1e-7,
                 max_iter: int = 200) -> np.ndarray:
     """Minimum-curvature racing-line offset e [M] (m, left +) of a closed centre line with
     curvature kappa [M] (1/m), spacing ds (m) and widths w_left, w_right ([M] or scalars, m),

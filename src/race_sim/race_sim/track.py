@@ -429,20 +429,24 @@ def _given_line(centre: _Polyline, s_k, race, smoothing, src):
 def _reference(xy, heading, kappa, w_left, w_right, ds, e_given, src):
     """Racing line e_race [M] and its feasible speed v_ref [M] (m/s) on a uniformly sampled
     centre line (race_sim.reference): the minimum-curvature line within the track, kept near
-    e_given [M] if a racing line was given. Computed on every k-th sample (~1 m apart, so
-    the result does not depend on ds) and interpolated back."""
+    e_given [M] if a racing line was given. Computed on a ~1 m grid (so the result does not
+    depend on ds) and interpolated back."""
     m = len(kappa)
-    k = max(1, int(round(_REF_DS / ds)))
-    idx = np.arange(0, m, k)
-    pick = lambda a: None if a is None else np.asarray(a)[idx]
-    e_c = racing_line(pick(kappa), k * ds, pick(w_left), pick(w_right), e_ref=pick(e_given))
-    _, k_r, seg = path_geometry(pick(xy), pick(heading), e_c)
+    period = m * ds
+    n = max(int(round(period / _REF_DS)), _MIN_POINTS)
+    s_all, s_c = np.arange(m) * ds, np.arange(n) * (period / n)
+    at = lambda a: None if a is None else _periodic_interp(s_c, s_all, np.broadcast_to(a, (m,)), period)
+    xy_c = np.stack([at(xy[:, 0]), at(xy[:, 1])], -1)
+    h = np.unwrap(heading)
+    h_end = h[-1] + np.angle(np.exp(1j * (h[0] - h[-1])))  # heading at s = period, unwrapped
+    h_c = np.interp(s_c, np.append(s_all, period), np.append(h, h_end))
+    e_c = racing_line(at(kappa), period / n, at(w_left), at(w_right), e_ref=at(e_given))
+    _, k_r, seg = path_geometry(xy_c, h_c, e_c)
     if np.max(np.abs(k_r)) > KAPPA_MAX:
         j = int(np.argmax(np.abs(k_r)))
         raise TrackError(f"{src}: no racing line within the car's turning radius near "
-                         f"s = {idx[j] * ds:.1f} m (radius {1 / abs(k_r[j]):.1f} m < {1 / KAPPA_MAX:.1f} m)")
+                         f"s = {s_c[j]:.1f} m (radius {1 / abs(k_r[j]):.1f} m < {1 / KAPPA_MAX:.1f} m)")
     v_c = speed_profile(k_r, seg)
-    s_c, s_all, period = idx * ds, np.arange(m) * ds, m * ds
     return _periodic_interp(s_all, s_c, e_c, period), _periodic_interp(s_all, s_c, v_c, period)
 
 
