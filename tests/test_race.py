@@ -80,7 +80,7 @@ def test_overtake_event_and_the_papers_outcomes(default_track):
 
 
 def test_headless_races_vmap_over_starts(default_track):
-    coast = Policy(lambda q0, track: (), lambda mem, state, track: (jnp.zeros(2, state.q.dtype), mem))
+    coast = Policy(lambda params, q0, track: (), lambda params, mem, state, track: (jnp.zeros(2, state.q.dtype), mem, None))
     starts = jnp.stack([
         grid_start(default_track, s, jnp.array([0.0, 12.0]), jnp.array([0.0, 0.0]), jnp.array([12.0, 10.0]))
         for s in (100.0, 900.0, 2000.0)])

@@ -12,16 +12,15 @@ import jax
 import jax.numpy as jnp
 
 from race_sim import track as trk
-from race_sim.race import minimal_risk_control
+from race_sim.race import DT, minimal_risk_control
 from race_sim.runner import Policy
 from race_sim.vehicle import clip_controls
 
 from . import nod as nodm
-from .costs import CostParams, option_mask
+from .costs import K_OPTIONS, CostParams, option_mask
 from .ilq_game import shift_controls
 from .racing_game import RacingGame, constant_nod
 
-DT = 0.1  # s, the control period
 REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
            "idle", "outside_recording")
 
@@ -129,28 +128,55 @@ def safe_first_control(game: RacingGame, track, q, sol, car: int):
     return clip_controls(jnp.where(jnp.isfinite(q[car]), q[car], 0.0), u, game.vehicle), ~ok
 
 
-def game_policy(game: RacingGame, car: int, theta: jax.Array, cost: CostParams = CostParams(),
+def game_policy(game: RacingGame, car: int, theta: jax.Array | None = None, cost: CostParams = CostParams(),
                 nod_params: nodm.NODParams | None = None, margin: float = 2.0) -> Policy:
     """Car `car` solves the joint game every tick and applies its own first control
-    (`game_step`: warm start, guards, minimal-risk fallback).
+    (`game_step`: warm start, guards, minimal-risk fallback); info is its StepInfo.
 
     theta [N, K]: the car's weights (opinion mode "fixed") or initial opinions (mode "nod", with
-    constant NOD parameters `nod_params`)."""
-    theta = jnp.asarray(theta)
+    constant NOD parameters `nod_params`), closed over; with theta None they are the policy's
+    params, traced (one compile serves every weight)."""
+    theta = None if theta is None else jnp.asarray(theta)
     nod_T = None if nod_params is None else constant_nod(nod_params, game.horizon)
 
-    def init(q0, track):
-        return Memory(game.zero_controls(q0.dtype), theta.astype(q0.dtype), jnp.array(True))
+    def weights(params, dtype):
+        return (theta if params is None else params).astype(dtype)
 
-    def act(mem: Memory, state, track):
-        args = StepArgs(jnp.asarray(car), cost, nod_T, theta.astype(state.q.dtype), jnp.asarray(margin, state.q.dtype))
-        u, mem, _ = game_step(game, track, args, mem, state.q, 0.0)
-        return u, mem
+    def init(params, q0, track):
+        return Memory(game.zero_controls(q0.dtype), weights(params, q0.dtype), jnp.array(True))
+
+    def act(params, mem: Memory, state, track):
+        dt = state.q.dtype
+        args = StepArgs(jnp.asarray(car), cost, nod_T, weights(params, dt), jnp.asarray(margin, dt))
+        return game_step(game, track, args, mem, state.q, 0.0)
 
     return Policy(init, act)
 
 
-def constant_policy(u) -> Policy:
-    """Applies the same control every tick (tests, idle cars)."""
-    u = jnp.asarray(u)
-    return Policy(lambda q0, track: (), lambda mem, state, track: (u.astype(state.q.dtype), mem))
+def idle_policy(game: RacingGame, car: int) -> Policy:
+    """Car `car` brakes to a stop holding its lane (`idle_step`)."""
+
+    def init(params, q0, track):
+        return Memory(game.zero_controls(q0.dtype), jnp.zeros((game.n_cars, K_OPTIONS), q0.dtype), jnp.array(True))
+
+    def act(params, mem, state, track):
+        args = StepArgs(jnp.asarray(car), None, None, mem.z, jnp.asarray(2.0, state.q.dtype))
+        return idle_step(game, track, args, mem, state.q, 0.0)
+
+    return Policy(init, act)
+
+
+def replay_policy(game: RacingGame, car: int, lookahead: float, t0: float = 0.0, dt: float = DT) -> Policy:
+    """Car `car` follows a recording (`replay_step`); params = (rec_t [M] s, rec_q [M, 4]), the
+    race's tick k at sim time t0 + k dt."""
+
+    def init(params, q0, track):
+        return Memory(game.zero_controls(q0.dtype), jnp.zeros((game.n_cars, K_OPTIONS), q0.dtype), jnp.array(True))
+
+    def act(params, mem, state, track):
+        rec_t, rec_q = params
+        args = StepArgs(jnp.asarray(car), None, None, jnp.zeros((game.n_cars, K_OPTIONS)), jnp.asarray(2.0))
+        t = t0 + state.t * dt
+        return replay_step(game, track, args, mem, state.q, t, rec_t, rec_q, lookahead)
+
+    return Policy(init, act)

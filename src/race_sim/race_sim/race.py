@@ -18,8 +18,10 @@ import jax
 import jax.numpy as jnp
 
 from . import track as trk
-from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap, joint_step
+from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap, step
 
+DT = 0.1  # s, the control period (every planner, the headless runner and the sim's control grid)
+CONTROL_HZ = 10  # 1 / DT
 BRAKE = -6.0  # m/s^2 of the minimal-risk manoeuvre
 
 
@@ -88,7 +90,7 @@ def race_step(track: trk.Track, state: RaceState, u: jax.Array, dt: float,
     """Advance every car by one step with controls u [N, 2] (clipped to the actuator limits).
     Returns (new RaceState, StepEvents)."""
     u = clip_controls(state.q, u, vp)
-    q = joint_step(state.q, u, dt, vp)
+    q = step(state.q, u, dt, vp)
     s, _ = trk.frenet(track, q[:, :2])
     ds = trk.wrap_ds(track, s - state.s)
     progress = state.progress + ds

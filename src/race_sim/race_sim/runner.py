@@ -1,26 +1,31 @@
 """Headless races: N cars with pure-JAX policies on one track, one `lax.scan` over ticks.
 
-A policy is a pair of pure functions (vmappable over races):
-  init(q0 [N, 4], track) -> memory             (any pytree, e.g. a warm-start plan)
-  act(memory, state: RaceState, track) -> (u [2] this car's control, memory)
-`run_race` is jitted with the policies static; vmap it over (q0, ...) for batched races.
+A policy (after optax's `init` / `update`) is a pair of pure functions, vmappable over races:
+  init(params, q0 [N, 4], track) -> memory            any pytree, e.g. a warm-start plan
+  act(params, memory, state: RaceState, track) -> (u, memory, info)
+u is the control [2] of the policy's car, or [k, 2] of a block of k consecutive cars (a joint
+planner such as the data-collection expert); info is any pytree (e.g. a planner's StepInfo),
+kept every tick. `params` are traced data (weights, network parameters, recordings); a policy
+may also close over constants. `run_race` is the one race loop: evaluation, data collection,
+figures, the indecision study and the endurance lap all call it; it is jitted with the policies
+static, and vmaps over (q0, params) for batched races.
 """
 from __future__ import annotations
 
 import functools
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from . import track as trk
-from .race import RaceOutcome, RaceState, StepEvents, init_race, outcome, race_step
+from .race import DT, RaceOutcome, RaceState, StepEvents, init_race, outcome, race_step
 from .vehicle import VehicleParams, clip_controls
 
 
 class Policy(NamedTuple):
-    init: Callable
-    act: Callable
+    init: Callable  # (params, q0 [N, 4], track) -> memory
+    act: Callable  # (params, memory, state: RaceState, track) -> (u [2] or [k, 2], memory, info)
 
 
 class RaceResult(NamedTuple):
@@ -30,27 +35,57 @@ class RaceResult(NamedTuple):
     events: StepEvents  # each field [steps, N]
     outcome: RaceOutcome
     final: RaceState
+    states: RaceState = None  # each field with a leading [steps+1] axis (the first state included)
+    info: Any = None  # tuple, per policy: its info with a leading [steps] axis
+    memory: Any = None  # tuple, per policy: its memory after the last tick
 
 
-@functools.partial(jax.jit, static_argnames=("policies", "steps", "dt", "vp"))
-def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: float = 0.1,
-             vp: VehicleParams = VehicleParams()) -> RaceResult:
-    """Race N = len(policies) cars from q0 [N, 4] for `steps` ticks of dt seconds.
-    Controls are clipped to the actuator limits before they act."""
-    first = init_race(track, q0)
-    mems = tuple(p.init(q0, track) for p in policies)
+def closed(policy: Policy, params=None) -> Policy:
+    """`policy` with its params fixed to `params`: the result ignores the params it is given
+    (a car whose policy takes none in a race whose params are traced per car)."""
+    return Policy(lambda _, q0, track: policy.init(params, q0, track),
+                  lambda _, mem, state, track: policy.act(params, mem, state, track))
+
+
+def idle_params(policies: tuple) -> tuple:
+    """params for policies that read none (one None per policy)."""
+    return (None,) * len(policies)
+
+
+@functools.partial(jax.jit, static_argnames=("policies", "steps", "dt", "vp", "between"))
+def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: float = DT,
+             vp: VehicleParams = VehicleParams(), params: tuple | None = None, start: RaceState | None = None,
+             memory: tuple | None = None, between: Callable | None = None) -> RaceResult:
+    """Race the cars from q0 [N, 4] for `steps` ticks of dt seconds; policies[i] drives the
+    next car (or block of cars) in order, with params[i] (None: a None each).
+
+    Controls are clipped to the actuator limits before they act. `start` (a RaceState) and
+    `memory` (the policies' memories, e.g. `RaceResult.memory` of an earlier call) continue a
+    race instead of starting one from q0 (whose `first` state the outcome then compares with
+    is `start`). `between(track, state) -> (state, reset [len(policies)] bool)` runs after every
+    race step (e.g. `race.respawn_passed`); a policy whose reset is set starts again from its
+    `init` on the new state."""
+    params = idle_params(policies) if params is None else tuple(params)
+    first = init_race(track, q0) if start is None else start
+    mems = tuple(p.init(a, first.q, track) for p, a in zip(policies, params)) if memory is None else tuple(memory)
 
     def tick(carry, _):
         state, mems = carry
-        outs = [p.act(m, state, track) for p, m in zip(policies, mems)]
-        u = jnp.stack([o[0] for o in outs])
+        outs = [p.act(a, m, state, track) for p, a, m in zip(policies, params, mems)]
+        u = jnp.concatenate([jnp.reshape(o[0], (-1, 2)) for o in outs])
         new, ev = race_step(track, state, u, dt, vp)
-        return (new, tuple(o[1] for o in outs)), (new.q, clip_controls(state.q, u, vp), new.position, ev)
+        mems = tuple(o[1] for o in outs)
+        if between is not None:
+            new, reset = between(track, new)
+            mems = tuple(jax.tree_util.tree_map(lambda a, b: jnp.where(reset[i], a, b),
+                                                p.init(a_, new.q, track), m)
+                         for i, (p, a_, m) in enumerate(zip(policies, params, mems)))
+        rec = (new, clip_controls(state.q, u, vp), ev, tuple(o[2] for o in outs))
+        return (new, mems), rec
 
-    (last, _), (q, u, pos, ev) = jax.lax.scan(tick, (first, mems), None, length=steps)
-    q = jnp.concatenate([q0[None], q], 0)
-    pos = jnp.concatenate([first.position[None], pos], 0)
-    return RaceResult(q, u, pos, ev, outcome(first, last), last)
+    (last, mems), (states, u, ev, info) = jax.lax.scan(tick, (first, mems), None, length=steps)
+    states = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], 0), first, states)
+    return RaceResult(states.q, u, states.position, ev, outcome(first, last), last, states, info, mems)
 
 
 def grid_start(track: trk.Track, s_ego, gaps, offsets, speeds) -> jax.Array:

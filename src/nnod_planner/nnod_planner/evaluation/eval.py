@@ -56,14 +56,6 @@ class EvalContext(NamedTuple):
     subdir: str = ""  # checkpoint sub-folder (e.g. "noisy" for the noisy_data setting)
 
 
-class ThetaPolicy(NamedTuple):
-    """A policy whose weights theta [N, K] are traced per race (not closed over):
-    init(q0, track, theta) -> memory, act(memory, state, track) -> (u, memory)."""
-
-    init: Callable
-    act: Callable
-
-
 # ----------------------------------------------------------------------------------------
 # Policies.
 # ----------------------------------------------------------------------------------------
@@ -76,25 +68,6 @@ def ego_weights(n_cars: int):
     theta = default_weights(n_cars, NOMINAL_BLOCK)
     theta[0, 0] = EGO_OVERTAKE_WEIGHT
     return theta
-
-
-def theta_game_policy(game, car: int, cost, margin: float = 2.0) -> ThetaPolicy:
-    """policies.game_policy with its weights theta [N, K] supplied at init as traced data:
-    the memory is (policies.Memory, theta), and every tick runs policies.game_step."""
-    import jax.numpy as jnp
-
-    from ..policies import Memory, StepArgs, game_step
-
-    def init(q0, track, theta):
-        return Memory(game.zero_controls(q0.dtype), theta.astype(q0.dtype), jnp.array(True)), theta.astype(q0.dtype)
-
-    def act(mem, state, track):
-        m, theta = mem
-        args = StepArgs(jnp.asarray(car), cost, None, theta, jnp.asarray(margin, state.q.dtype))
-        u, m, _ = game_step(game, track, args, m, state.q, 0.0)
-        return u, (m, theta)
-
-    return ThetaPolicy(init, act)
 
 
 def _checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
@@ -156,42 +129,16 @@ def method_label(name: str, ctx: EvalContext) -> str:
 # ----------------------------------------------------------------------------------------
 
 
-def _init_mem(p, q0, track, theta):
-    return p.init(q0, track, theta) if isinstance(p, ThetaPolicy) else p.init(q0, track)
-
-
-def _fallback(mem):
-    """Whether the last control came from the minimal-risk fallback (policies.Memory.cold after
-    the first tick), False for memories that do not say."""
+def race_with_theta(track, q0, theta, policies: tuple, steps: int):
+    """One race of (ego, rival) policies (race_sim.runner.run_race) with the rival's weights
+    theta [N, K] as its traced params. Returns (RaceOutcome, ego mean speed [], ego fallback
+    count [])."""
     import jax.numpy as jnp
 
-    for name in ("fallback", "cold"):
-        if hasattr(mem, name):
-            return jnp.asarray(getattr(mem, name))
-    return jnp.array(False)
+    from race_sim.runner import run_race
 
-
-def race_with_theta(track, q0, theta, policies: tuple, steps: int, dt: float = 0.1):
-    """One race as race_sim.runner.run_race, but ThetaPolicy cars get theta [N, K] at init.
-    Returns (RaceOutcome, ego mean speed [], ego fallback count [])."""
-    import jax
-    import jax.numpy as jnp
-
-    from race_sim.race import init_race, outcome, race_step
-
-    first = init_race(track, q0)
-    mems = tuple(_init_mem(p, q0, track, theta) for p in policies)
-
-    def tick(carry, _):
-        state, mems = carry
-        outs = [p.act(m, state, track) for p, m in zip(policies, mems)]
-        u = jnp.stack([o[0] for o in outs])
-        new, _ = race_step(track, state, u, dt)
-        fb = _fallback(outs[0][1])
-        return (new, tuple(o[1] for o in outs)), (new.q[0, 3], fb)
-
-    (last, _), (v_ego, fb) = jax.lax.scan(tick, (first, mems), None, length=steps)
-    return outcome(first, last), v_ego.mean(), fb.sum()
+    res = run_race(track, q0, policies, steps, params=(None, theta))
+    return res.outcome, res.q[1:, 0, 3].mean(), jnp.sum(res.info[0].fallback)
 
 
 @functools.lru_cache(maxsize=None)
@@ -380,7 +327,10 @@ def main(argv=None) -> int:
     import numpy as np
 
     from ..cli import load_track_or_none
+    from race_sim.runner import closed
+
     from ..costs import CostParams
+    from ..policies import game_policy
     from ..racing_game import RacingGame
     from .metrics import TABLE_HEADER, format_row, race_metrics
 
@@ -393,9 +343,9 @@ def main(argv=None) -> int:
     game = RacingGame(n_cars=n_cars, horizon=args.horizon)
     try:
         if args.setting == "bc_rival":
-            rival = _learned("e2e_bc", game, 1, ctx._replace(subdir=""))
+            rival = closed(_learned("e2e_bc", game, 1, ctx._replace(subdir="")))  # the drawn theta unused
         else:
-            rival = theta_game_policy(game, 1, cost)
+            rival = game_policy(game, 1, None, cost)
         egos = {m: METHODS[m](game, 0, ctx) for m in methods}
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)

@@ -64,9 +64,9 @@ from typing import NamedTuple, Sequence
 
 import jax
 import numpy as np
+from race_sim.race import DT  # s, the control period
 
 CARS = ("ego", "rival")
-DT = 0.1
 DT_NS = 100_000_000
 FORMAT = "nnod-dataset"
 VERSION = 1
@@ -173,14 +173,17 @@ def rival_weights(block: float, side: str, lane: float) -> np.ndarray:
     return w
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _race(cfg: CollectConfig, track, q0, theta_rival, delay, key):
-    """One race in one scan. theta_rival [N, K] (the rival's game), delay [] int.
-    Returns per-tick arrays (see `simulate`)."""
+def expert_policy(cfg: CollectConfig):
+    """The expert of both cars as one race_sim.runner.Policy (a block of cars 0 and 1):
+    params (theta_rival [N, K] of the rival's game, delay [] int, key). Each tick one vmapped
+    solve covers the ego's C option sets and the rival's own game (index C), so the compiled
+    race holds a single copy of the solver; the ego applies the option of lowest smoothed task
+    cost (with hysteresis), after its reaction delay and control noise (noisy variant).
+    info: per-tick e [N], theta [N, K], option [], J [C], fallback [2], iterations [2]."""
     import jax.numpy as jnp
 
     from race_sim import track as trk
-    from race_sim.race import init_race, race_step
+    from race_sim.runner import Policy
     from race_sim.vehicle import VehicleParams, clip_controls
 
     from ..costs import GameArgs, default_weights, option_mask, racing_cost
@@ -191,33 +194,37 @@ def _race(cfg: CollectConfig, track, q0, theta_rival, delay, key):
     vp = VehicleParams()
     cost = cost_params(cfg)
     rc = racing_cost(2, vp)
-    names = [k for k, _ in cfg.ego_options]
-    C = len(names)
+    C = len(cfg.ego_options)
     belief = jnp.asarray(default_weights(2, cfg.ego_belief_block))
     thetas = jnp.stack([belief.at[0].set(jnp.asarray(w)) for _, w in cfg.ego_options])  # [C, N, K]
     mask = option_mask(2)
     thetas = jnp.where(mask, thetas, 0.0)
     D = cfg.noise.delay_max + 1
     u_sigma = jnp.asarray(cfg.noise.u_sigma)
-
     score_w = jnp.asarray(cfg.score_weights)
 
-    def task_cost(X, U, s0):
+    def task_cost(track, X, U, s0):
         X = X.at[:, 8:12].set(score_w)  # every plan scored with the same ego weights
         J = trajectory_costs(rc, X, U, GameArgs(track=track, s0=s0, cost=cost, nod=None))[0]
         return jnp.where(jnp.isfinite(J), J, jnp.inf)
 
-    def tick(carry, k):
-        state, Ue, cur, Ur, fifo, J_prev = carry
+    def init(params, q0, track):
+        U_cold = game.initial_controls(track, q0)
+        Ue0 = jnp.broadcast_to(U_cold, (C,) + U_cold.shape)
+        fifo0 = jnp.broadcast_to(U_cold[0, 0], (D, 2))
+        J0 = jnp.full((C,), jnp.inf, q0.dtype)
+        return Ue0, jnp.array(0), U_cold, fifo0, J0
+
+    def act(params, mem, state, track):
+        theta_rival, delay, key = params
+        Ue, cur, Ur, fifo, J_prev = mem
         q = state.q
         s0, e_now = trk.frenet(track, q[:, :2])
-        # One vmapped solve for the ego's C option sets and the rival's own game (index C):
-        # a single copy of the solver in the compiled race.
         allsol = jax.vmap(lambda th, U: game.solve(track, q, th, U, cost))(
             jnp.concatenate([thetas, theta_rival[None]]), jnp.concatenate([Ue, Ur[None]]))
         sols = jax.tree_util.tree_map(lambda a: a[:C], allsol)
         sol_r = jax.tree_util.tree_map(lambda a: a[C], allsol)
-        J_now = jax.vmap(task_cost, in_axes=(0, 0, None))(sols.X, sols.U, s0)
+        J_now = jax.vmap(task_cost, in_axes=(None, 0, 0, None))(track, sols.X, sols.U, s0)
         a = cfg.score_smoothing
         J = jnp.where(jnp.isfinite(J_prev) & jnp.isfinite(J_now), a * J_prev + (1 - a) * J_now, J_now)
         best = jnp.argmin(J)
@@ -231,29 +238,43 @@ def _race(cfg: CollectConfig, track, q0, theta_rival, delay, key):
         fifo = jnp.concatenate([u_e[None], fifo[:-1]], 0)
         u_app = fifo[delay]
         if cfg.noisy:
-            u_app = u_app + u_sigma * jax.random.normal(jax.random.fold_in(key, k), (2,), u_app.dtype)
+            u_app = u_app + u_sigma * jax.random.normal(jax.random.fold_in(key, state.t), (2,), u_app.dtype)
         u = clip_controls(q, jnp.stack([u_app, u_r]), vp)
-        nxt, ev = race_step(track, state, u, DT, vp)
         cold = game.initial_controls(track, jnp.where(jnp.isfinite(q), q, 0.0))
         ok_e = jax.vmap(lambda s: jnp.all(jnp.isfinite(s.U)) & jnp.all(jnp.isfinite(s.X)))(sols)
         Ue = jnp.where(ok_e[:, None, None, None], jax.vmap(shift_controls)(sols.U), cold[None])
         Ur = jnp.where(fb_r, cold, shift_controls(sol_r.U))
-        out = dict(q=q, s=state.s, e=e_now, progress=state.progress,
-                   collided=state.collided, off_track=state.off_track, u=u, theta=thetas[new],
-                   option=new, J=J, fallback=jnp.stack([fb_e, fb_r]),
-                   iterations=jnp.stack([sol_e.iterations, sol_r.iterations]))
-        return (nxt, Ue, new, Ur, fifo, J), out
+        info = dict(e=e_now, theta=thetas[new], option=new, J=J, fallback=jnp.stack([fb_e, fb_r]),
+                    iterations=jnp.stack([sol_e.iterations, sol_r.iterations]))
+        return u, (Ue, new, Ur, fifo, J), info
 
-    state0 = init_race(track, q0)
-    U_cold = game.initial_controls(track, q0)
-    Ue0 = jnp.broadcast_to(U_cold, (C,) + U_cold.shape)
-    fifo0 = jnp.broadcast_to(U_cold[0, 0], (D, 2))
-    J0 = jnp.full((C,), jnp.inf, q0.dtype)
-    (last, *_), out = jax.lax.scan(tick, (state0, Ue0, jnp.array(0), U_cold, fifo0, J0), jnp.arange(cfg.steps))
-    s_last, e_last = trk.frenet(track, last.q[:, :2])
+    return Policy(init, act)
+
+
+@functools.lru_cache(maxsize=8)
+def _expert(cfg: CollectConfig):
+    return expert_policy(cfg)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _race(cfg: CollectConfig, track, q0, theta_rival, delay, key):
+    """One race of the expert (`expert_policy`) in one scan (race_sim.runner.run_race).
+    theta_rival [N, K] (the rival's game), delay [] int. Returns per-tick arrays (see
+    `simulate`)."""
+    from race_sim import track as trk
+    from race_sim.runner import run_race
+
+    res = run_race(track, q0, (_expert(cfg),), cfg.steps, DT, params=((theta_rival, delay, key),))
+    st, info = res.states, res.info[0]
+    pre = lambda a: a[:-1]  # the state each tick's control answers
+    out = dict(q=pre(st.q), s=pre(st.s), e=info["e"], progress=pre(st.progress), collided=pre(st.collided),
+               off_track=pre(st.off_track), u=res.u, **{k: info[k] for k in ("theta", "option", "J", "fallback",
+                                                                            "iterations")})
+    last = res.final
+    _, e_last = trk.frenet(track, last.q[:, :2])
     final = dict(q=last.q, s=last.s, e=e_last, progress=last.progress, collided=last.collided,
                  off_track=last.off_track)
-    return out, final, last.position, state0.position
+    return out, final, last.position, st.position[0]
 
 
 def simulate(cfg: CollectConfig, seed: int, index: int) -> dict:

@@ -109,20 +109,22 @@ def initial_memory(game: RacingGame, dtype) -> Memory:
 
 def learned_policy(kind: str, path: str | Path | None, game: RacingGame, car: int,
                    cost: CostParams = CostParams(), guard: bool = True, margin: float = 2.0) -> Policy:
-    """A race_sim.runner.Policy of car `car` driven by a checkpoint (None = shipped default)."""
+    """A race_sim.runner.Policy of car `car` driven by a checkpoint (None = shipped default);
+    its network parameters are closed over (params None), or traced when params are given;
+    info is the step's StepInfo."""
     g = runtime_game(game, kind)
-    pred, params, _ = load_model(kind, path)
+    pred, ck_params, _ = load_model(kind, path)
     step = functools.partial(learned_step, g, pred, guard)
 
-    def init(q0, track):
+    def init(params, q0, track):
         return initial_memory(g, q0.dtype)
 
-    def act(mem, state, track):
+    def act(params, mem, state, track):
         dt = state.q.dtype
+        model = ck_params if params is None else params
         args = StepArgs(jnp.asarray(car), jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt), cost), None,
                         jnp.zeros((g.n_cars, K_OPTIONS), dt), jnp.asarray(margin, dt),
-                        jax.tree_util.tree_map(lambda a: a.astype(dt), params))
-        u, mem, _ = step(track, args, mem, state.q, 0.0)
-        return u, mem
+                        jax.tree_util.tree_map(lambda a: a.astype(dt), model))
+        return step(track, args, mem, state.q, 0.0)
 
     return Policy(init, act)
