@@ -34,6 +34,8 @@ from .lq_game import solve_lq_game
 
 # Penalty codes for ResidualCost.kinds.
 SQUARE, LINEAR, EXP, HINGE_SQ = 0, 1, 2, 3
+R_REG = 1e-3  # added to every R^{ii} of each LQ step (solve_game's r_reg)
+S_REG = 1e-6  # spectral shift of each LQ step's coupled matrix (solve_game's reg)
 _EXP_CAP = 10.0  # exp barriers grow linearly beyond exp(_EXP_CAP): bounded conditioning, same direction
 
 
@@ -128,6 +130,53 @@ def linearize(dynamics, x, u, t, args):
     return A, jnp.moveaxis(B, 1, 0)
 
 
+class LQApprox(NamedTuple):
+    """The LQ game of a trajectory (X [T+1, n], U [T, N, m]): `lq_game.solve_lq_game`'s inputs."""
+
+    A: jax.Array  # [T, n, n]
+    B: jax.Array  # [T, N, n, m]
+    Q: jax.Array  # [T+1, N, n, n]
+    l: jax.Array  # [T+1, N, n]
+    R: jax.Array  # [T, N, N, m, m] (not yet regularised)
+    r: jax.Array  # [T, N, N, m]
+    H: jax.Array  # [T, N, N, m, n]
+
+
+def lq_approximation(dynamics, cost: ResidualCost, X, U, args) -> LQApprox:
+    """The horizon-level LQ approximation along X [T+1, n], U [T, N, m]: `linearize` at every
+    step, `quadratize` at every stage 0..T in one vmap (the terminal stage at u = 0)."""
+    T = U.shape[0]
+    ts = jnp.arange(T)
+    A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(dynamics, X[:-1], U, ts, args)
+    Upad = jnp.concatenate([U, jnp.zeros_like(U[:1])], 0)  # terminal stage at u = 0
+    Q, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(cost, X, Upad, jnp.arange(T + 1), args)
+    return LQApprox(A, B, Q, l, R[:-1], r[:-1], H[:-1])
+
+
+def solve_lq_approximation(lq: LQApprox, r_reg: float = R_REG, reg: float = S_REG):
+    """The regularised LQ game of `lq` (r_reg on every R^{ii}, reg the coupled matrix's shift)
+    -> (P [T, N, m, n], alpha [T, N, m]), differentiable in every input."""
+    N, m = lq.R.shape[1], lq.R.shape[-1]
+    eye_R = r_reg * jnp.eye(N)[:, :, None, None] * jnp.eye(m)
+    return solve_lq_game(lq.A, lq.B, lq.Q, lq.l, lq.R + eye_R, lq.r, lq.H, reg=reg)
+
+
+def feedback_rollout(dynamics, x0, X, U, P, alpha, args, eps=None, project_u=None):
+    """The affine feedback policy u_t = U_t - P_t (x_t - X_t) - eps alpha_t (eps None: 1)
+    rolled out from x0 [n]. X [T+1, n] (X[T] unused), U [T, N, m], P [T, N, m, n], alpha
+    [T, N, m] -> (X' [T+1, n], U' [T, N, m])."""
+    ts = jnp.arange(U.shape[0])
+
+    def body(x, inp):
+        t, xh, uh, Pt, at = inp
+        u = uh - jnp.einsum("imn,n->im", Pt, x - xh) - (at if eps is None else eps * at)
+        u = u if project_u is None else project_u(x, u)
+        return dynamics(x, u, t, args), (x, u)
+
+    xT, (Xn, Un) = jax.lax.scan(body, x0, (ts, X[:-1], U, P, alpha))
+    return jnp.concatenate([Xn, xT[None]], 0), Un
+
+
 def solve_game(
     dynamics: Callable,
     cost: ResidualCost,
@@ -140,41 +189,29 @@ def solve_game(
     tol: float = 5e-3,
     ls_steps: int = 15,
     ls_base: float = 1.1,
-    reg: float = 1e-6,
-    r_reg: float = 1e-3,
+    reg: float = S_REG,
+    r_reg: float = R_REG,
 ) -> GameSolution:
     """Feedback-Nash ILQ game from x0 [n], starting from controls U0 [T, N, m].
 
     `dynamics`, `cost`, `project_u` (x, u) -> u (e.g. actuator limits) and the keyword options are
-    static: wrap calls in jax.jit with them bound (functools.partial) or via `make_solver`.
+    static: wrap calls in jax.jit with them bound (functools.partial), as `RacingGame.solve` does.
     `args` is any pytree of traced data (track, opinions, weights). `r_reg` is added to every
     R^{ii} and `reg` to the coupled matrix of each LQ step.
     Returns a GameSolution.
     """
     T, N, m = U0.shape
-    ts = jnp.arange(T)
     steps = jnp.asarray(ls_base, x0.dtype) ** (-(jnp.arange(ls_steps, dtype=x0.dtype) ** 2))
-    eye_R = r_reg * jnp.eye(N)[:, :, None, None] * jnp.eye(m)
 
     def total(X, U):
         c = trajectory_costs(cost, X, U, args)
         return c, jnp.sum(c)
 
     def forward(X, U, P, alpha, eps):
-        def body(x, inp):
-            t, xh, uh, Pt, at = inp
-            u = uh - jnp.einsum("imn,n->im", Pt, x - xh) - eps * at
-            u = u if project_u is None else project_u(x, u)
-            return dynamics(x, u, t, args), (x, u)
-
-        xT, (Xn, Un) = jax.lax.scan(body, x0, (ts, X[:-1], U, P, alpha))
-        return jnp.concatenate([Xn, xT[None]], 0), Un
+        return feedback_rollout(dynamics, x0, X, U, P, alpha, args, eps, project_u)
 
     def lq_step(X, U):
-        A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(dynamics, X[:-1], U, ts, args)
-        Upad = jnp.concatenate([U, jnp.zeros_like(U[:1])], 0)  # terminal stage at u = 0
-        Q, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(cost, X, Upad, jnp.arange(T + 1), args)
-        return solve_lq_game(A, B, Q, l, R[:-1] + eye_R, r[:-1], H[:-1], reg=reg)
+        return solve_lq_approximation(lq_approximation(dynamics, cost, X, U, args), r_reg, reg)
 
     def line_search(X, U, J, P, alpha):
         def cond(s):
@@ -223,8 +260,3 @@ def shift_controls(U: jax.Array, steps: int = 1) -> jax.Array:
     """Warm start for the next receding-horizon solve: U [T, N, m] advanced by `steps`, the last
     control repeated at the end."""
     return jnp.concatenate([U[steps:], jnp.repeat(U[-1:], steps, axis=0)], 0)
-
-
-def feedback_control(sol: GameSolution, x: jax.Array, t: int = 0) -> jax.Array:
-    """The equilibrium strategy at step t applied to a (possibly perturbed) state x [n] -> [N, m]."""
-    return sol.U[t] - jnp.einsum("imn,n->im", sol.P[t], x - sol.X[t])

@@ -5,7 +5,8 @@ A *window* is an observed stretch of a race: states x [T+1, N*4] (physical only)
 u [T, N, 2], and boolean masks of the same shapes (True = observed). Masked values are never
 read: they are replaced before any arithmetic, so changing them cannot change a loss.
 
-Inverse game, after Li et al. (2023) for feedback games (REFERENCE.md):
+Inverse game, after Li et al. (2023, *Cost inference for feedback dynamic games from noisy
+partial state observations and incomplete trajectories*):
   1. Opinion inputs from the model: neural_nod gives z_0 = h_z0(x_0) and eta_t = h_eta(x_t)
      (opinion mode "nod"); mlp_ig gives theta_t = h(x_t), t = 0..T (mode "schedule").
      x_t here are the observed states with unobserved entries interpolated in time from the
@@ -16,14 +17,15 @@ Inverse game, after Li et al. (2023) for feedback games (REFERENCE.md):
      gradient flows through the solver's iterations (a `while_loop`), which keeps compile time
      and memory bounded and the gradient defined even where the solver stopped early.
   3. The LQ approximation is rebuilt at the converged trajectory with the *parameter-
-     dependent* costs: `ilq_game.quadratize` at (X*, U*) with the player weights read from the
-     model's opinion trajectory z_t(phi) (`RacingGame.opinions`: the NOD rollout from z_0 with
-     eta_t, or theta_t; numerically equal to X*'s opinions), `ilq_game.linearize` for A, B.
-     As in the forward solve, the game is played on the physical states (n = 4 N; opinions
-     are autonomous, racing_game's docstring); it is solved differentiably with
-     `solve_lq_game` (ordinary autodiff through the Riccati recursion).
+     dependent* costs: the solver's own `ilq_game.lq_approximation` at (X*, U*) with the player
+     weights read from the model's opinion trajectory z_t(phi) (`RacingGame.opinions`: the NOD
+     rollout from z_0 with eta_t, or theta_t; numerically equal to X*'s opinions). As in the
+     forward solve, the game is played on the physical states (n = 4 N; opinions are
+     autonomous, racing_game's docstring); it is solved differentiably with the solver's
+     regularisation (`ilq_game.solve_lq_approximation`: ordinary autodiff through the Riccati
+     recursion).
   4. The affine feedback policy u_t = U*_t - P_t (x_t - X*_t) - alpha_t is rolled out through
-     the physical dynamics from x_0. d alpha / d phi is the first-order sensitivity of the LQ
+     the physical dynamics from x_0 (`ilq_game.feedback_rollout`, the solver's forward pass). d alpha / d phi is the first-order sensitivity of the LQ
      game's equilibrium to the cost weights, which is the gradient path (P propagates the
      deviations it causes). alpha's *value* at the forward solution is a solver residual
      (the ILQ stops on a small cost change, or where the box limits or the line search block
@@ -47,13 +49,9 @@ import numpy as np
 from race_sim import track as trk
 
 from ..costs import CostParams, GameArgs
-from ..ilq_game import GameSolution, linearize, quadratize
-from ..lq_game import solve_lq_game
+from ..ilq_game import GameSolution, feedback_rollout, lq_approximation, solve_lq_approximation
 from ..racing_game import RacingGame, planned_cost
 from .networks import Predictor
-
-R_REG = 1e-3  # as ilq_game.solve_game: added to every R^{ii}
-S_REG = 1e-6  # spectral shift of each LQ step's coupled matrix
 
 
 class Sigma(NamedTuple):
@@ -141,8 +139,8 @@ def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, op
     policy rolled out from q0. Returns (Q [T+1, N, 4], U [T, N, 2]).
 
     The game is the forward solve's: physical states (n = 4 N), weights read from the
-    opinion trajectory z_t(phi) (`racing_game.planned_cost`). `ilq_game.linearize` /
-    `quadratize` build it at the stopped-gradient trajectory, so z_t(phi) enters through the
+    opinion trajectory z_t(phi) (`racing_game.planned_cost`). `ilq_game.lq_approximation`
+    builds it at the stopped-gradient trajectory, so z_t(phi) enters through the
     weights only and no second derivative of the residuals is ever formed."""
     N, T = game.n_cars, game.horizon
     nq = 4 * N
@@ -151,29 +149,15 @@ def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, op
     Z = game.opinions(z0, opin)  # [T+1, N, K], depends on the parameters
     args = GameArgs(track=track, s0=sg(s0), cost=cost, Z=Z)
     Xs, Us = sg(sol.X[:, :nq]), sg(sol.U)
-    ts = jnp.arange(T)
-    A, B = jax.vmap(linearize, in_axes=(None, 0, 0, 0, None))(game.physical_dynamics, Xs[:-1], Us, ts, args)
-    # Stages 0..T in one vmap (the terminal stage is the stage cost at u = 0, as in the solver).
-    U_ext = jnp.concatenate([Us, jnp.zeros_like(Us[:1])], 0)
-    rc = planned_cost(N, game.vehicle)
-    Qc, l, R, r, H = jax.vmap(quadratize, in_axes=(None, 0, 0, 0, None))(rc, Xs, U_ext, jnp.arange(T + 1), args)
-    R, r, H = R[:-1], r[:-1], H[:-1]
-    eye_R = R_REG * jnp.eye(N)[:, :, None, None] * jnp.eye(2)
-    P, alpha = solve_lq_game(sg(A), sg(B), Qc, l, R + eye_R, r, H, reg=S_REG)
+    lq = lq_approximation(game.physical_dynamics, planned_cost(N, game.vehicle), Xs, Us, args)
+    P, alpha = solve_lq_approximation(lq._replace(A=sg(lq.A), B=sg(lq.B)))
 
     # alpha's value at the forward solution is a residual of the solver (it stops on a small
     # cost change, or with a step the box limits or the line search block): it is removed, its
     # gradient kept, so the rollout reproduces the forward solution in value.
     alpha = alpha - sg(alpha)
-
-    def body(q, inp):
-        t, qb, ub, Pt, at = inp
-        u = game.project_u(None, ub - jnp.einsum("imn,n->im", Pt, q - qb) - at)
-        return game.physical_dynamics(q, u, t, args), (q, u)
-
     q_start = q0.reshape(-1).astype(Xs.dtype)
-    qT, (Qp, Up) = jax.lax.scan(body, q_start, (ts, Xs[:-1], Us, P, alpha))
-    Qp = jnp.concatenate([Qp, qT[None]], 0)
+    Qp, Up = feedback_rollout(game.physical_dynamics, q_start, Xs, Us, P, alpha, args, project_u=game.project_u)
     return Qp.reshape(T + 1, N, 4), Up
 
 
