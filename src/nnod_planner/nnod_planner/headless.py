@@ -11,6 +11,8 @@ import argparse
 import sys
 import time
 
+from race_sim.timing import DT
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nnod-headless-race", description=__doc__.split("\n")[0])
@@ -42,7 +44,7 @@ def main(argv=None) -> int:
     from . import nod as nodm
     from .cli import emit_summary, load_track_or_none
     from .costs import CostParams, default_weights
-    from .policies import game_policy
+    from .planner_step import game_policy
     from .racing_game import RacingGame
 
     track = load_track_or_none("nnod-headless-race", args.track)
@@ -62,7 +64,7 @@ def main(argv=None) -> int:
     policies = (game_policy(ego_game, 0, theta, cost, nod_p),) + tuple(
         game_policy(rival_game, k, theta, cost) for k in range(1, n))
     q0 = random_start(jax.random.PRNGKey(args.seed), track, n)
-    steps = int(round(args.duration / 0.1))
+    steps = int(round(args.duration / DT))
     t0 = time.perf_counter()
     res = run_race(track, q0, policies, steps)
     jax.block_until_ready(res.q)

@@ -30,9 +30,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
-from .planner_node import POLICIES
+from .planner_core import POLICIES
 
 
 class Child:
@@ -212,20 +213,24 @@ class Monitor:
             pass
 
     def summary_from_states(self) -> dict | None:
-        """Outcome from the first and last states seen (positions s_init + progress with
-        s_init = s - progress of the first state)."""
+        """Outcome (race_sim.race.outcome) from the first and last states seen (positions
+        s_init + progress with s_init = s - progress of the first state)."""
         from nnod_msgs_py.wrappers import CarStatus
+        from race_sim.race import RaceState, outcome
 
         if self.first is None or self.last is None or len(self.last.cars) < 2:
             return None
         f, l = self.first, self.last
         s_init = f.s - f.progress
-        pos0, pos1 = f.s, s_init + l.progress
-        bad = int(l.status[0]) & (int(CarStatus.COLLIDED) | int(CarStatus.OFF_TRACK))
-        lead = float(pos1[0] - pos1[1])
-        return dict(safe=not bad, overtook=(not bad) and pos0[0] < pos0[1] and lead > 0,
-                    leading_distance_m=lead, lap_time_s=None, sim_time_s=l.stamp_ns / 1e9,
-                    source="launcher /race/state")
+
+        def state(m):
+            st = np.asarray(m.status, int)
+            return RaceState(m.x, m.progress, m.s, s_init, (st & int(CarStatus.COLLIDED)) > 0,
+                             (st & int(CarStatus.OFF_TRACK)) > 0, np.zeros(len(m.cars), int), 0)
+
+        o = outcome(state(f), state(l))
+        return dict(safe=bool(o.safe), overtook=bool(o.overtook), leading_distance_m=float(o.leading_distance),
+                    lap_time_s=None, sim_time_s=l.stamp_ns / 1e9, source="launcher /race/state")
 
 
 def print_summary(s: dict | None, a, wall: float, monitor: Monitor | None) -> None:

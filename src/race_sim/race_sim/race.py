@@ -16,12 +16,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import track as trk
 from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap, step
 
-DT = 0.1  # s, the control period (every planner, the headless runner and the sim's control grid)
-CONTROL_HZ = 10  # 1 / DT
 BRAKE = -6.0  # m/s^2 of the minimal-risk manoeuvre
 
 
@@ -126,3 +125,65 @@ def outcome(first: RaceState, last: RaceState) -> RaceOutcome:
     behind_start = first.position[0] < first.position[1]
     return RaceOutcome(safe, safe & behind_start & (lead_end > 0), lead_end, last.collided[0],
                        last.off_track[0], last.overtakes[1:].sum())
+
+
+# ------------------------------------------------------------------ race bookkeeping
+# One source for what the sim node, the endurance lap and the launcher summary each did: where a
+# passed rival respawns, when a lap is done, and the rising edges that become events.
+
+
+def place(track: trk.Track, s, e, v) -> jax.Array:
+    """Cars at arc lengths s [n] (m, in [0, length)), lateral offsets e [n] (m, left +) and
+    speeds v [n] (m/s), heading along the centre line. -> q [n, 4]."""
+    xy = trk.to_xy(track, s, jnp.asarray(e))
+    psi = trk.lookup(track, s).heading
+    return jnp.concatenate([xy, psi[:, None], jnp.asarray(v)[:, None]], 1)
+
+
+def respawn(track: trk.Track, state: RaceState, j, pos, speed) -> RaceState:
+    """Car j placed at track position pos (m) on its racing line, heading along the centre
+    line, at speed (m/s; < 0 keeps its speed). The same car, relocated: its bookkeeping stays
+    continuous (position = pos, i.e. progress = pos - s_init; its overtake count is kept, so a
+    race's overtakes count every pass), s is the frenet arc length of the new pose (as
+    race_step computes it), and its collided / off-track flags are cleared."""
+    s = jnp.mod(pos, track.length)
+    e = trk.lookup(track, s).e_race
+    v = jnp.where(speed < 0, state.q[j, 3], speed)
+    qj = place(track, s[None], e[None], v[None])[0].astype(state.q.dtype)
+    s_new, _ = trk.frenet(track, qj[None, :2])
+    return state._replace(
+        q=state.q.at[j].set(qj), s=state.s.at[j].set(s_new[0]),
+        progress=state.progress.at[j].set(pos - state.s_init[j]),
+        collided=state.collided.at[j].set(False), off_track=state.off_track.at[j].set(False))
+
+
+def respawn_passed(track: trk.Track, state: RaceState, margin, gap, speed):
+    """The endurance rule: every rival the ego leads by more than `margin` m respawns `gap` m
+    ahead of the ego (`respawn`, at `speed`). Returns (state, respawned [N] bool)."""
+    pos = state.position
+    passed = (pos[0] - pos > margin) & (jnp.arange(pos.shape[0]) > 0)
+    for j in range(1, pos.shape[0]):
+        moved = respawn(track, state, j, pos[0] + gap, speed)
+        state = jax.tree_util.tree_map(lambda a, b: jnp.where(passed[j], a, b), moved, state)
+    return state, passed
+
+
+def lap_fraction(progress_before, progress_after, length):
+    """Where in a tick a car's progress reached `length` (m, one lap): the fraction in (0, 1]
+    of the tick (linear interpolation), for a lap time (k + fraction) dt of tick k. Works on
+    floats and arrays alike."""
+    return (length - progress_before) / np.maximum(progress_after - progress_before, 1e-9)
+
+
+def rising(now, before):
+    """Rising edges of a flag (bool arrays or lists): set now, not set before."""
+    return np.asarray(now, bool) & ~np.asarray(before, bool)
+
+
+def outcome_from_positions(pos_first, pos_last, bad_last) -> dict:
+    """The paper's outcomes (`outcome`) from track positions (m) of the first and last states
+    [N] and whether the ego was ever collided or off track (numpy; the launcher's summary from
+    /race/state): safe, overtook, leading_distance_m."""
+    lead = float(pos_last[0] - pos_last[1])
+    safe = not bool(bad_last)
+    return dict(safe=safe, overtook=safe and bool(pos_first[0] < pos_first[1]) and lead > 0, leading_distance_m=lead)

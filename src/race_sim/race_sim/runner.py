@@ -19,7 +19,8 @@ import jax
 import jax.numpy as jnp
 
 from . import track as trk
-from .race import DT, RaceOutcome, RaceState, StepEvents, init_race, outcome, race_step
+from .race import RaceOutcome, RaceState, StepEvents, init_race, outcome, place, race_step
+from .timing import DT
 from .vehicle import VehicleParams, clip_controls
 
 
@@ -38,6 +39,7 @@ class RaceResult(NamedTuple):
     states: RaceState = None  # each field with a leading [steps+1] axis (the first state included)
     info: Any = None  # tuple, per policy: its info with a leading [steps] axis
     memory: Any = None  # tuple, per policy: its memory after the last tick
+    resets: jax.Array = None  # [steps, len(policies)] bool: the policy restarted after this tick (`between`)
 
 
 def closed(policy: Policy, params=None) -> Policy:
@@ -75,27 +77,25 @@ def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: f
         u = jnp.concatenate([jnp.reshape(o[0], (-1, 2)) for o in outs])
         new, ev = race_step(track, state, u, dt, vp)
         mems = tuple(o[1] for o in outs)
+        reset = jnp.zeros(len(policies), bool)
         if between is not None:
             new, reset = between(track, new)
             mems = tuple(jax.tree_util.tree_map(lambda a, b: jnp.where(reset[i], a, b),
                                                 p.init(a_, new.q, track), m)
                          for i, (p, a_, m) in enumerate(zip(policies, params, mems)))
-        rec = (new, clip_controls(state.q, u, vp), ev, tuple(o[2] for o in outs))
+        rec = (new, clip_controls(state.q, u, vp), ev, tuple(o[2] for o in outs), reset)
         return (new, mems), rec
 
-    (last, mems), (states, u, ev, info) = jax.lax.scan(tick, (first, mems), None, length=steps)
+    (last, mems), (states, u, ev, info, resets) = jax.lax.scan(tick, (first, mems), None, length=steps)
     states = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], 0), first, states)
-    return RaceResult(states.q, u, states.position, ev, outcome(first, last), last, states, info, mems)
+    return RaceResult(states.q, u, states.position, ev, outcome(first, last), last, states, info, mems, resets)
 
 
 def grid_start(track: trk.Track, s_ego, gaps, offsets, speeds) -> jax.Array:
     """Cars placed on the track: the ego at arc length s_ego (m), car k at s_ego + gaps[k]
     (gaps [N], gaps[0] = 0), lateral offsets [N] (m, left +), speeds [N] (m/s), heading along
     the centre line. -> q0 [N, 4]."""
-    s = jnp.mod(s_ego + jnp.asarray(gaps), track.length)
-    xy = trk.to_xy(track, s, jnp.asarray(offsets))
-    psi = trk.lookup(track, s).heading
-    return jnp.concatenate([xy, psi[:, None], jnp.asarray(speeds)[:, None]], 1)
+    return place(track, jnp.mod(s_ego + jnp.asarray(gaps), track.length), offsets, speeds)
 
 
 def random_start(key, track: trk.Track, n_cars: int = 2, gap=(8.0, 20.0), offset=3.0,

@@ -8,8 +8,9 @@ one spawns `--spawn-gap` m ahead of the ego on the racing line; the ego's opinio
 start are reset then (policy init; with a trained Neural NOD that is the z_0 network). The lap
 ends when the ego has driven one lap length. Reports lap time, overtakes and crashes (rising
 edges of ego collisions and of ego off-track) and writes a speed-profile PNG under
-docs/results/. A Python loop over jitted policy acts and race steps, since respawns change the
-race state.
+docs/results/. The race is race_sim.runner.run_race in chunks of CHUNK ticks (each continuing
+the last), respawning with race_sim.race.respawn_passed between ticks (the sim node's rule),
+until the lap is done, the ego stalls or --max-time passes.
 """
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ import sys
 import time
 
 import numpy as np
+
+CHUNK = 100  # ticks per run_race call
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,24 +41,6 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out-dir", default="docs/results")
     ap.add_argument("--json", help="also write the summary here")
     return ap
-
-
-def spawn_rival(track, state, gap: float, speed: float):
-    """A new rival `gap` m ahead of the ego on the racing line: returns a RaceState whose rival
-    entries are fresh (its position = ego position + gap) and whose ego entries are kept."""
-    import jax.numpy as jnp
-
-    from race_sim import track as trk
-
-    s_new = jnp.mod(state.s[0] + gap, track.length)
-    tp = trk.lookup(track, s_new)
-    xy = trk.to_xy(track, s_new, tp.e_race)
-    q1 = jnp.stack([xy[0], xy[1], tp.heading, jnp.asarray(speed, xy.dtype)])
-    pos_ego = state.position[0]
-    return state._replace(
-        q=state.q.at[1].set(q1), s=state.s.at[1].set(s_new), progress=state.progress.at[1].set(0.0),
-        s_init=state.s_init.at[1].set(pos_ego + gap), collided=state.collided.at[1].set(False),
-        off_track=state.off_track.at[1].set(False), overtakes=state.overtakes.at[1].set(0))
 
 
 def speed_profile_png(path, s, v, t, passes, lap_time, title):
@@ -85,15 +70,14 @@ def main(argv=None) -> int:
     from race_sim.jax_setup import configure
 
     configure(float64=True)
-    import jax
     import jax.numpy as jnp
 
-    from race_sim.race import init_race, race_step
-    from race_sim.runner import grid_start
+    from race_sim.race import init_race, lap_fraction, respawn_passed, rising
+    from race_sim.runner import grid_start, run_race
 
     from ..cli import emit_summary, load_track_or_none
     from ..costs import CostParams, default_weights
-    from ..policies import game_policy
+    from ..planner_step import game_policy
     from ..racing_game import RacingGame
     from .eval import METHODS, EvalContext, MethodUnavailable, method_label
 
@@ -113,56 +97,56 @@ def main(argv=None) -> int:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
     rival = game_policy(game, 1, default_weights(2, args.rival_block_weight), cost)
-    ego_act, rival_act = jax.jit(ego.act), jax.jit(rival.act)
-    ego_init, rival_init = jax.jit(ego.init), jax.jit(rival.init)
-    step = jax.jit(race_step, static_argnums=(3,))
-    respawn = jax.jit(spawn_rival, static_argnums=(2, 3))
+    pols = (ego, rival)
+
+    def between(track, state):  # a passed rival respawns ahead; both policies start afresh then
+        state, moved = respawn_passed(track, state, args.pass_margin, args.spawn_gap, args.start_speed)
+        return state, jnp.broadcast_to(moved.any(), (len(pols),))
 
     dt = game.dt
     q0 = grid_start(track, 0.0, jnp.array([0.0, args.spawn_gap]), jnp.zeros(2), jnp.full(2, args.start_speed))
     state = init_race(track, q0)
-    m_ego, m_riv = ego_init(q0, track), rival_init(q0, track)
+    mems = tuple(p.init(None, q0, track) for p in pols)
     lap_len = float(track.length)
     n_max = int(args.max_time / dt)
-    log_s, log_v, log_t, passes = [0.0], [float(q0[0, 3])], [0.0], []
-    crashes = offs = 0
-    prev_coll = prev_off = False
-    lap_time = None
-    slow_ticks, stalled = 0, False
+    prog_ego, v_ego, coll, off, resets = [np.zeros(1)], [np.asarray(q0[:1, 3])], [], [], []
     t0 = time.perf_counter()
-    for k in range(n_max):
-        u0, m_ego = ego_act(m_ego, state, track)
-        u1, m_riv = rival_act(m_riv, state, track)
-        state, ev = step(track, state, jnp.stack([u0, u1]), dt)
-        coll, off = bool(ev.collision[0]), bool(ev.off_track[0])
-        crashes += int(coll and not prev_coll)
-        offs += int(off and not prev_off)
-        prev_coll, prev_off = coll, off
-        prog_ego = float(state.progress[0])
-        log_s.append(prog_ego)
-        log_v.append(float(state.q[0, 3]))
-        log_t.append((k + 1) * dt)
-        if prog_ego >= lap_len:
-            # interpolate the crossing within the last step
-            frac = (lap_len - log_s[-2]) / max(prog_ego - log_s[-2], 1e-9)
-            lap_time = (k + frac) * dt
+    done = None  # index of the last tick raced
+    for _ in range(0, n_max, CHUNK):
+        res = run_race(track, state.q, pols, CHUNK, dt, game.vehicle, start=state, memory=mems, between=between)
+        state, mems = res.final, res.memory
+        prog_ego.append(np.asarray(res.states.progress[1:, 0]))
+        v_ego.append(np.asarray(res.states.q[1:, 0, 3]))
+        coll.append(np.asarray(res.events.collision[:, 0]))
+        off.append(np.asarray(res.events.off_track[:, 0]))
+        resets.append(np.asarray(res.resets[:, 0]))
+        s_all, v_all = np.concatenate(prog_ego), np.concatenate(v_ego)
+        slow = v_all[1:] < 1.0
+        run = np.zeros(len(slow), int)  # consecutive slow ticks up to each tick
+        for k in range(len(slow)):
+            run[k] = (run[k - 1] + 1 if k else 1) if slow[k] else 0
+        ends = np.nonzero((s_all[1:] >= lap_len) | (run * dt >= args.stall_time))[0]
+        if len(ends) or len(s_all) - 1 >= n_max:
+            done = min(ends[0] if len(ends) else n_max - 1, n_max - 1)
             break
-        slow_ticks = slow_ticks + 1 if log_v[-1] < 1.0 else 0
-        if slow_ticks * dt >= args.stall_time:
-            stalled = True
-            break
-        pos = state.position
-        if float(pos[0] - pos[1]) > args.pass_margin:
-            passes.append(prog_ego)
-            state = respawn(track, state, args.spawn_gap, args.start_speed)
-            m_ego, m_riv = ego_init(state.q, track), rival_init(state.q, track)  # opinions reset
+    n = done + 1  # ticks raced
+    log_s, log_v = s_all[:n + 1], v_all[:n + 1]
+    log_t = np.arange(n + 1) * dt
+    lap_time = None
+    if log_s[-1] >= lap_len:  # the crossing, interpolated within the last tick
+        lap_time = (done + lap_fraction(log_s[-2], log_s[-1], lap_len)) * dt
+    stalled = lap_time is None and bool(run[done] * dt >= args.stall_time)
+    c, o = np.concatenate(coll)[:n], np.concatenate(off)[:n]
+    crashes = int(rising(c, np.r_[False, c[:-1]]).sum())
+    offs = int(rising(o, np.r_[False, o[:-1]]).sum())
+    passes = [float(x) for x in log_s[1:][np.concatenate(resets)[:n] & (np.arange(n) < done)]]
     wall = time.perf_counter() - t0
     label = method_label(args.method, ctx)
     out = {
         "track": args.track, "method": args.method, "label": label, "lap_length_m": lap_len,
-        "lap_time_s": None if lap_time is None else round(lap_time, 2),
-        "finished": lap_time is not None, "stalled": stalled, "sim_time_s": round(log_t[-1], 1),
-        "progress_m": round(log_s[-1], 1), "overtakes": len(passes),
+        "lap_time_s": None if lap_time is None else round(float(lap_time), 2),
+        "finished": lap_time is not None, "stalled": stalled, "sim_time_s": round(float(log_t[-1]), 1),
+        "progress_m": round(float(log_s[-1]), 1), "overtakes": len(passes),
         "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs,
         "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1),
     }

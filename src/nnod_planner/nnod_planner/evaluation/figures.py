@@ -4,7 +4,7 @@ Example:
   python -m nnod_planner.evaluation.figures --out-dir docs/results --track default --seed 0
 
 fig2_snapshots.png  (paper Fig. 2) One race of `--duration` s (default 8) on `--track`: the
-    ego is the shipped Neural NOD checkpoint (learning.policies.learned_step, Theorem-1
+    ego is the shipped Neural NOD checkpoint (learning.learned_policy.learned_step, Theorem-1
     guard), the rival the fixed-weight game with weights the ego cannot see (trial 0 of
     eval.draw_trials(seed, 1, track, "id"): randomised start, ego behind, rival block weight
     ~ U[0, 30]). Three snapshots at 1/8, 4/8 and 7/8 of the race show the local track (edges,
@@ -14,7 +14,7 @@ fig2_snapshots.png  (paper Fig. 2) One race of `--duration` s (default 8) on `--
 fig4_replay.png  (paper Fig. 4) Ground truth against simulation: the recorded joint states
     (/race/state) of one expert bag (`--bag`, default the first bags/expert/*.mcap written by
     nnod-collect), and a race from the recorded initial state in which the ego is the Neural
-    NOD and the rival replays its recorded trajectory by pure pursuit (policies.replay_step).
+    NOD and the rival replays its recorded trajectory by pure pursuit (planner_step.replay_step).
     Panels: x-y paths of both cars (recorded solid, simulated dashed) over the track, ego
     speed (m/s) over time (recorded vs simulated), the simulated ego's opinions over time.
     The bag's own track (nnod_collect metadata) is used when it names one.
@@ -26,14 +26,14 @@ car 1 = rival; the control period is 0.1 s. Exit status: 0 when both figures wer
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import pathlib
 import sys
 import time
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
+from race_sim.timing import DT
 
 CARS = ("ego", "rival")
 EXPERT_DIR = pathlib.Path("bags/expert")
@@ -64,84 +64,43 @@ class Rollout(NamedTuple):
 # ----------------------------------------------------------------------------------------
 
 
-def neural_nod_ego(game, cost, track):
-    """(step, init) of the shipped Neural NOD as car 0: step(mem, q [N, 4], t) ->
-    (u [2], mem, StepInfo), jitted; init(dtype) -> cold Memory. Raises FigureError without
-    a usable checkpoint."""
-    import jax
-    import jax.numpy as jnp
-
-    from ..costs import K_OPTIONS
-    from ..learning.policies import initial_memory, learned_step, load_model, runtime_game
+def neural_nod_ego(game, cost):
+    """The shipped Neural NOD as car 0 (a race_sim.runner.Policy, info its StepInfo). Raises
+    FigureError without a usable checkpoint."""
+    from ..learning.learned_policy import learned_policy
     from ..learning.train import CheckpointError
-    from ..policies import StepArgs
 
-    g = runtime_game(game, "neural_nod")
     try:
-        pred, params, _ = load_model("neural_nod")
+        return learned_policy("neural_nod", None, game, 0, cost)
     except CheckpointError as e:
         raise FigureError(f"neural_nod checkpoint: {e} (see docs/LEARNING.md)") from None
-    args = StepArgs(jnp.asarray(0), cost, None, jnp.zeros((g.n_cars, K_OPTIONS)), jnp.asarray(2.0), params)
-    fn = jax.jit(functools.partial(learned_step, g, pred, True))
-    return (lambda mem, q, t: fn(track, args, mem, q, jnp.asarray(t))), (lambda dtype: initial_memory(g, dtype))
 
 
-def game_rival(game, cost, track):
-    """(act, init) of the fixed-weight game rival (car 1): act(mem, state, t) -> (u [2], mem),
-    jitted; init(q0 [N, 4], track, theta [N, K]) -> its memory (weights theta)."""
-    import jax
+def game_rival(game, cost):
+    """The fixed-weight game rival (car 1); its params are its weights theta [N, K]."""
+    from ..planner_step import game_policy
 
-    from .eval import theta_game_policy
-
-    pol = theta_game_policy(game, 1, cost)
-    act = jax.jit(pol.act)
-    return (lambda mem, state, t: act(mem, state, track)), pol.init
+    return game_policy(game, 1, None, cost)
 
 
-def replay_rival(game, track, rec_t, rec_q, lookahead: float = LOOKAHEAD):
-    """act(mem, state, t) -> (u [2], mem) of car 1 following rec_q [M, 4] at rec_t [M] (s)."""
-    import jax
+def replay_rival(game, t0: float, lookahead: float = LOOKAHEAD):
+    """Car 1 following a recording; params (rec_t [M] s, rec_q [M, 4]), tick k at t0 + k dt."""
+    from ..planner_step import replay_policy
+
+    return replay_policy(game, 1, lookahead, t0, game.dt)
+
+
+def simulate(track, q0, ego, rival, rival_params, steps: int, t0: float = 0.0, dt: float = DT) -> Rollout:
+    """Race the ego and rival policies from q0 [N, 4] for `steps` ticks
+    (race_sim.runner.run_race), keeping the ego's StepInfo every tick."""
     import jax.numpy as jnp
 
-    from ..costs import K_OPTIONS
-    from ..learning.policies import initial_memory
-    from ..policies import StepArgs, replay_step
+    from race_sim.runner import run_race
 
-    args = StepArgs(jnp.asarray(1), None, None, jnp.zeros((game.n_cars, K_OPTIONS)), jnp.asarray(2.0))
-    fn = jax.jit(functools.partial(replay_step, game))
-    rec_t, rec_q = jnp.asarray(rec_t), jnp.asarray(rec_q)
-
-    def act(mem, state, t):
-        u, mem, _ = fn(track, args, mem, state.q, jnp.asarray(t), rec_t, rec_q, lookahead)
-        return u, mem
-
-    return act, initial_memory(game, rec_q.dtype)
-
-
-def simulate(track, q0, ego: Callable, ego_mem, rival: Callable, rival_mem, steps: int,
-             t0: float = 0.0, dt: float = 0.1) -> Rollout:
-    """Race from q0 [N, 4] for `steps` ticks: a Python loop over jitted steps (the ego's
-    StepInfo is kept every tick, which a lax.scan over run_race's policies would drop)."""
-    import jax
-    import jax.numpy as jnp
-
-    from race_sim.race import init_race, race_step
-
-    step = jax.jit(race_step, static_argnums=(3,))
-    state = init_race(track, jnp.asarray(q0))
-    qs, plans, zs = [np.asarray(state.q)], [], []
-    fallbacks = 0
-    for k in range(steps):
-        t = t0 + k * dt
-        u0, ego_mem, info = ego(ego_mem, state.q, t)
-        u1, rival_mem = rival(rival_mem, state, t)
-        state, _ = step(track, state, jnp.stack([u0, u1]), dt)
-        qs.append(np.asarray(state.q))
-        plans.append(np.asarray(info.plan))
-        zs.append(np.asarray(info.z))
-        fallbacks += int(info.fallback)
-    return Rollout(t0 + dt * np.arange(steps + 1), np.stack(qs), np.stack(plans), np.stack(zs), fallbacks,
-                   bool(state.collided[0]), bool(state.off_track[0]))
+    res = run_race(track, jnp.asarray(q0), (ego, rival), steps, dt, params=(None, rival_params))
+    info = res.info[0]
+    return Rollout(t0 + dt * np.arange(steps + 1), np.asarray(res.q), np.asarray(info.plan), np.asarray(info.z),
+                   int(np.asarray(info.fallback).sum()), bool(res.final.collided[0]), bool(res.final.off_track[0]))
 
 
 # ----------------------------------------------------------------------------------------
@@ -182,7 +141,7 @@ def read_recording(bag: pathlib.Path) -> tuple[np.ndarray, list[np.ndarray], lis
     /race/state. Raises FigureError for an unreadable bag or a missing car."""
     from nnod_msgs_py.bag import BagError
 
-    from ..planner_node import PlannerConfigError, load_recording
+    from ..planner_core import PlannerConfigError, load_recording
 
     ts, qs = [], []
     for car in CARS:
@@ -360,13 +319,11 @@ def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) ->
     from .eval import draw_trials
 
     track, cost, game = _setup(track_name)
-    ego, ego_init = neural_nod_ego(game, cost, track)
+    ego = neural_nod_ego(game, cost)
     q0s, thetas, blocks = draw_trials(seed, 1, track, "id")
     q0 = q0s[0].astype(jnp.result_type(float))
-    rival, rival_init = game_rival(game, cost, track)
     steps = max(int(round(duration / game.dt)), 1)
-    ro = simulate(track, q0, ego, ego_init(q0.dtype), rival, rival_init(q0, track, thetas[0].astype(q0.dtype)),
-                  steps, dt=game.dt)
+    ro = simulate(track, q0, ego, game_rival(game, cost), thetas[0].astype(q0.dtype), steps, dt=game.dt)
     snaps = sorted({min(max(int(round(f * duration / game.dt)), 0), steps - 1) for f in SNAPSHOT_FRACTIONS})
     lead = lambda k: _lead(track, ro.q[k])
     title = (f"Neural NOD ego vs fixed-weight game rival (block weight {float(blocks[0]):.1f}), track "
@@ -399,12 +356,12 @@ def make_fig4(out: pathlib.Path, track_name: str, bag: pathlib.Path | None, dura
         track_name = recorded
     t0, rec_t, rec_q = read_recording(bag)
     track, cost, game = _setup(track_name)
-    ego, ego_init = neural_nod_ego(game, cost, track)
-    rival, rival_mem = replay_rival(game, track, rec_t[1], rec_q[1])
+    ego = neural_nod_ego(game, cost)
     span = min(t[-1] for t in rec_t) - t0
     steps = max(int(np.floor((span if duration is None else min(duration, span)) / game.dt + 1e-9)), 1)
     q0 = np.stack([interp_state(t0, t, q) for t, q in zip(rec_t, rec_q)])
-    ro = simulate(track, q0, ego, ego_init(q0.dtype), rival, rival_mem, steps, t0=t0, dt=game.dt)
+    rec = (np.asarray(rec_t[1]), np.asarray(rec_q[1]))
+    ro = simulate(track, q0, ego, replay_rival(game, float(t0)), rec, steps, t0=t0, dt=game.dt)
     title = (f"recorded ({bag.name}) vs simulated (ego Neural NOD, rival replayed), track {track_name}{note}: "
              f"{steps * game.dt:.1f} s, ego lead at the end {_lead(track, ro.q[-1]):+.1f} m simulated, "
              f"{_lead(track, np.stack([interp_state(ro.t[-1], t, q) for t, q in zip(rec_t, rec_q)])):+.1f} m "

@@ -35,6 +35,7 @@ import pathlib
 import sys
 
 import numpy as np
+from race_sim.timing import DT
 
 
 def run_study(lam: float = 0.5, eps: float = 1e-3, duration: float = 20.0, dt: float = 0.1, seed: int = 0,
@@ -210,42 +211,48 @@ def game_nod_params(lam: float = 0.125, d: float = 1.5, inhibition: float = 8.0,
     return p._replace(b=jnp.asarray(b, p.b.dtype), beta=jnp.asarray(beta, p.beta.dtype))
 
 
-def _race_logged_impl(game_e, game_r, steps, track, q0, args_e, args_r):
-    """Ego (car 0, `game_e`) and rival (car 1, `game_r`) game planners (`policies.game_step`:
-    warm start, guards, fallback, exactly as `policies.game_policy`) for `steps` ticks, logging
-    what run_race does not: the ego's opinions and applied steering and its plan 1 s ahead.
-    Returns q [S+1, 2, 4], z [S+1, 2, K] (opinions used at each tick; z[S] the next ones),
-    steer [S], plan_lateral [S] (ego minus rival lateral offset in the ego's plan, 1 s ahead),
-    fallback [S, 2], collided [2], off_track [2]."""
-    import jax
+def _logged_game_policy(game):
+    """planner_step.game_step of the car in params (StepArgs, traced: one compile serves every
+    variant's weights and NOD parameters), memory as `planner_step.game_policy`; its info adds
+    plan_lateral, the ego-minus-rival lateral offset in the plan 1 s ahead."""
     import jax.numpy as jnp
 
     from race_sim import track as trk
-    from race_sim.race import init_race, race_step
+    from race_sim.runner import Policy
 
-    from ..policies import DT, Memory, game_step
+    from ..planner_step import Memory, game_step
 
-    ahead = min(10, game_e.horizon)
+    ahead = min(10, game.horizon)
 
-    def mem0(game, args):
+    def init(args, q0, track):
         return Memory(game.zero_controls(q0.dtype), args.z0.astype(q0.dtype), jnp.array(True))
 
-    def tick(carry, _):
-        state, me, mr = carry
-        ue, me, ie = game_step(game_e, track, args_e, me, state.q, 0.0)
-        ur, mr, ir = game_step(game_r, track, args_r, mr, state.q, 0.0)
-        u = jnp.stack([ue, ur])
-        new, _ = race_step(track, state, u, DT, game_e.vehicle)
-        _, pe = trk.frenet(track, ie.plan[:, ahead, :2])
-        logs = (new.q, me.z, u[0, 1], pe[0] - pe[1], jnp.stack([ie.fallback, ir.fallback]))
-        return (new, me, mr), logs
+    def act(args, mem, state, track):
+        u, mem, info = game_step(game, track, args, mem, state.q, 0.0)
+        _, pe = trk.frenet(track, info.plan[:, ahead, :2])
+        return u, mem, (info, pe[0] - pe[1])
 
-    first = init_race(track, q0)
-    (last, _, _), (q, z, steer, plan_lat, fb) = jax.lax.scan(
-        tick, (first, mem0(game_e, args_e), mem0(game_r, args_r)), None, length=steps)
-    q = jnp.concatenate([q0[None], q], 0)
-    z = jnp.concatenate([args_e.z0[None].astype(z.dtype), z], 0)
-    return q, z, steer, plan_lat, fb, last.collided, last.off_track
+    return Policy(init, act)
+
+
+def _race_logged_impl(game_e, game_r, steps, track, q0, args_e, args_r):
+    """Ego (car 0, `game_e`) and rival (car 1, `game_r`) game planners (`planner_step.game_step`:
+    warm start, guards, fallback, exactly as `planner_step.game_policy`) for `steps` ticks
+    (race_sim.runner.run_race), logging the ego's opinions and applied steering and its plan
+    1 s ahead. Returns q [S+1, 2, 4], z [S+1, 2, K] (opinions used at each tick; z[S] the next
+    ones), steer [S], plan_lateral [S] (ego minus rival lateral offset in the ego's plan, 1 s
+    ahead), fallback [S, 2], collided [2], off_track [2]."""
+    import jax.numpy as jnp
+
+    from race_sim.timing import DT
+    from race_sim.runner import run_race
+
+    pols = (_logged_game_policy(game_e), _logged_game_policy(game_r))
+    res = run_race(track, q0, pols, steps, DT, game_e.vehicle, params=(args_e, args_r))
+    (ie, plan_lat), (ir, _) = res.info
+    z = jnp.concatenate([ie.z, res.memory[0].z[None]], 0)
+    fb = jnp.stack([ie.fallback, ir.fallback], 1)
+    return res.q, z, res.u[:, 0, 1], plan_lat, fb, res.final.collided, res.final.off_track
 
 
 @functools.lru_cache(maxsize=1)
@@ -271,7 +278,7 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
       "nod_guarded":   the same with `nod.break_indecision(params, margin)`;
       "fixed_perturbed" (not in the default set): fixed weights split like the NOD's z0.
     Every ego solves the joint game each tick (horizon `horizon`, 0.1 s) and applies its own
-    first control, as `policies.game_policy` does.
+    first control, as `planner_step.game_policy` does.
 
     Returns a dict: "t" [S+1] (s); per variant v: v + "/q" [S+1, 2, 4], v + "/z" [S+1, K] (the
     ego's opinions), v + "/lateral" [S+1] (ego minus rival lateral offset e, m, left/inside +),
@@ -287,12 +294,12 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
 
     from .. import nod as nodm
     from ..costs import CostParams, option_mask
-    from ..policies import StepArgs
+    from ..planner_step import StepArgs
     from ..racing_game import RacingGame, constant_nod
 
     track = symmetric_track() if track is None else track
     mask = option_mask(2)
-    steps = int(round(duration / 0.1))
+    steps = int(round(duration / DT))
     q0 = grid_start(track, s_ego, jnp.array([0.0, gap]), jnp.zeros(2), jnp.full(2, speed))
     dt = q0.dtype
     cost = CostParams(v_scale=jnp.asarray(v_scale, dt))
@@ -304,7 +311,7 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
     p_u = game_nod_params(lam, d, inhibition, overtake)
     p_g = nodm.break_indecision(p_u, mask, margin=margin)
     z0 = theta.at[0, EGO_IN].add(eps).at[0, EGO_OUT].add(-eps)
-    out = {"t": np.arange(steps + 1) * 0.1, "variants": tuple(variants), "eps": eps}
+    out = {"t": np.arange(steps + 1) * DT, "variants": tuple(variants), "eps": eps}
     for v in variants:
         if v == "fixed":
             game, args = fixed, StepArgs(jnp.asarray(0), cost, None, theta, off_margin)

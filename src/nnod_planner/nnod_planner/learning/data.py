@@ -27,7 +27,7 @@ Races (car 0 = "ego", car 1 = "rival", `runner.random_start`: the rival 8-20 m a
          assumes the rival blocks with weight 15 (the range's middle).
 Both play `RacingGame` (planner horizon 21, 15 ILQ iterations; a tick's four solves are one
 vmapped solve), warm-started from their previous plan; a non-finite plan gives the
-minimal-risk control (policies.safe_first_control).
+minimal-risk control (planner_step.safe_first_control).
 
 Noisy-partial variant (--noisy), a stand-in for human demonstrations seen by sensors:
   reaction delay   the ego applies the control it chose `delay` ticks earlier, delay ~ U{0..2}
@@ -64,10 +64,10 @@ from typing import NamedTuple, Sequence
 
 import jax
 import numpy as np
-from race_sim.race import DT  # s, the control period
+from race_sim.timing import CONTROL_HZ, DT
 
 CARS = ("ego", "rival")
-DT_NS = 100_000_000
+DT_NS = 10**9 // CONTROL_HZ
 FORMAT = "nnod-dataset"
 VERSION = 1
 
@@ -188,7 +188,7 @@ def expert_policy(cfg: CollectConfig):
 
     from ..costs import GameArgs, default_weights, option_mask, racing_cost
     from ..ilq_game import shift_controls, trajectory_costs
-    from ..policies import safe_first_control
+    from ..planner_step import safe_first_control
 
     game = _game(cfg)
     vp = VehicleParams()
