@@ -33,6 +33,14 @@ def configure(float64: bool = True) -> None:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
+def configure_jax(float32: bool = False) -> str:
+    """float64 unless float32, and the persistent compilation cache (`configure`, `cache_dir`:
+    $JAX_COMPILATION_CACHE_DIR, else <repo>/.cache/jax, else ~/.cache/nnod/jax). Call before
+    any JAX array is made (the track's dtype is fixed when it is loaded). Returns the folder."""
+    configure(float64=not float32)
+    return str(cache_dir())
+
+
 def split_host(devices: int) -> None:
     """Expose the CPU as `devices` XLA host devices (XLA_FLAGS
     --xla_force_host_platform_device_count), so that data-parallel code (`nnod-train`'s

@@ -49,125 +49,14 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
+from nnod_msgs_py.node_params import declare_params, overrides_from, ros_args_with_defaults, split_cli, yaml_defaults
 
-CONTROL_HZ = 10
+from .jax_setup import configure_jax
+from .timing import CONTROL_HZ
+
 CONTROL_PERIOD_NS = 10**9 // CONTROL_HZ
 CONFIG = Path(__file__).resolve().parent / "config" / "sim.yaml"
 NODE_NAME = "nnod_sim"
-
-
-# ------------------------------------------------------------------ shared node helpers
-
-def configure_jax(float32: bool = False) -> str:
-    """float64 unless float32, and the persistent compilation cache (race_sim.jax_setup:
-    $JAX_COMPILATION_CACHE_DIR, else <repo>/.cache/jax, else ~/.cache/nnod/jax). Call before
-    any JAX array is made (the track's dtype is fixed when it is loaded). Returns the folder."""
-    from . import jax_setup
-
-    jax_setup.configure(float64=not float32)
-    return str(jax_setup.cache_dir())
-
-
-def yaml_defaults(path: Path) -> dict:
-    """The `/**` ros__parameters of a defaults file, flattened to ROS names ("grid.gap")."""
-    with open(path) as f:
-        doc = yaml.safe_load(f) or {}
-    params = (doc.get("/**") or {}).get("ros__parameters") or {}
-    flat: dict = {}
-
-    def walk(prefix, d):
-        for k, v in d.items():
-            if isinstance(v, dict):
-                walk(f"{prefix}{k}.", v)
-            else:
-                flat[prefix + k] = v
-
-    walk("", params)
-    return flat
-
-
-def declare_params(node, defaults: dict, flexible: tuple = ()) -> dict:
-    """Declare every parameter of `defaults` (flattened YAML) on `node` and return their values,
-    coerced to the default's type: an int where a float is expected is fine (YAML `30`), a
-    wrong type raises ValueError naming the parameter. Names starting with one of `flexible`
-    may also be lists (e.g. NOD parameters given per slot)."""
-    from rcl_interfaces.msg import ParameterDescriptor
-
-    out = {}
-    for name, default in defaults.items():
-        if name == "use_sim_time":
-            continue
-        v = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
-        out[name] = _coerce(name, v, default, any(name.startswith(f) for f in flexible))
-    return out
-
-
-def _coerce(name, v, default, flexible):
-    def bad():
-        return ValueError(f"parameter {name}: expected {type(default).__name__} like {default!r}, got {v!r}")
-
-    if flexible and isinstance(v, (list, tuple)):
-        return [float(x) for x in v]
-    if isinstance(default, bool):
-        if not isinstance(v, bool):
-            raise bad()
-        return v
-    if isinstance(default, int):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v):
-            raise bad()
-        return int(v)
-    if isinstance(default, float):
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise bad()
-        return float(v)
-    if isinstance(default, str):
-        if not isinstance(v, str):
-            raise bad()
-        return v
-    if isinstance(default, (list, tuple)):
-        if not isinstance(v, (list, tuple)):
-            raise bad()
-        return list(v)
-    return v
-
-
-def ros_args_with_defaults(ros_args: list[str], defaults_file: Path) -> list[str]:
-    """rclpy.init args with `defaults_file` as the first (lowest-priority) params file: later
-    params files and -p overrides win."""
-    args = list(ros_args)
-    if "--ros-args" in args:
-        i = args.index("--ros-args") + 1
-        return args[:i] + ["--params-file", str(defaults_file)] + args[i:]
-    return args + ["--ros-args", "--params-file", str(defaults_file)]
-
-
-def split_cli(parser: argparse.ArgumentParser, argv: list[str] | None):
-    """argparse before rclpy: known options for us, everything else (and --ros-args ...)
-    for ROS. Returns (namespace, ros_args)."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        ours, ros = argv[:i], argv[i:]
-    else:
-        ours, ros = argv, []
-    ns, unknown = parser.parse_known_args(ours)
-    return ns, unknown + ros
-
-
-def overrides_from(ns: argparse.Namespace, names: dict[str, str]) -> list[str]:
-    """-p name:=value for every option given (not None). names: dest -> parameter name."""
-    out = []
-    for dest, param in names.items():
-        v = getattr(ns, dest, None)
-        if v is None:
-            continue
-        if isinstance(v, bool):
-            v = "true" if v else "false"
-        elif isinstance(v, (list, tuple)):
-            v = "[" + ",".join(str(x) for x in v) + "]"
-        out += ["-p", f"{param}:={v}"]
-    return out
 
 
 # ------------------------------------------------------------------ the core, jitted
@@ -177,16 +66,13 @@ def make_core(sim_hz: int):
 
     step(track, state, u [N, 2], brake [N] bool) -> (state', StepEvents, e [N], u_applied [N, 2]):
       cars with brake set use the minimal-risk control; controls are clipped by race_step.
-    respawn(track, state, j, pos, speed) -> state with car j placed at track position pos (m) on
-      its racing line at speed (m/s; < 0 keeps its speed); flags cleared, position = pos.
+    respawn(track, state, margin, gap, speed) -> (state, respawned [N]): race.respawn_passed.
     """
     import jax
     import jax.numpy as jnp
 
-    from .race import minimal_risk_control
     from . import track as trk
-    from .race import race_step
-    from .runner import grid_start
+    from .race import minimal_risk_control, race_step, respawn_passed
     from .vehicle import clip_controls
 
     dt = 1.0 / sim_hz
@@ -200,19 +86,7 @@ def make_core(sim_hz: int):
         _, e = trk.frenet(track, new.q[:, :2])
         return new, ev, e, applied
 
-    @jax.jit
-    def respawn(track, state, j, pos, speed):
-        s = jnp.mod(pos, track.length)
-        e = trk.lookup(track, s).e_race
-        v = jnp.where(speed < 0, state.q[j, 3], speed)
-        qj = grid_start(track, s, jnp.zeros(1), e[None], v[None])[0].astype(state.q.dtype)
-        s_new, _ = trk.frenet(track, qj[None, :2])
-        return state._replace(
-            q=state.q.at[j].set(qj), s=state.s.at[j].set(s_new[0]),
-            progress=state.progress.at[j].set(pos - state.s_init[j]),
-            collided=state.collided.at[j].set(False), off_track=state.off_track.at[j].set(False))
-
-    return step, respawn
+    return step, jax.jit(respawn_passed)
 
 
 # ------------------------------------------------------------------ the node
@@ -274,7 +148,7 @@ class SimNode:
         st = jax.device_get(self._init_race())
         for _ in range(2):  # numpy states in, as in the loop: one signature
             st = jax.device_get(self._step(self.track, st, jnp.zeros((N, 2)), jnp.zeros(N, bool))[0])
-        self._respawn(self.track, st, 1 % N, float(st.position[0]), -1.0).q.block_until_ready()
+        self._respawn(self.track, st, 1e9, 0.0, -1.0)[0].q.block_until_ready()
         n.get_logger().info(f"core compiled in {time.perf_counter() - t0:.2f} s")
 
         self._setup_ros()
@@ -476,17 +350,17 @@ class SimNode:
                 self.publish_diagnostics()
 
     def _events(self, prev, ev):
+        from .race import lap_fraction, rising  # here, not at the top: jax is configured first (configure_jax)
+
         np = self.np
         st = self.state
         names = self.cars
         coll, off = np.asarray(ev.collision), np.asarray(ev.off_track)
-        new_coll = [names[i] for i in range(len(names)) if coll[i] and not self.prev_coll[i]]
+        new_coll = [names[i] for i in np.nonzero(rising(coll, self.prev_coll))[0]]
         if new_coll:
             self.event("collision", new_coll)
-        for i in range(len(names)):
-            if off[i] and not self.prev_off[i]:
-                s, e = float(st.s[i]), float(self.e[i])
-                self.event("off_track", [names[i]], s=s, e=e)
+        for i in np.nonzero(rising(off, self.prev_off))[0]:
+            self.event("off_track", [names[i]], s=float(st.s[i]), e=float(self.e[i]))
         self.prev_coll, self.prev_off = coll.tolist(), off.tolist()
         for j in np.nonzero(np.asarray(ev.overtake))[0]:
             self.event("overtake", [names[0], names[j]], overtakes=int(st.overtakes[j]))
@@ -497,19 +371,20 @@ class SimNode:
             self.last_lap_ns[i] = now
             self.event("lap", [names[i]], lap=self.laps[i], time_s=(now - self.t0_ns) / 1e9, lap_time_s=lap_t)
         if self.lap_done_ns is None and float(st.progress[0]) >= self.length:
-            self.lap_done_ns = now
+            frac = lap_fraction(float(prev.progress[0]), float(st.progress[0]), self.length)
+            self.lap_done_ns = self.stamp_ns(self.k - 1) + int(round(frac * 1e9 / self.sim_hz))
         if self.p["respawn_rival_ahead"]:
-            pos = np.asarray(st.position)
-            for j in range(1, len(names)):
-                if pos[0] - pos[j] > float(self.p["respawn_pass"]):
-                    target = pos[0] + float(self.p["respawn_gap"])
-                    self.state = self.jax.device_get(self._respawn(self.track, self.state, j, target,
-                                                                   float(self.p["respawn_speed"])))
-                    self.respawned[j] = True
-                    self.prev_coll[j] = self.prev_off[j] = False
-                    self.event("respawn", [names[j]], reason="passed", position=float(target),
-                               gap=float(self.p["respawn_gap"]))
-            if any(self.respawned):
+            target = float(st.position[0]) + float(self.p["respawn_gap"])
+            state, moved = self.jax.device_get(self._respawn(
+                self.track, self.state, float(self.p["respawn_pass"]), float(self.p["respawn_gap"]),
+                float(self.p["respawn_speed"])))
+            for j in np.nonzero(moved)[0]:
+                self.respawned[j] = True
+                self.prev_coll[j] = self.prev_off[j] = False
+                self.event("respawn", [names[j]], reason="passed", position=target,
+                           gap=float(self.p["respawn_gap"]))
+            if moved.any():
+                self.state = state
                 self.e = np.asarray(self._frenet_e(self.track, self.state.q))
 
     # -- summary
