@@ -71,7 +71,7 @@ def test_learned_methods_load_checkpoints(tmp_path):
     is a MethodUnavailable that names it."""
     import shutil
 
-    from nnod_planner.learning.policies import MODELS_DIR
+    from nnod_planner.learning.learned_policy import MODELS_DIR
     from nnod_planner.racing_game import RacingGame
 
     game = RacingGame()

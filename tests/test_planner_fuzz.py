@@ -1,4 +1,4 @@
-"""Fuzz of the planner's per-cycle pure step (planner_node.PlannerCore, no ROS): for random,
+"""Fuzz of the planner's per-cycle pure step (planner_core.PlannerCore, no ROS): for random,
 extreme and non-finite joint states and warm starts, every control is finite and within the
 actuator limits of vehicle.clip_controls (|a| box, |delta| <= delta_max and
 |v^2 tan(delta) / L| <= a_lat_max), and the memory carried to the next cycle stays finite.
@@ -17,7 +17,8 @@ from hypothesis.extra import numpy as hnp
 from race_sim import track as trk
 from race_sim.vehicle import VehicleParams
 
-from nnod_planner.planner_node import Memory, PlannerConfigError, PlannerCore, check_policy
+from nnod_planner.planner_core import PlannerConfigError, PlannerCore, check_policy
+from nnod_planner.planner_step import Memory
 
 VP = VehicleParams()
 CARS = ("ego", "rival")
@@ -173,7 +174,7 @@ def test_policy_errors(track, tmp_path):
     with pytest.raises(PlannerConfigError, match="checkpoint file missing"):
         PlannerCore(track, CARS, "ego", "e2e_bc", checkpoint=str(tmp_path))
     with pytest.raises(PlannerConfigError, match="is a mlp_ig checkpoint, not neural_nod"):
-        from nnod_planner.learning.policies import default_checkpoint
+        from nnod_planner.learning.learned_policy import default_checkpoint
         PlannerCore(track, CARS, "ego", "neural_nod", checkpoint=str(default_checkpoint("mlp_ig")))
     with pytest.raises(PlannerConfigError):
         check_policy("nonsense")

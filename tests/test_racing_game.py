@@ -6,7 +6,7 @@ import pytest
 
 from nnod_planner import nod as nodm
 from nnod_planner.costs import CostParams, default_weights, option_mask, racing_cost
-from nnod_planner.policies import game_policy, safe_first_control
+from nnod_planner.planner_step import game_policy, safe_first_control
 from nnod_planner.racing_game import RacingGame, constant_nod
 from race_sim import track as trk
 from race_sim.runner import grid_start, run_race

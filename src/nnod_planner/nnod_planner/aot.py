@@ -17,12 +17,18 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib
 import os
 import pathlib
 from typing import Callable, Sequence
 
 import jax
 import numpy as np
+from race_sim.track import Track
+
+from .costs import CostParams, GameArgs
+from .ilq_game import GameSolution
+from .nod import NODParams
 
 _PKGS = ("race_sim", "nnod_planner")
 
@@ -30,8 +36,6 @@ _PKGS = ("race_sim", "nnod_planner")
 @functools.lru_cache(maxsize=1)
 def code_hash() -> str:
     """sha256 of the source files of race_sim and nnod_planner (path and content)."""
-    import importlib
-
     h = hashlib.sha256()
     for name in _PKGS:
         root = pathlib.Path(importlib.import_module(name).__file__).resolve().parent
@@ -41,18 +45,19 @@ def code_hash() -> str:
     return h.hexdigest()
 
 
-@functools.lru_cache(maxsize=1)
-def _register() -> None:
-    """Make the project's NamedTuple pytrees serialisable in an artefact's in/out trees."""
-    from race_sim.track import Track
+def register_pytrees(*classes) -> None:
+    """Make NamedTuple pytrees serialisable in an artefact's in/out trees. The solver's types
+    are registered here; a module whose types enter an artefact (e.g. the planner step's
+    Memory, StepArgs, StepInfo) registers them at import, so this module imports none of its
+    users (racing_game imports aot_jit)."""
+    for cls in classes:
+        if cls not in _REGISTERED:
+            jax.export.register_namedtuple_serialization(cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}")
+            _REGISTERED.add(cls)
 
-    from .costs import CostParams, GameArgs
-    from .ilq_game import GameSolution
-    from .nod import NODParams
-    from .policies import Memory, StepArgs, StepInfo
 
-    for cls in (Track, CostParams, GameArgs, GameSolution, NODParams, Memory, StepArgs, StepInfo):
-        jax.export.register_namedtuple_serialization(cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}")
+_REGISTERED: set = set()
+register_pytrees(Track, CostParams, GameArgs, GameSolution, NODParams)
 
 
 def _export_dir() -> pathlib.Path | None:
@@ -90,7 +95,6 @@ def _scalar(kind, value, x64):
 
 
 def _load_or_export(path: pathlib.Path, fun: Callable, dyn) -> Callable:
-    _register()
     exp = None
     if path.is_file():
         try:
@@ -106,8 +110,6 @@ def _load_or_export(path: pathlib.Path, fun: Callable, dyn) -> Callable:
             os.replace(tmp, path)
         except OSError:  # read-only cache: run the export, keep nothing
             tmp.unlink(missing_ok=True)
-    # Compiled once for this signature (the persistent cache serves the XLA compile): a jitted
-    # wrapper would retrace (and recompile) when only the inputs' commitment differs.
     # Compiled once for this signature (the persistent cache serves the XLA compile): a jitted
     # wrapper would retrace (and recompile) when only the inputs' commitment differs.
     return jax.jit(exp.call).lower(*dyn).compile()

@@ -24,7 +24,7 @@ Publishes (stamp = the answered state's stamp)
 Policies: game (fixed weights theta = costs.default_weights(N, block_weight) or `weights`),
 neural_nod, mlp_ig and e2e_bc (trained networks from `checkpoint`, a folder written by
 nnod-train; "" = the shipped nnod_planner/models/<policy>; run-time behaviour in
-nnod_planner.learning.policies; neural_nod with checkpoint "prior" runs opinion mode "nod" with
+nnod_planner.learning.learned_policy; neural_nod with checkpoint "prior" runs opinion mode "nod" with
 the NOD parameters `nod.*` held constant, opinions starting at theta), replay (pure pursuit of
 car `replay_car`'s recorded /race/state in `bag`, by sim time; brakes outside the recording),
 idle (the minimal-risk control: brake to a stop holding the lane). Car 0 is the ego; every
@@ -46,278 +46,22 @@ before subscribing; JAX's persistent cache ($JAX_COMPILATION_CACHE_DIR, default
 from __future__ import annotations
 
 import argparse
-import functools
-import hashlib
 import sys
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
 
 import numpy as np
+from nnod_msgs_py.node_params import declare_params, overrides_from, ros_args_with_defaults, split_cli, yaml_defaults
+from race_sim.jax_setup import configure_jax
+from race_sim.timing import CONTROL_HZ
 
-from race_sim.sim_node import (configure_jax, declare_params, overrides_from, ros_args_with_defaults,
-                               split_cli, yaml_defaults)
+from .costs import CostParams
+from .planner_core import LEARNED, POLICIES, PlannerConfigError, PlannerCore, check_policy, load_recording
+from .planner_step import REASONS
 
 CONFIG = Path(__file__).resolve().parent / "config" / "planner.yaml"
-POLICIES = ("game", "neural_nod", "mlp_ig", "e2e_bc", "replay", "idle")
-CONTROL_PERIOD_NS = 10**8  # 10 Hz control grid
+CONTROL_PERIOD_NS = 10**9 // CONTROL_HZ  # the control grid (race_sim.timing)
 RESTART_NS = 10**9  # a state this much older than the last one: the sim restarted
-from .policies import (DT, REASONS, Memory, StepArgs, StepInfo, game_step, idle_step,  # noqa: E402,F401
-                       replay_step)
-
-
-class PlannerConfigError(ValueError):
-    """A parameter combination the planner refuses (bad policy, missing checkpoint, ...)."""
-
-
-LEARNED = ("neural_nod", "mlp_ig", "e2e_bc")
-NOD_PRIOR = "prior"  # neural_nod checkpoint value: NOD parameters from nod.* instead of a network
-
-
-def check_policy(policy: str, checkpoint: str = "") -> None:
-    """Raise PlannerConfigError for an unknown policy or a checkpoint it cannot take."""
-    if policy not in POLICIES:
-        raise PlannerConfigError(f"policy must be one of {POLICIES}, got {policy!r}")
-    if checkpoint == NOD_PRIOR and policy != "neural_nod":
-        raise PlannerConfigError(f"checkpoint {NOD_PRIOR!r} is for policy neural_nod only, not {policy!r}")
-    if checkpoint and checkpoint != NOD_PRIOR and policy not in LEARNED:
-        raise PlannerConfigError(f"policy {policy!r} takes no checkpoint (got {checkpoint!r})")
-
-
-def uses_network(policy: str, checkpoint: str) -> bool:
-    return policy in LEARNED and not (policy == "neural_nod" and checkpoint == NOD_PRIOR)
-
-
-# ------------------------------------------------------------------ pure core (no ROS)
-
-class PlannerCore:
-    """Host side of one agent's planner: builds the game and the jitted step, holds Memory.
-
-    step(q [N, 4], t) -> (u [2] numpy, info dict); `fn(track, args, mem, q, t)` is the pure
-    step (jit/vmap it: `batch_fn`)."""
-
-    def __init__(self, track, cars, agent, policy="game", *, horizon=21, max_iter=15, tol=5e-3,
-                 block_weight=30.0, weights=None, cost=None, nod_params=None, nod_method="euler",
-                 break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0,
-                 checkpoint=""):
-        import jax
-        import jax.numpy as jnp
-
-        from . import nod as nodm
-        from .costs import K_OPTIONS, CostParams, default_weights, option_labels, option_mask
-        from .racing_game import RacingGame, constant_nod
-
-        check_policy(policy, checkpoint)
-        cars = tuple(cars)
-        if agent not in cars:
-            raise PlannerConfigError(f"agent {agent!r} is not one of cars {list(cars)}")
-        if int(horizon) < 1:
-            raise PlannerConfigError(f"horizon must be >= 1, got {horizon}")
-        self.track, self.cars, self.agent, self.policy = track, cars, agent, policy
-        self.car = cars.index(agent)
-        N = len(cars)
-        dtype = track.xy.dtype
-        self.mask = option_mask(N)
-        self.labels = option_labels(cars)
-        theta = default_weights(N, float(block_weight))
-        if weights is not None and len(weights):
-            w = np.asarray(weights, float)
-            if w.size == N * K_OPTIONS:
-                theta = w.reshape(N, K_OPTIONS)
-            elif w.size == int(self.mask.sum()):
-                theta = np.zeros((N, K_OPTIONS))
-                theta[self.mask] = w
-            else:
-                raise PlannerConfigError(
-                    f"weights needs {N * K_OPTIONS} values ([N, K] row-major) or {int(self.mask.sum())} "
-                    f"(one per option {list(self.labels)}), got {w.size}")
-        theta = np.where(self.mask, theta, 0.0)
-        opinion = "nod" if policy == "neural_nod" else "fixed"
-        self.game = RacingGame(n_cars=N, horizon=int(horizon), dt=DT, opinion=opinion, nod_method=nod_method,
-                               max_iter=int(max_iter), tol=float(tol))
-        self.nod_params = None
-        nod_T = None
-        model = None
-        self.checkpoint = None
-        if uses_network(policy, checkpoint):
-            from .learning.policies import learned_step, load_model, runtime_game
-            from .learning.train import CheckpointError
-
-            try:
-                pred, model, self.checkpoint = load_model(policy, checkpoint or None, dtype)
-            except CheckpointError as e:
-                raise PlannerConfigError(str(e)) from None
-            if pred.n_cars != N:
-                raise PlannerConfigError(f"checkpoint {self.checkpoint} is for {pred.n_cars} cars, not {N}")
-            self.game = runtime_game(self.game, policy)
-            learned = functools.partial(learned_step, self.game, pred, bool(break_indecision))
-        elif opinion == "nod":
-            p = nod_params or {}
-            eta = nodm.default_params(N, K_OPTIONS, dtype=dtype, **{k: _nod_value(p[k], k, N) for k in p})
-            if break_indecision:
-                eta = jax.jit(functools.partial(nodm.break_indecision, opt_mask=self.mask))(eta)
-            self.nod_params = eta
-            nod_T = constant_nod(eta, int(horizon))
-        cost = CostParams() if cost is None else cost
-        cost = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), cost)
-        self.theta = theta
-        self.args = StepArgs(jnp.asarray(self.car), cost, nod_T, jnp.asarray(theta, dtype),
-                             jnp.asarray(float(diverge_margin), dtype), model)
-        if model is not None:
-            fn = learned
-        elif policy in ("game", "neural_nod"):
-            fn = functools.partial(game_step, self.game)
-        elif policy == "idle":
-            fn = functools.partial(idle_step, self.game)
-        else:  # replay
-            if replay is None:
-                raise PlannerConfigError("policy replay needs a recording (param bag)")
-            rec_t, rec_q = replay
-            fn = functools.partial(_replay_fn, self.game, jnp.asarray(rec_t, dtype), jnp.asarray(rec_q, dtype),
-                                   float(replay_lookahead))
-        self.fn = fn  # (track, args, mem, q, t) -> (u, mem, info)
-        if policy == "replay":  # closes over the recording: nothing to store
-            self._step = jax.jit(fn)
-        else:
-            from .aot import aot_jit
-
-            ck = "" if self.checkpoint is None else hashlib.sha256(
-                Path(self.checkpoint).with_suffix(".json").read_bytes()).hexdigest()
-            self._step = aot_jit(fn, f"planner_step.{policy}",
-                                 key=f"{self.game!r}|{ck}|guard={bool(break_indecision)}")
-        self._mrc = jax.jit(lambda track, q: _mrc(track, q))
-        self.dtype = dtype
-        self.reset()
-
-    def init_memory(self) -> Memory:
-        import jax.numpy as jnp
-
-        return Memory(self.game.zero_controls(self.dtype), jnp.asarray(self.theta, self.dtype), jnp.asarray(True))
-
-    def reset(self) -> None:
-        """Forget the warm start and reset the opinions (new race, respawned rival)."""
-        self.mem = self.init_memory()
-
-    def step(self, q, t: float):
-        """One cycle from joint state q [N, 4] (numpy, may be non-finite) at sim time t (s).
-        Returns (u [2] numpy, info dict with numpy values)."""
-        import jax
-
-        q = np.asarray(q, np.float64).astype(self.dtype)
-        u, self.mem, info = self._step(self.track, self.args, self.mem, q, np.asarray(t, self.dtype))
-        u, info = jax.device_get((u, info))
-        return np.asarray(u, np.float64), info._asdict()
-
-    def minimal_risk(self, q_car) -> np.ndarray:
-        """The bounded minimal-risk control of this car, q_car [4]."""
-        return np.asarray(self._mrc(self.track, np.asarray(q_car, np.float64).astype(self.dtype)), np.float64)
-
-    def warm_up(self, q0=None) -> float:
-        """Compile the step on a plausible state (a grid start unless q0 [N, 4] is given), then
-        reset the memory. Returns the seconds it took."""
-        import jax
-
-        from race_sim.runner import grid_start
-
-        t0 = time.perf_counter()
-        N = len(self.cars)
-        if q0 is None:
-            q0 = jax.jit(grid_start)(self.track, 0.0, np.arange(N) * 12.0, np.zeros(N), np.full(N, 15.0))
-        for _ in range(2):
-            self.step(np.asarray(q0), 0.0)
-        self.minimal_risk(np.asarray(q0)[self.car])
-        self.reset()
-        return time.perf_counter() - t0
-
-    def batch_fn(self):
-        """jit(vmap) of the pure step over (mem, q, t): for fuzzing many states at once."""
-        import jax
-
-        return jax.jit(jax.vmap(self.fn, in_axes=(None, None, 0, 0, 0)))
-
-    # -- message layouts
-    def nod_vector(self, eta=None):
-        """(labels, values) of the active NOD parameters `eta` (default: the constant ones of
-        neural_nod with checkpoint "prior"), or None."""
-        eta = self.nod_params if eta is None else eta
-        if eta is None:
-            return None
-        from .costs import EGO_OPTIONS, RIVAL_OPTIONS
-
-        p = {k: np.asarray(v) for k, v in eta._asdict().items()}
-        cars, m = self.cars, self.mask
-        opt = lambda i, l: (EGO_OPTIONS if i == 0 else RIVAL_OPTIONS)[l]
-        labels, values = [], []
-        N, K = m.shape
-        for i in range(N):
-            for l in range(K):
-                if not m[i, l]:
-                    continue
-                for f in ("d", "b", "alpha"):
-                    labels.append(f"{f}/{cars[i]}/{opt(i, l)}")
-                    values.append(p[f][i, l])
-                for j in range(N):
-                    if j != i and m[j, l]:
-                        labels.append(f"gamma/{cars[i]}/{cars[j]}/{opt(i, l)}")
-                        values.append(p["gamma"][i, j, l])
-                for pp in range(K):
-                    if pp != l and m[i, pp]:
-                        labels.append(f"beta/{cars[i]}/{opt(i, l)}/{opt(i, pp)}")
-                        values.append(p["beta"][i, l, pp])
-                        for j in range(N):
-                            if j != i and m[j, pp]:
-                                labels.append(f"delta/{cars[i]}/{cars[j]}/{opt(i, l)}/{opt(j, pp)}")
-                                values.append(p["delta"][i, j, l, pp])
-        labels.append("lam")
-        values.append(p["lam"])
-        return tuple(labels), np.asarray(values, np.float64)
-
-
-def _nod_value(v, name, N):
-    """A NOD parameter from YAML: a scalar (broadcast) or a flat list reshaped to its leaf."""
-    from .costs import K_OPTIONS
-
-    shapes = {"d": (N, K_OPTIONS), "b": (N, K_OPTIONS), "alpha": (N, K_OPTIONS), "gamma": (N, N, K_OPTIONS),
-              "beta": (N, K_OPTIONS, K_OPTIONS), "delta": (N, N, K_OPTIONS, K_OPTIONS), "lam": ()}
-    a = np.asarray(v, float)
-    if a.size == 1:
-        return float(a.reshape(()))
-    shape = shapes[name]
-    if a.size != int(np.prod(shape)):
-        raise PlannerConfigError(f"nod.{name}: a scalar or {int(np.prod(shape))} values for shape {shape}, got {a.size}")
-    return a.reshape(shape)
-
-
-def _replay_fn(game, rec_t, rec_q, lookahead, track, args, mem, q, t):
-    return replay_step(game, track, args, mem, q, t, rec_t, rec_q, lookahead)
-
-
-def _mrc(track, q_car):
-    from race_sim.vehicle import clip_controls
-
-    from race_sim.race import minimal_risk_control
-
-    return clip_controls(q_car, minimal_risk_control(track, q_car))
-
-
-def load_recording(bag: str, car: str):
-    """(t [M] s, q [M, 4]) of `car` from the /race/state messages of an MCAP bag."""
-    from nnod_msgs_py.bag import BagReader
-    from nnod_msgs_py.topics import topic_name
-    from nnod_msgs_py.wrappers import RaceState
-
-    by_stamp = {}
-    for m in BagReader(bag).messages(topics=topic_name("race_state")):
-        try:
-            st = RaceState.from_msg(m.msg)
-        except ValueError:
-            continue
-        if car in st.cars:
-            by_stamp[st.stamp_ns] = st.x[st.cars.index(car)]
-    if len(by_stamp) < 2:
-        raise PlannerConfigError(f"{bag}: fewer than two /race/state messages with car {car!r}")
-    stamps = sorted(by_stamp)
-    return np.asarray(stamps, np.float64) / 1e9, np.stack([by_stamp[s] for s in stamps])
 
 
 def parse_state(msg, cars):
@@ -355,8 +99,6 @@ class PlannerNode:
         import rclpy  # noqa: F401
         from rclpy.node import Node
         from rclpy.parameter import Parameter
-
-        from .costs import CostParams
 
         self.node = n = Node(node_name)
         defaults = yaml_defaults(CONFIG)

@@ -13,7 +13,7 @@ time (vmap over trials inside one jit).
 
 Methods (METHODS, each `(game, car, ctx) -> Policy`):
   game        fixed-weight game, ego default weights with overtake weight 2
-  neural_nod  the trained Neural NOD (learning.policies: h_z0, h_eta, Theorem-1 guard, game)
+  neural_nod  the trained Neural NOD (learning.learned_policy: h_z0, h_eta, Theorem-1 guard, game)
   neural_nod_unguarded  the same without the Theorem-1 guard (an ablation)
   mlp_ig      the trained MLP-IG (per-step weights theta_t = h(x_t), game)
   e2e_bc      the trained behaviour-cloning policy u = h(x)
@@ -71,7 +71,7 @@ def ego_weights(n_cars: int):
 
 
 def _checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
-    from ..learning.policies import MODELS_DIR
+    from ..learning.learned_policy import MODELS_DIR
 
     path = pathlib.Path(ctx.checkpoint_dir or MODELS_DIR) / ctx.subdir / kind
     if not path.is_dir():
@@ -81,7 +81,7 @@ def _checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
 
 def _learned(kind: str, game, car: int, ctx: EvalContext, guard: bool = True):
     from ..costs import CostParams
-    from ..learning.policies import learned_policy
+    from ..learning.learned_policy import learned_policy
     from ..learning.train import CheckpointError
 
     try:
@@ -91,7 +91,7 @@ def _learned(kind: str, game, car: int, ctx: EvalContext, guard: bool = True):
 
 
 def _game(game, car, ctx: EvalContext):
-    from ..policies import game_policy
+    from ..planner_step import game_policy
 
     return game_policy(game._replace(opinion="fixed"), car, ego_weights(ctx.n_cars), ctx.cost)
 
@@ -99,7 +99,7 @@ def _game(game, car, ctx: EvalContext):
 def _nod_prior(game, car, ctx: EvalContext):
     from .. import nod as nodm
     from ..costs import K_OPTIONS, option_mask
-    from ..policies import game_policy
+    from ..planner_step import game_policy
 
     p = nodm.break_indecision(nodm.default_params(ctx.n_cars, K_OPTIONS), option_mask(ctx.n_cars))
     return game_policy(game._replace(opinion="nod"), car, ego_weights(ctx.n_cars), ctx.cost, p)
@@ -330,7 +330,7 @@ def main(argv=None) -> int:
     from race_sim.runner import closed
 
     from ..costs import CostParams
-    from ..policies import game_policy
+    from ..planner_step import game_policy
     from ..racing_game import RacingGame
     from .metrics import TABLE_HEADER, format_row, race_metrics
 

@@ -1,6 +1,6 @@
 """Run-time policies of the trained models: what the planner node and nnod-eval drive with.
 
-Each model becomes a pure planner step with the signature of `policies.game_step`,
+Each model becomes a pure planner step with the signature of `planner_step.game_step`,
 `(track, args, mem, q, t) -> (u [2], Memory, StepInfo)`, with the network parameters traced
 in `args.model` (so one compiled step serves every checkpoint of a kind):
 
@@ -13,7 +13,7 @@ in `args.model` (so one compiled step serves every checkpoint of a kind):
               mode "nod": the opinions are the cost weights and evolve along the plan.
   mlp_ig      theta_t = h(x_t) on the same warm-start plan, opinion mode "schedule".
   e2e_bc      u = h(x)[car], no game.
-Every output goes through the guards of `policies.game_step` (minimal-risk control on a
+Every output goes through the guards of `planner_step.game_step` (minimal-risk control on a
 non-finite state or solution or a diverged plan) and is clipped to the actuator limits.
 """
 from __future__ import annotations
@@ -26,11 +26,11 @@ import jax.numpy as jnp
 
 from race_sim.race import minimal_risk_control
 from race_sim.runner import Policy
-from race_sim.vehicle import clip_controls, joint_step
+from race_sim.vehicle import clip_controls, step
 
 from .. import nod as nodm
 from ..costs import K_OPTIONS, CostParams, option_mask
-from ..policies import Memory, StepArgs, StepInfo, game_step
+from ..planner_step import Memory, StepArgs, StepInfo, game_step
 from ..racing_game import RacingGame
 from .networks import MODEL_KINDS, Predictor
 
@@ -54,7 +54,7 @@ def plan_states(game: RacingGame, q, U):
     """Joint states [T+1, N, 4] of controls U [T, N, 2] applied from q [N, 4]."""
 
     def body(x, u):
-        xn = joint_step(x, u, game.dt, game.vehicle)
+        xn = step(x, u, game.dt, game.vehicle)
         return xn, xn
 
     _, Q = jax.lax.scan(body, q, U)

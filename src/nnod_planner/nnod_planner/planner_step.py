@@ -12,11 +12,13 @@ import jax
 import jax.numpy as jnp
 
 from race_sim import track as trk
-from race_sim.race import DT, minimal_risk_control
+from race_sim.race import minimal_risk_control
 from race_sim.runner import Policy
+from race_sim.timing import DT
 from race_sim.vehicle import clip_controls
 
 from . import nod as nodm
+from .aot import register_pytrees
 from .costs import K_OPTIONS, CostParams, option_mask
 from .ilq_game import shift_controls
 from .racing_game import RacingGame, constant_nod
@@ -41,7 +43,7 @@ class StepArgs(NamedTuple):
     nod: Any  # NODParams with a leading [T] axis, or None
     z0: Any  # [N, K] initial opinions / fixed weights
     margin: Any  # [] m beyond a track edge at which an unconverged plan counts as diverged
-    model: Any = None  # network parameters of a learned policy (learning.policies), else None
+    model: Any = None  # network parameters of a learned policy (learning.learned_policy), else None
 
 
 class StepInfo(NamedTuple):
@@ -52,6 +54,9 @@ class StepInfo(NamedTuple):
     fallback: Any  # [] bool, the control is the minimal-risk one
     reason: Any  # [] int, index into REASONS
     nod: Any = None  # NODParams of the plan's first step (learned neural_nod), else None
+
+
+register_pytrees(Memory, StepArgs, StepInfo)  # they enter the planner step's AOT artefacts
 
 
 def game_step(game, track, args: StepArgs, mem: Memory, q, t):
