@@ -73,7 +73,7 @@ def receding(track, opinion: str, float64: bool, steps: int):
     from nnod_planner.racing_game import RacingGame, constant_nod
     from race_sim import track as trk
     from race_sim.runner import grid_start
-    from race_sim.vehicle import clip_controls, joint_step
+    from race_sim.vehicle import clip_controls, step as joint_step
 
     dt = jnp.float64 if float64 else jnp.float32
     g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=15)

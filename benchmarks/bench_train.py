@@ -1,7 +1,7 @@
 """Training-step benchmark: `train_step_ms` of Neural NOD and MLP-IG (issue: learning).
 
 One optimiser step (inverse-game loss, gradient, Adam) on a batch of 16 windows of 20 steps
-with the paper's 5 x 256 networks (nnod_planner.learning.bench), data-parallel over the host
+with the paper's 5 x 256 networks (benchmarks/train_step.py), data-parallel over the host
 devices `nnod-train` uses here (one per core, `train.host_devices`), with the one-device step
 of the game models and E2E-BC (no game, the ratios' baseline) in the same process. Merges `train_step_ms` into
 docs/benchmarks.json and writes its section of docs/BENCHMARKS.md.
@@ -29,7 +29,7 @@ def main(argv=None):
     n_dev = host_devices(args.batch)  # as nnod-train does: one host device per core
     split_host(n_dev)
     configure(float64=True)
-    from nnod_planner.learning.bench import train_step_ms
+    from train_step import train_step_ms
 
     r = train_step_ms(models=("neural_nod", "mlp_ig", "e2e_bc"), batch=args.batch, window=args.window,
                       repeats=args.repeats, devices=n_dev)

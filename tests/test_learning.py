@@ -40,7 +40,7 @@ TWO_DEVICE = textwrap.dedent("""
     jax.config.update("jax_enable_x64", True)
     from race_sim.track import load_track
     from race_sim.runner import random_start
-    from race_sim.vehicle import joint_step
+    from race_sim.vehicle import step as joint_step
     from nnod_planner.learning import data as D, inverse_game as ig, train as TR
     from nnod_planner.learning.networks import make_predictor
     assert len(jax.devices()) == 2, jax.devices()

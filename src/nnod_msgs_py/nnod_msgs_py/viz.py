@@ -49,7 +49,6 @@ COLLIDED_RGB = (255, 0, 0)
 OFF_TRACK_RGB = (255, 165, 0)
 EVENT_LEVELS = {"collision": "ERROR", "node_died": "ERROR", "off_track": "WARN", "respawn": "WARN",
                 "stale_control": "WARN", "planner_fallback": "WARN", "overtake": "INFO", "lap": "INFO"}
-SERIES_GROUPS = ("opinion", "cost_weights", "nod_params", "control", "solve_ms")
 _VECTOR_KEYS = ("opinion", "cost_weights", "nod_params")
 
 

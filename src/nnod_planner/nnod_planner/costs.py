@@ -10,7 +10,8 @@ avoidance) and the basis costs c^i_l >= 0 whose weights theta^i_l are the opinio
 (paper eq. opn_stage_cost). Options (slot order in z [N, K], K = 4):
   ego:   overtake, follow, inside, outside
   rival: block, inside, outside, (unused)
-Basis terms, with ds = s_ego - s_rival (m, wrapped on the lap) after KLGame (REFERENCE.md):
+Basis terms, with ds = s_ego - s_rival (m, wrapped on the lap), after the racing game of
+KLGame (Lidard et al. 2024, *Blending Data-Driven Priors in Dynamic Games*):
   overtake  20 - clip(ds, -40, 20)             (linear: rewards getting ahead, up to 20 m)
   follow    max(ds + 5, 0)                      (penalises not staying 5 m behind)
   inside    lane * (e - e_in(s))^2,  e_in  = midpoint of racing line and left (inner) edge
@@ -52,7 +53,8 @@ def option_labels(cars) -> tuple:
 
 
 def default_weights(n_cars: int, block: float = 30.0) -> np.ndarray:
-    """Default option weights theta [N, K] (REFERENCE.md): rival block 30, ego inside 1."""
+    """Default option weights theta [N, K]: every rival blocks with weight `block` (30, the
+    paper's nominal rival), the ego prefers the inside line with weight 1, all else 0."""
     theta = np.zeros((n_cars, K_OPTIONS))
     theta[0, 2] = 1.0
     theta[1:, 0] = block
@@ -212,7 +214,3 @@ def _weight_selectors(N: int, K: int):
         fixed[8, 0, o + 3:o + 7] = 1.0  # ego proximity
     return fixed, (None, lane, opt)
 
-
-def term_names(n_cars: int) -> tuple:
-    """Names of the residual vector's entries (for plots and debugging)."""
-    return _term_layout(n_cars)[0]

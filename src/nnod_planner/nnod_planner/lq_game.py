@@ -8,7 +8,9 @@ horizon T steps t = 0..T-1 and a terminal stage T.
              + 1/2 dx_T'Q^i_T dx_T + l^i_T'dx_T
   strategies du^i_t = -P^i_t dx_t - alpha^i_t.
 
-The recursion is Fridovich-Keil et al. (2020), with every r and P'r term kept (REFERENCE.md),
+The recursion is the coupled Riccati recursion of ILQGames (Fridovich-Keil et al. 2020, *Efficient
+iterative linear-quadratic approximations for nonlinear multi-player general-sum differential
+games*), with every r and P'r term kept,
 extended by the state-control cross terms H (optional; a Gauss-Newton quadratisation of a
 residual that mixes state and control, such as lateral acceleration v^2 tan(delta)/L, needs
 them, or the LQ step overshoots that residual by a factor two):

@@ -26,10 +26,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from race_sim import track as trk
-from race_sim.vehicle import VehicleParams, clip_box, joint_step
+from race_sim.timing import DT
+from race_sim.vehicle import VehicleParams, clip_box, step
 
 from . import nod as nodm
 from .aot import aot_jit
@@ -42,7 +42,7 @@ class RacingGame(NamedTuple):
 
     n_cars: int = 2
     horizon: int = 21  # control steps T; the plan has T+1 states
-    dt: float = 0.1  # s
+    dt: float = DT  # s, the control period
     opinion: str = "fixed"  # "fixed" | "nod" | "schedule"
     nod_method: str = "euler"
     max_iter: int = 15
@@ -56,7 +56,7 @@ class RacingGame(NamedTuple):
     def physical_dynamics(self, q, u, t, args: GameArgs):
         """Joint bicycle step of the flat physical state q [N*4] under controls u [N, 2]."""
         N = self.n_cars
-        return joint_step(q.reshape(N, 4), u, self.dt, self.vehicle, clip_speed=False).reshape(-1)
+        return step(q.reshape(N, 4), u, self.dt, self.vehicle, clip_speed=False).reshape(-1)
 
     def opinions(self, z, nod=None):
         """Opinion trajectory Z [T+1, N, K] from z [N, K] (inactive slots zeroed): held for
@@ -82,10 +82,6 @@ class RacingGame(NamedTuple):
         # Box limits only. The lateral-acceleration limit stays a cost barrier: clipping it here
         # would hide from the solver that it must slow down to turn.
         return clip_box(u, self.vehicle)
-
-    def pack(self, q, z):
-        """Game state from physical states q [N, 4] and opinions z [N, K] -> [nx]."""
-        return jnp.concatenate([q.reshape(-1), z.reshape(-1)]).astype(q.dtype)
 
     def unpack(self, X):
         """X [..., nx] -> (q [..., N, 4], z [..., N, K])."""
@@ -142,7 +138,7 @@ def _initial_controls_impl(game: RacingGame, track, q):
         s, e, dpsi = trk.frenet_pose(track, q[:, :2], q[:, 2])
         kappa = trk.lookup(track, s).kappa
         u = clip_box(jnp.stack([jnp.zeros_like(s), jnp.arctan(L * kappa) - 0.5 * dpsi - 0.05 * e], -1), game.vehicle)
-        return joint_step(q, u, game.dt, game.vehicle), u
+        return step(q, u, game.dt, game.vehicle), u
 
     _, U = jax.lax.scan(body, q, jnp.arange(game.horizon))
     return U
@@ -155,9 +151,3 @@ def constant_nod(p: nodm.NODParams, horizon: int) -> nodm.NODParams:
     """NOD parameters held constant over the horizon: every leaf gets a leading axis [T]."""
     return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (horizon,) + jnp.shape(a)), p)
 
-
-def plan_arrays(game: RacingGame, sol: GameSolution):
-    """Host-side views of a solution: states [N, T+1, 4], opinions [T+1, N, K], first control
-    [N, 2] (numpy)."""
-    q, z = game.unpack(sol.X)
-    return np.asarray(jnp.moveaxis(q, 1, 0)), np.asarray(z), np.asarray(sol.U[0])

@@ -6,7 +6,7 @@ Notation (used across race_sim and nnod_planner):
   joint state X = (q^1, ..., q^N)  [N, 4]; joint control U [N, 2]; a horizon adds a leading axis.
 
 The discrete model is the exact integration over one step dt of constant acceleration along a
-heading that turns with the travelled distance (REFERENCE.md, after KLGame):
+heading that turns with the travelled distance (the bicycle of KLGame (Lidard et al. 2024, *Blending Data-Driven Priors in Dynamic Games*)):
   d = v dt + a dt^2 / 2,  x' = x + d cos psi,  y' = y + d sin psi,  psi' = psi + d tan(delta) / L,
   v' = v + a dt,
 with the acceleration first limited so that v' stays within [v_min, v_max] (a car brakes to a
@@ -21,12 +21,10 @@ import jax.numpy as jnp
 
 STATE_FIELDS = ("x", "y", "psi", "v")
 CONTROL_FIELDS = ("a", "delta")
-NX = len(STATE_FIELDS)
-NU = len(CONTROL_FIELDS)
 
 
 class VehicleParams(NamedTuple):
-    """Geometry and limits of one car (REFERENCE.md, KLGame racing parameters)."""
+    """Geometry and limits of one car (the racing parameters of KLGame, Lidard et al. 2024)."""
 
     wheelbase: float = 2.9  # m
     length: float = 5.0  # m, footprint
@@ -55,11 +53,6 @@ def step(q: jax.Array, c: jax.Array, dt: float, p: VehicleParams = VehicleParams
         axis=-1,
     )
 
-
-def joint_step(X: jax.Array, U: jax.Array, dt: float, p: VehicleParams = VehicleParams(),
-               clip_speed: bool = True) -> jax.Array:
-    """All cars at once: X [N, 4], U [N, 2] -> [N, 4]."""
-    return step(X, U, dt, p, clip_speed)
 
 
 def lateral_accel(q: jax.Array, c: jax.Array, p: VehicleParams = VehicleParams()) -> jax.Array:

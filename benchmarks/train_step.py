@@ -1,6 +1,6 @@
 """Training-step benchmark: wall time of one optimiser step (loss, gradient, Adam update).
 
-    from nnod_planner.learning.bench import train_step_ms
+    from train_step import train_step_ms  # benchmarks/ on sys.path, as bench_train.py runs
     train_step_ms()  # {"neural_nod": {"median_ms": ..., "p99_ms": ...}, "mlp_ig": {...}, ...}
 
 Each step is `train.make_steps`' train_step on a batch of `batch` windows of `window` steps
