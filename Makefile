@@ -9,7 +9,7 @@ PKGS     := src/nnod_msgs_py src/race_sim src/nnod_planner
 export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.cache/jax
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 
-.PHONY: venv demo test bench eval models clean
+.PHONY: venv demo test test-fast bench eval models clean
 
 $(STAMP): requirements/requirements.in requirements/constraints.txt $(addsuffix /setup.py,$(PKGS))
 	$(PY) -m venv $(VENV)
@@ -26,6 +26,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VPY) -m pytest -q tests
+
+# The fast tier (tests/conftest.py): pure-core tests, no ROS processes, no long races or training.
+test-fast: $(STAMP)
+	$(VPY) -m pytest -q -m "not ros and not slow" tests
 
 bench: $(STAMP)
 	$(VPY) benchmarks/bench_planner.py --out docs/benchmarks.json --md docs/BENCHMARKS.md

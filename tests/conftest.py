@@ -26,3 +26,27 @@ def shared_tracks() -> pathlib.Path:
     """The folder of real tracks (../shared/tracks). Tests that need it fail loudly without it."""
     assert SHARED_TRACKS.is_dir(), f"real tracks expected at {SHARED_TRACKS}"
     return SHARED_TRACKS
+
+
+# Test tiers. `make test-fast` runs `-m "not ros and not slow"`: the pure core (track, dynamics,
+# NOD, LQ/ILQ games, costs, race bookkeeping, planner fuzz, messages and bags) in a few
+# minutes; `make test` runs everything. Tiers are set here by file (and by test for single long
+# tests in otherwise fast files), so a new test lands in the fast tier unless it is listed.
+ROS_FILES = {"test_ros_race.py", "test_ros_faults.py", "test_ros_respawn_reset.py", "test_record_replay.py",
+             "test_viz.py"}  # start nodes as processes over DDS
+SLOW_FILES = {"test_learning.py", "test_evaluation.py", "test_figures.py", "test_indecision_game.py"}
+SLOW_TESTS = {"test_faster_ego_passes_slower_rival_safely_in_a_20s_race"}  # test_racing_game.py
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "ros: starts ROS nodes as processes (DDS); not in make test-fast")
+    config.addinivalue_line("markers", "slow: long races, training or evaluation runs; not in make test-fast")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = item.path.name
+        if name in ROS_FILES:
+            item.add_marker(pytest.mark.ros)
+        if name in SLOW_FILES or item.originalname in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
