@@ -32,6 +32,7 @@ import numpy as np
 from race_sim import track as trk
 from race_sim.vehicle import VehicleParams, lateral_accel
 
+from .defaults import EGO_V_SCALE, RIVAL_BLOCK
 from .ilq_game import HINGE_SQ, LINEAR, SQUARE, ResidualCost
 
 EGO_OPTIONS = ("overtake", "follow", "inside", "outside")
@@ -52,7 +53,7 @@ def option_labels(cars) -> tuple:
     return tuple(f"{c}/{o}" for i, c in enumerate(cars) for o in (EGO_OPTIONS if i == 0 else RIVAL_OPTIONS))
 
 
-def default_weights(n_cars: int, block: float = 30.0) -> np.ndarray:
+def default_weights(n_cars: int, block: float = RIVAL_BLOCK) -> np.ndarray:
     """Default option weights theta [N, K]: every rival blocks with weight `block` (30, the
     paper's nominal rival), the ego prefers the inside line with weight 1, all else 0."""
     theta = np.zeros((n_cars, K_OPTIONS))
@@ -66,7 +67,7 @@ class CostParams(NamedTuple):
 
     contour: float = 50.0  # on (e - e_race)^2
     speed: float = 2.0  # on (v - v_target)^2, v_target = min(v_scale v_ref, sqrt(corner_alat/|kappa|))
-    v_scale: float = 0.7  # scalar or [N], per car
+    v_scale: float = EGO_V_SCALE  # scalar or [N], per car
     corner_alat: float = 4.5  # m/s^2: the speed target respects the lateral-acceleration limit
     progress: float = 1.0  # on -(s - s0)
     accel: float = 1.0  # on a^2

@@ -6,12 +6,16 @@ rival plays a fixed-weight game with block weight --rival-block-weight. Prints t
 per-race outcomes and, with --json, writes them with the trajectories' summary.
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import sys
 import time
 
 from race_sim.timing import DT
+
+from .defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,11 +24,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=20.0, help="race length (s)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the randomised start")
     ap.add_argument("--rivals", type=int, default=1, help="number of rivals")
-    ap.add_argument("--rival-block-weight", type=float, default=30.0)
-    ap.add_argument("--ego-speed", type=float, default=0.7, help="ego's reference-speed scale")
-    ap.add_argument("--rival-speed", type=float, default=0.55, help="rivals' reference-speed scale")
+    ap.add_argument("--rival-block-weight", type=float, default=RIVAL_BLOCK)
+    ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE, help="ego's reference-speed scale")
+    ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE, help="rivals' reference-speed scale")
     ap.add_argument("--opinion", choices=("fixed", "nod"), default="fixed")
-    ap.add_argument("--horizon", type=int, default=21)
+    ap.add_argument("--horizon", type=int, default=HORIZON)
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     ap.add_argument("--json", help="write the outcome to this JSON file")
     return ap

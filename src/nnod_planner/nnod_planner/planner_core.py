@@ -26,6 +26,7 @@ from race_sim.vehicle import clip_controls
 from . import nod as nodm
 from .aot import aot_jit
 from .costs import EGO_OPTIONS, K_OPTIONS, RIVAL_OPTIONS, CostParams, default_weights, option_labels, option_mask
+from .defaults import HORIZON, RIVAL_BLOCK
 from .planner_step import Memory, StepArgs, game_step, idle_step, replay_step
 from .racing_game import RacingGame, constant_nod
 
@@ -122,8 +123,8 @@ class PlannerCore:
     step(q [N, 4], t) -> (u [2] numpy, info dict); `fn(track, args, mem, q, t)` is the pure
     step (jit/vmap it: `batch_fn`), built by STEP_BUILDERS[policy]."""
 
-    def __init__(self, track, cars, agent, policy="game", *, horizon=21, max_iter=15, tol=5e-3,
-                 block_weight=30.0, weights=None, cost=None, nod_params=None, nod_method="euler",
+    def __init__(self, track, cars, agent, policy="game", *, horizon=HORIZON, max_iter=15, tol=5e-3,
+                 block_weight=RIVAL_BLOCK, weights=None, cost=None, nod_params=None, nod_method="euler",
                  break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0,
                  checkpoint=""):
         check_policy(policy, checkpoint)

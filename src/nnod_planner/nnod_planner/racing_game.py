@@ -34,6 +34,7 @@ from race_sim.vehicle import VehicleParams, clip_box, step
 from . import nod as nodm
 from .aot import aot_jit
 from .costs import K_OPTIONS, CostParams, GameArgs, option_mask, racing_cost
+from .defaults import HORIZON
 from .ilq_game import GameSolution, ResidualCost, solve_game
 
 
@@ -41,7 +42,7 @@ class RacingGame(NamedTuple):
     """Static description of a racing game (hashable: usable as a jit static argument)."""
 
     n_cars: int = 2
-    horizon: int = 21  # control steps T; the plan has T+1 states
+    horizon: int = HORIZON  # control steps T; the plan has T+1 states
     dt: float = DT  # s, the control period
     opinion: str = "fixed"  # "fixed" | "nod" | "schedule"
     nod_method: str = "euler"

@@ -33,3 +33,23 @@
     deadline_ms: 100.0         # real time: a slower cycle publishes the minimal-risk control
     diverge_margin: 2.0        # m: an unconverged plan this far beyond the track edge = diverged
     float32: false             # default float64
+    cost:                      # costs.CostParams (tests/test_config.py keeps these equal to the code)
+      contour: 50.0            # weight on (e - e_race)^2 (1/m^2)
+      speed: 2.0               # weight on (v - v_target)^2 (s^2/m^2)
+      v_scale: 0.7             # reference-speed scale, a scalar or one per car (1)
+      corner_alat: 4.5         # m/s^2: the speed target respects this lateral acceleration
+      progress: 1.0            # weight on -(s - s0) (1/m)
+      accel: 1.0               # weight on a^2 (s^4/m^2)
+      steer: 1.0               # weight on delta^2 (1/rad^2)
+      edge: 100.0              # weight on hinge(|e| beyond the edge minus the margin)^2 (1/m^2)
+      edge_margin: 1.0         # m kept between the car's centre line and an edge
+      alat: 500.0              # weight on hinge(|a_lat| - (a_lat_max - alat_margin))^2 (s^4/m^2)
+      alat_margin: 0.5         # m/s^2
+      speed_limit: 10.0        # weight on hinge(v - v_max)^2 and hinge(v_min - v)^2 (s^2/m^2)
+      prox: 2000.0             # ego's collision penalty on hinge(d_safe - d)^2 (1/m^2)
+      prox_radius: 1.6         # m, two circles per car at +-prox_offset along the heading
+      prox_offset: 1.25        # m
+      prox_margin: 0.6         # m
+      lane: 100.0              # scale of the inside / outside terms (1/m^2)
+      overtake_cap: 20.0       # m
+      follow_gap: 5.0          # m

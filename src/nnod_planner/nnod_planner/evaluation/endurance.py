@@ -13,6 +13,8 @@ the last), respawning with race_sim.race.respawn_passed between ticks (the sim n
 until the lap is done, the ego stalls or --max-time passes.
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import pathlib
@@ -20,6 +22,8 @@ import sys
 import time
 
 import numpy as np
+
+from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
 
 CHUNK = 100  # ticks per run_race call
 
@@ -29,12 +33,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--track", default="thunderhill", help="default | thunderhill | a TUMFTM name | CSV path")
     ap.add_argument("--method", default="neural_nod", help="a method of nnod_planner.evaluation.eval.METHODS")
     ap.add_argument("--checkpoint-dir")
-    ap.add_argument("--horizon", type=int, default=21)
+    ap.add_argument("--horizon", type=int, default=HORIZON)
     ap.add_argument("--spawn-gap", type=float, default=30.0, help="m ahead of the ego where a rival spawns")
     ap.add_argument("--pass-margin", type=float, default=10.0, help="m the ego must lead to retire a rival")
-    ap.add_argument("--rival-block-weight", type=float, default=30.0)
-    ap.add_argument("--ego-speed", type=float, default=0.7)
-    ap.add_argument("--rival-speed", type=float, default=0.55)
+    ap.add_argument("--rival-block-weight", type=float, default=RIVAL_BLOCK)
+    ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE)
+    ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE)
     ap.add_argument("--start-speed", type=float, default=15.0, help="m/s of both cars at (re)spawn")
     ap.add_argument("--max-time", type=float, default=400.0, help="s; give up after this")
     ap.add_argument("--stall-time", type=float, default=5.0, help="s below 1 m/s after which the lap is a DNF")

@@ -27,6 +27,8 @@ by default the shipped ones (nnod_planner/models). Setting "bc_rival" races the 
 E2E-BC policy; "noisy_data" uses the models trained on the noisy-partial dataset.
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import functools
@@ -36,10 +38,12 @@ import sys
 import time
 from typing import Callable, NamedTuple
 
+from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
+
 SETTINGS = ("id", "ood", "bc_rival", "noisy_data")
 BLOCK_RANGE = {"id": (0.0, 30.0), "ood": (60.0, 80.0), "bc_rival": (0.0, 30.0), "noisy_data": (0.0, 30.0)}
 EGO_OVERTAKE_WEIGHT = 2.0
-NOMINAL_BLOCK = 30.0  # the ego's model of the rival's block weight
+NOMINAL_BLOCK = RIVAL_BLOCK  # the ego's model of the rival's block weight
 CHECKPOINT_HINT = "needs a trained checkpoint (nnod-train, docs/LEARNING.md)"
 
 
@@ -297,9 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=10.0, help="race length (s)")
     ap.add_argument("--batch", type=int, default=10, help="races run at once (vmap)")
-    ap.add_argument("--horizon", type=int, default=21)
-    ap.add_argument("--ego-speed", type=float, default=0.7, help="ego's reference-speed scale")
-    ap.add_argument("--rival-speed", type=float, default=0.55, help="rival's reference-speed scale")
+    ap.add_argument("--horizon", type=int, default=HORIZON)
+    ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE, help="ego's reference-speed scale")
+    ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE, help="rival's reference-speed scale")
     ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/); "
                     "default: the shipped nnod_planner/models")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")

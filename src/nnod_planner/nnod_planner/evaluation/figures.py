@@ -24,6 +24,8 @@ car 1 = rival; the control period is 0.1 s. Exit status: 0 when both figures wer
 2 when either could not be (missing bag, checkpoint or track; the other is still made).
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import json
@@ -34,6 +36,8 @@ from typing import NamedTuple
 
 import numpy as np
 from race_sim.timing import DT
+
+from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
 
 CARS = ("ego", "rival")
 EXPERT_DIR = pathlib.Path("bags/expert")
@@ -308,8 +312,8 @@ def _setup(track_name: str):
         track = load_track(track_name)
     except TrackError as e:
         raise FigureError(str(e)) from None
-    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
-    return track, cost, RacingGame(n_cars=2, horizon=21)
+    cost = CostParams(v_scale=jnp.array([EGO_V_SCALE, RIVAL_V_SCALE]))
+    return track, cost, RacingGame(n_cars=2, horizon=HORIZON)
 
 
 def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) -> str:

@@ -27,6 +27,8 @@ guarded ego's choice mode z_in - z_out grows at rate 3/s, it moves ~4.5 m to the
 picks and passes (`game_summary`, `game_figure`).
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import functools

@@ -66,6 +66,8 @@ import jax
 import numpy as np
 from race_sim.timing import CONTROL_HZ, DT
 
+from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
+
 CARS = ("ego", "rival")
 DT_NS = 10**9 // CONTROL_HZ
 FORMAT = "nnod-dataset"
@@ -93,11 +95,11 @@ class CollectConfig(NamedTuple):
 
     track: str = "default"
     duration: float = 15.0  # s
-    horizon: int = 21
+    horizon: int = HORIZON
     max_iter: int = 15
     tol: float = 5e-3
-    ego_v_scale: float = 0.7
-    rival_v_scale: float = 0.55
+    ego_v_scale: float = EGO_V_SCALE
+    rival_v_scale: float = RIVAL_V_SCALE
     rival_block: tuple = (0.0, 30.0)
     rival_lane: tuple = (0.0, 1.0)
     ego_belief_block: float = 15.0
@@ -486,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=15.0, help="race length (s)")
     ap.add_argument("--noisy", action="store_true", help="the noisy-partial variant (module docstring)")
     ap.add_argument("--workers", type=int, default=1, help="parallel processes (spawned)")
-    ap.add_argument("--horizon", type=int, default=21, help="planning horizon of both players (steps)")
+    ap.add_argument("--horizon", type=int, default=HORIZON, help="planning horizon of both players (steps)")
     ap.add_argument("--track", default="default")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap

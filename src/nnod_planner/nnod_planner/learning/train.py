@@ -31,6 +31,8 @@ Files in --out:
 CheckpointError (a ValueError) naming the problem for a missing, corrupt or mismatched file.
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import hashlib

@@ -1,0 +1,8 @@
+"""Scenario defaults shared by the tools, the planner and the data collection, defined once.
+
+No JAX import: entry points read these for their argparse defaults before they configure JAX.
+"""
+HORIZON = 21  # control steps T of every planner's game (the plan has T+1 states)
+RIVAL_BLOCK = 30.0  # the rival's nominal block weight theta_bl (and the ego's model of it)
+EGO_V_SCALE = 0.7  # the ego's reference-speed scale (fraction of the track's v_ref)
+RIVAL_V_SCALE = 0.55  # the rival's reference-speed scale

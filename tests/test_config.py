@@ -1,0 +1,27 @@
+"""One source per constant: the YAML defaults the nodes load agree with the code's defaults."""
+import pathlib
+
+import pytest
+
+from nnod_msgs_py.node_params import yaml_defaults
+from nnod_planner.costs import CostParams, default_weights
+from nnod_planner.defaults import HORIZON, RIVAL_BLOCK
+from nnod_planner.racing_game import RacingGame
+from race_sim.timing import CONTROL_HZ, DT
+
+PLANNER_YAML = pathlib.Path(__file__).resolve().parents[1] / "src/nnod_planner/nnod_planner/config/planner.yaml"
+
+
+def test_planner_yaml_cost_section_is_costparams():
+    y = yaml_defaults(PLANNER_YAML)
+    got = {k[len("cost."):]: v for k, v in y.items() if k.startswith("cost.")}
+    assert set(got) == set(CostParams._fields), "every CostParams field is in planner.yaml, nothing else"
+    for f, v in CostParams()._asdict().items():
+        assert got[f] == pytest.approx(v), f
+
+
+def test_planner_yaml_game_defaults_are_the_code_defaults():
+    y = yaml_defaults(PLANNER_YAML)
+    assert y["horizon"] == HORIZON == RacingGame().horizon
+    assert y["block_weight"] == RIVAL_BLOCK == default_weights(2)[1, 0]
+    assert RacingGame().dt == DT == 1.0 / CONTROL_HZ
