@@ -45,6 +45,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import PartitionSpec
 
 from race_sim import track as trk
 
@@ -150,14 +151,14 @@ def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, op
     args = GameArgs(track=track, s0=sg(s0), cost=cost, Z=Z)
     Xs, Us = sg(sol.X[:, :nq]), sg(sol.U)
     lq = lq_approximation(game.physical_dynamics, planned_cost(N, game.vehicle), Xs, Us, args)
-    P, alpha = solve_lq_approximation(lq._replace(A=sg(lq.A), B=sg(lq.B)))
+    P, ff = solve_lq_approximation(lq._replace(A=sg(lq.A), B=sg(lq.B)))  # ff: the LQ alpha (not NOD's)
 
-    # alpha's value at the forward solution is a residual of the solver (it stops on a small
-    # cost change, or with a step the box limits or the line search block): it is removed, its
-    # gradient kept, so the rollout reproduces the forward solution in value.
-    alpha = alpha - sg(alpha)
+    # The feed-forward's value at the forward solution is a residual of the solver (it stops on
+    # a small cost change, or with a step the box limits or the line search block): it is
+    # removed, its gradient kept, so the rollout reproduces the forward solution in value.
+    ff = ff - sg(ff)
     q_start = q0.reshape(-1).astype(Xs.dtype)
-    Qp, Up = feedback_rollout(game.physical_dynamics, q_start, Xs, Us, P, alpha, args, project_u=game.project_u)
+    Qp, Up = feedback_rollout(game.physical_dynamics, q_start, Xs, Us, P, ff, args, project_u=game.project_u)
     return Qp.reshape(T + 1, N, 4), Up
 
 
@@ -247,9 +248,8 @@ def forward_batch(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, r
 
     if mesh is None or mesh.devices.size == 1:
         return solve(track, cost, q0, z0, opin, U0)
-    from jax.sharding import PartitionSpec as P
-
-    return jax.shard_map(solve, mesh=mesh, in_specs=(P(), P()) + (P("data"),) * 4, out_specs=P("data"),
+    spec, batched = PartitionSpec(), PartitionSpec("data")  # not P: P is the LQ gains here
+    return jax.shard_map(solve, mesh=mesh, in_specs=(spec, spec) + (batched,) * 4, out_specs=batched,
                          check_vma=False)(track, cost, q0, z0, opin, U0)
 
 
