@@ -3,11 +3,14 @@
 Parameters live in one YAML file per node (`/**: ros__parameters:`); a node declares every key
 of it (`yaml_defaults` + `declare_params`, types checked against the defaults), rclpy.init gets
 that file as its first, lowest-priority params file (`ros_args_with_defaults`), and a node's
-own command-line options become `-p name:=value` overrides (`split_cli`, `overrides_from`).
+own command-line options become `-p name:=value` overrides (`split_cli`, `overrides_from`,
+`with_overrides`). Tools that stop on SIGINT / SIGTERM themselves start and end rclpy with
+`init_ros_stoppable` / `close_ros`.
 """
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -113,3 +116,34 @@ def overrides_from(ns: argparse.Namespace, names: dict[str, str]) -> list[str]:
             v = "[" + ",".join(str(x) for x in v) + "]"
         out += ["-p", f"{param}:={v}"]
     return out
+
+
+def with_overrides(ros: list[str], params_file: str | None, overrides: list[str]) -> list[str]:
+    """ROS args plus a --params-file (if given) and `-p` overrides, after --ros-args."""
+    extra = (["--params-file", params_file] if params_file else []) + overrides
+    if not extra:
+        return ros
+    return ros + (["--ros-args"] if "--ros-args" not in ros else []) + extra
+
+
+def init_ros_stoppable(prog: str, ros: list[str]) -> list:
+    """rclpy.init for a tool that ends on SIGINT / SIGTERM by itself (rclpy's handlers off):
+    returns a list that each such signal appends to, so `while not stop:` is the main loop."""
+    import rclpy  # ROS only where a node starts
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: list = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    rclpy.init(args=[prog, *ros], signal_handler_options=SignalHandlerOptions.NO)
+    return stop
+
+
+def close_ros(node, executor=None) -> None:
+    """Shut the executor down (if any), destroy the node and end rclpy."""
+    import rclpy
+
+    if executor is not None:
+        executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()

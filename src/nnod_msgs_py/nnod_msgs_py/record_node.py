@@ -30,13 +30,13 @@ import dataclasses
 
 import argparse
 import re
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Iterable, Sequence
 
 from .bag import BagError, BagWriter, message_class
+from .node_params import close_ros, init_ros_stoppable
 from .topics import DEFAULT_QOS, QosSpec, find_topic
 
 SCAN_S = 0.5        # graph scan period [s, wall]
@@ -285,12 +285,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
 
-    stop = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: stop.append(signum))
-    rclpy.init(args=["nnod-record", *ros], signal_handler_options=SignalHandlerOptions.NO)
+    stop = init_ros_stoppable("nnod-record", ros)
     sim_time = not (args.wall_time or wants_wall_time(ros))
     node = rclpy.create_node("nnod_record", parameter_overrides=[
         Parameter("use_sim_time", Parameter.Type.BOOL, sim_time)])
@@ -311,9 +307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         rec.close()
         print(rec.summary(), flush=True)
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        close_ros(node, ex)
     return 0
 
 

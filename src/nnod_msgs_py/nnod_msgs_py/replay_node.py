@@ -19,7 +19,6 @@ SIGINT / SIGTERM stop early (exit 0).
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 import warnings
@@ -28,6 +27,7 @@ from typing import Sequence
 import yaml
 
 from .bag import BagError, BagReader, BagTruncatedWarning, message_class
+from .node_params import close_ros, init_ros_stoppable
 from .record_node import qos_profile_of, split_ros_args
 from .topics import DEFAULT_QOS, QosSpec, find_topic
 
@@ -179,12 +179,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
 
-    stopped = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: stopped.append(signum))
-    rclpy.init(args=["nnod-replay", *ros], signal_handler_options=SignalHandlerOptions.NO)
+    stopped = init_ros_stoppable("nnod-replay", ros)
     node = rclpy.create_node("nnod_replay")
     rc = 0
     try:
@@ -209,8 +205,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nnod-replay: error: {exc}", file=sys.stderr)
         rc = 1
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        close_ros(node)
     return rc
 
 

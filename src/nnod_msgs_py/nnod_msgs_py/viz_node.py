@@ -17,13 +17,13 @@ SIGINT / SIGTERM flush, close the file and exit 0.
 from __future__ import annotations
 
 import argparse
-import signal
 import socket
 import sys
 import time
 from typing import Sequence
 
 from .bag import BagError, message_class
+from .node_params import close_ros, init_ros_stoppable
 from .record_node import SCAN_S, qos_profile_of, split_ros_args, wants_wall_time
 from .topics import TOPICS, find_topic
 
@@ -126,12 +126,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
 
-    stop = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: stop.append(signum))
-    rclpy.init(args=["nnod-viz", *ros], signal_handler_options=SignalHandlerOptions.NO)
+    stop = init_ros_stoppable("nnod-viz", ros)
     node = rclpy.create_node("nnod_viz", parameter_overrides=[
         Parameter("use_sim_time", Parameter.Type.BOOL, not wants_wall_time(ros))])
     vn = VizNode(node, viz)
@@ -150,9 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(vn.summary(), flush=True)
         if viz.errors:
             print(viz.error_summary(), file=sys.stderr)
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        close_ros(node, ex)
     return 0
 
 

@@ -51,7 +51,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from nnod_msgs_py.node_params import declare_params, overrides_from, ros_args_with_defaults, split_cli, yaml_defaults
+from nnod_msgs_py.node_params import (declare_params, overrides_from, ros_args_with_defaults, split_cli, with_overrides,
+                                      yaml_defaults)
 from race_sim.jax_setup import configure_jax
 from race_sim.timing import CONTROL_HZ
 
@@ -289,10 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--track")
     parser.add_argument("--lockstep", action="store_true", default=None)
     ns, ros = split_cli(parser, argv)
-    extra = (["--params-file", ns.params] if ns.params else []) + overrides_from(
-        ns, {"agent": "agent", "policy": "policy", "track": "track", "lockstep": "lockstep"})
-    if extra:
-        ros = ros + (["--ros-args"] if "--ros-args" not in ros else []) + extra
+    ros = with_overrides(ros, ns.params, overrides_from(
+        ns, {"agent": "agent", "policy": "policy", "track": "track", "lockstep": "lockstep"}))
     name = f"{ns.agent}_planner" if ns.agent else "nnod_planner"
 
     import rclpy

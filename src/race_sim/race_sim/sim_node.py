@@ -49,7 +49,8 @@ import sys
 import time
 from pathlib import Path
 
-from nnod_msgs_py.node_params import declare_params, overrides_from, ros_args_with_defaults, split_cli, yaml_defaults
+from nnod_msgs_py.node_params import (declare_params, overrides_from, ros_args_with_defaults, split_cli, with_overrides,
+                                      yaml_defaults)
 
 from .jax_setup import configure_jax
 from .timing import CONTROL_HZ
@@ -499,10 +500,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, help="random start seed (< 0: fixed grid)")
     parser.add_argument("--lockstep", action="store_true", default=None, help="lockstep mode")
     ns, ros = split_cli(parser, argv)
-    extra = (["--params-file", ns.params] if ns.params else []) + overrides_from(
-        ns, {"track": "track", "duration": "duration", "seed": "seed", "lockstep": "lockstep"})
-    if extra:
-        ros = ros + (["--ros-args"] if "--ros-args" not in ros else []) + extra
+    ros = with_overrides(ros, ns.params, overrides_from(
+        ns, {"track": "track", "duration": "duration", "seed": "seed", "lockstep": "lockstep"}))
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
