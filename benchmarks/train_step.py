@@ -28,7 +28,7 @@ def _windows(pred, game, cost, sigma, params, track, batch, window, seed):
 
     from race_sim.runner import random_start
 
-    from .inverse_game import Window, batch_loss
+    from nnod_planner.learning.inverse_game import Window, batch_loss
 
     N = pred.n_cars
     keys = jax.random.split(jax.random.PRNGKey(seed), batch)
@@ -53,10 +53,10 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
 
     from race_sim.track import load_track
 
-    from .data import CollectConfig, cost_params
-    from .inverse_game import Sigma, game_for
-    from .networks import make_predictor
-    from .train import TrainConfig, make_mesh, make_steps
+    from nnod_planner.learning.data import CollectConfig, cost_params
+    from nnod_planner.learning.inverse_game import Sigma, game_for
+    from nnod_planner.learning.networks import make_predictor
+    from nnod_planner.learning.train import TrainConfig, make_mesh, make_steps
 
     track = load_track("default")
     cost = cost_params(CollectConfig())
@@ -113,7 +113,7 @@ if __name__ == "__main__":
     import json
     import sys
 
-    from ..jax_setup import configure
+    from race_sim.jax_setup import configure
 
     configure(float64=True)
     print(json.dumps(train_step_ms(repeats=int(sys.argv[1]) if len(sys.argv) > 1 else 10), indent=1))
