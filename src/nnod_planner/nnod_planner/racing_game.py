@@ -21,7 +21,6 @@ compiled once per (game, shapes).
 """
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax

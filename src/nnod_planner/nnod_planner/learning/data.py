@@ -396,7 +396,7 @@ def bag_name(index: int) -> str:
 
 
 def _worker_init() -> None:
-    from ..jax_setup import configure
+    from race_sim.jax_setup import configure
 
     configure(float64=True)
 

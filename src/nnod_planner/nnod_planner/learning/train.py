@@ -515,7 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    from ..jax_setup import configure, split_host
+    from race_sim.jax_setup import configure, split_host
 
     if a.devices != 1:  # before JAX starts
         split_host(host_devices(a.batch))
