@@ -8,7 +8,7 @@ from nnod_planner.costs import CostParams, default_weights
 from nnod_planner.evaluation.lap import limit_profile, run_lap
 from race_sim import track as trk
 from race_sim.runner import run_race
-from nnod_planner.policies import game_policy
+from nnod_planner.planner_step import game_policy
 from nnod_planner.racing_game import RacingGame
 from race_sim.track import load_track
 

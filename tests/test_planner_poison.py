@@ -22,7 +22,7 @@ from race_sim.runner import grid_start
 from race_sim.vehicle import VehicleParams
 
 from nnod_planner.planner_node import Memory, PlannerCore
-from nnod_planner.policies import OFF_MAP, PSI_MAX, REASONS, V_TOL
+from nnod_planner.planner_step import OFF_MAP, PSI_MAX, REASONS, V_TOL
 
 VP = VehicleParams()
 CARS = ("ego", "rival")

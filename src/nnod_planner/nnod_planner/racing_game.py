@@ -21,19 +21,19 @@ compiled once per (game, shapes).
 """
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from race_sim import track as trk
-from race_sim.vehicle import VehicleParams, clip_box, joint_step
+from race_sim.timing import DT
+from race_sim.vehicle import VehicleParams, clip_box, step
 
 from . import nod as nodm
 from .aot import aot_jit
 from .costs import K_OPTIONS, CostParams, GameArgs, option_mask, racing_cost
+from .defaults import HORIZON
 from .ilq_game import GameSolution, ResidualCost, solve_game
 
 
@@ -46,8 +46,8 @@ class RacingGame(NamedTuple):
     """Static description of a racing game (hashable: usable as a jit static argument)."""
 
     n_cars: int = 2
-    horizon: int = 21  # control steps T; the plan has T+1 states
-    dt: float = 0.1  # s
+    horizon: int = HORIZON  # control steps T; the plan has T+1 states
+    dt: float = DT  # s, the control period
     opinion: str = "fixed"  # "fixed" | "nod" | "schedule"
     nod_method: str = "euler"
     max_iter: int = 15
@@ -61,7 +61,7 @@ class RacingGame(NamedTuple):
     def physical_dynamics(self, q, u, t, args: GameArgs):
         """Joint bicycle step of the flat physical state q [N*4] under controls u [N, 2]."""
         N = self.n_cars
-        return joint_step(q.reshape(N, 4), u, self.dt, self.vehicle, clip_speed=False).reshape(-1)
+        return step(q.reshape(N, 4), u, self.dt, self.vehicle, clip_speed=False).reshape(-1)
 
     def opinions(self, z, nod=None):
         """Opinion trajectory Z [T+1, N, K] from z [N, K] (inactive slots zeroed): held for
@@ -92,10 +92,6 @@ class RacingGame(NamedTuple):
         u = clip_box(u, vp)
         a = jnp.clip(u[:, 0], (vp.v_min - v) / self.dt, (vp.v_max - v) / self.dt)
         return jnp.stack([a, u[:, 1]], -1)
-
-    def pack(self, q, z):
-        """Game state from physical states q [N, 4] and opinions z [N, K] -> [nx]."""
-        return jnp.concatenate([q.reshape(-1), z.reshape(-1)]).astype(q.dtype)
 
     def unpack(self, X):
         """X [..., nx] -> (q [..., N, 4], z [..., N, K])."""
@@ -155,7 +151,7 @@ def _initial_controls_impl(game: RacingGame, track, q):
         tp = trk.lookup(track, s)
         a = jnp.clip(COLD_GAIN * (COLD_SPEED * tp.v_ref - q[:, 3]), -COLD_ACCEL, COLD_ACCEL)
         u = clip_box(jnp.stack([a, jnp.arctan(L * tp.kappa) - 0.5 * dpsi - 0.05 * e], -1), game.vehicle)
-        return joint_step(q, u, game.dt, game.vehicle), u
+        return step(q, u, game.dt, game.vehicle), u
 
     _, U = jax.lax.scan(body, q, jnp.arange(game.horizon))
     return U
@@ -168,9 +164,3 @@ def constant_nod(p: nodm.NODParams, horizon: int) -> nodm.NODParams:
     """NOD parameters held constant over the horizon: every leaf gets a leading axis [T]."""
     return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (horizon,) + jnp.shape(a)), p)
 
-
-def plan_arrays(game: RacingGame, sol: GameSolution):
-    """Host-side views of a solution: states [N, T+1, 4], opinions [T+1, N, K], first control
-    [N, 2] (numpy)."""
-    q, z = game.unpack(sol.X)
-    return np.asarray(jnp.moveaxis(q, 1, 0)), np.asarray(z), np.asarray(sol.U[0])

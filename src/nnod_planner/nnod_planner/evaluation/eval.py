@@ -13,7 +13,7 @@ time (vmap over trials inside one jit).
 
 Methods (METHODS, each `(game, car, ctx) -> Policy`):
   game        fixed-weight game, ego default weights with overtake weight 2
-  neural_nod  the trained Neural NOD (learning.policies: h_z0, h_eta, Theorem-1 guard, game)
+  neural_nod  the trained Neural NOD (learning.learned_policy: h_z0, h_eta, Theorem-1 guard, game)
   neural_nod_unguarded  the same without the Theorem-1 guard (an ablation)
   mlp_ig      the trained MLP-IG (per-step weights theta_t = h(x_t), game)
   e2e_bc      the trained behaviour-cloning policy u = h(x)
@@ -27,6 +27,8 @@ by default the shipped ones (nnod_planner/models). Setting "bc_rival" races the 
 E2E-BC policy; "noisy_data" uses the models trained on the noisy-partial dataset.
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import functools
@@ -36,10 +38,12 @@ import sys
 import time
 from typing import Callable, NamedTuple
 
+from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
+
 SETTINGS = ("id", "ood", "bc_rival", "noisy_data")
 BLOCK_RANGE = {"id": (0.0, 30.0), "ood": (60.0, 80.0), "bc_rival": (0.0, 30.0), "noisy_data": (0.0, 30.0)}
 EGO_OVERTAKE_WEIGHT = 2.0
-NOMINAL_BLOCK = 30.0  # the ego's model of the rival's block weight
+NOMINAL_BLOCK = RIVAL_BLOCK  # the ego's model of the rival's block weight
 CHECKPOINT_HINT = "needs a trained checkpoint (nnod-train, docs/LEARNING.md)"
 
 
@@ -56,14 +60,6 @@ class EvalContext(NamedTuple):
     subdir: str = ""  # checkpoint sub-folder (e.g. "noisy" for the noisy_data setting)
 
 
-class ThetaPolicy(NamedTuple):
-    """A policy whose weights theta [N, K] are traced per race (not closed over):
-    init(q0, track, theta) -> memory, act(memory, state, track) -> (u, memory)."""
-
-    init: Callable
-    act: Callable
-
-
 # ----------------------------------------------------------------------------------------
 # Policies.
 # ----------------------------------------------------------------------------------------
@@ -78,27 +74,8 @@ def ego_weights(n_cars: int):
     return theta
 
 
-def theta_game_policy(game, car: int, cost, margin: float = 2.0) -> ThetaPolicy:
-    """policies.game_policy with its weights theta [N, K] supplied at init as traced data:
-    the memory is (policies.Memory, theta), and every tick runs policies.game_step."""
-    import jax.numpy as jnp
-
-    from ..policies import Memory, StepArgs, game_step
-
-    def init(q0, track, theta):
-        return Memory(game.zero_controls(q0.dtype), theta.astype(q0.dtype), jnp.array(True)), theta.astype(q0.dtype)
-
-    def act(mem, state, track):
-        m, theta = mem
-        args = StepArgs(jnp.asarray(car), cost, None, theta, jnp.asarray(margin, state.q.dtype))
-        u, m, _ = game_step(game, track, args, m, state.q, 0.0)
-        return u, (m, theta)
-
-    return ThetaPolicy(init, act)
-
-
 def _checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
-    from ..learning.policies import MODELS_DIR
+    from ..learning.learned_policy import MODELS_DIR
 
     path = pathlib.Path(ctx.checkpoint_dir or MODELS_DIR) / ctx.subdir / kind
     if not path.is_dir():
@@ -108,7 +85,7 @@ def _checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
 
 def _learned(kind: str, game, car: int, ctx: EvalContext, guard: bool = True):
     from ..costs import CostParams
-    from ..learning.policies import learned_policy
+    from ..learning.learned_policy import learned_policy
     from ..learning.train import CheckpointError
 
     try:
@@ -118,7 +95,7 @@ def _learned(kind: str, game, car: int, ctx: EvalContext, guard: bool = True):
 
 
 def _game(game, car, ctx: EvalContext):
-    from ..policies import game_policy
+    from ..planner_step import game_policy
 
     return game_policy(game._replace(opinion="fixed"), car, ego_weights(ctx.n_cars), ctx.cost)
 
@@ -126,7 +103,7 @@ def _game(game, car, ctx: EvalContext):
 def _nod_prior(game, car, ctx: EvalContext):
     from .. import nod as nodm
     from ..costs import K_OPTIONS, option_mask
-    from ..policies import game_policy
+    from ..planner_step import game_policy
 
     p = nodm.break_indecision(nodm.default_params(ctx.n_cars, K_OPTIONS), option_mask(ctx.n_cars))
     return game_policy(game._replace(opinion="nod"), car, ego_weights(ctx.n_cars), ctx.cost, p)
@@ -156,42 +133,16 @@ def method_label(name: str, ctx: EvalContext) -> str:
 # ----------------------------------------------------------------------------------------
 
 
-def _init_mem(p, q0, track, theta):
-    return p.init(q0, track, theta) if isinstance(p, ThetaPolicy) else p.init(q0, track)
-
-
-def _fallback(mem):
-    """Whether the last control came from the minimal-risk fallback (policies.Memory.cold after
-    the first tick), False for memories that do not say."""
+def race_with_theta(track, q0, theta, policies: tuple, steps: int):
+    """One race of (ego, rival) policies (race_sim.runner.run_race) with the rival's weights
+    theta [N, K] as its traced params. Returns (RaceOutcome, ego mean speed [], ego fallback
+    count [])."""
     import jax.numpy as jnp
 
-    for name in ("fallback", "cold"):
-        if hasattr(mem, name):
-            return jnp.asarray(getattr(mem, name))
-    return jnp.array(False)
+    from race_sim.runner import run_race
 
-
-def race_with_theta(track, q0, theta, policies: tuple, steps: int, dt: float = 0.1):
-    """One race as race_sim.runner.run_race, but ThetaPolicy cars get theta [N, K] at init.
-    Returns (RaceOutcome, ego mean speed [], ego fallback count [])."""
-    import jax
-    import jax.numpy as jnp
-
-    from race_sim.race import init_race, outcome, race_step
-
-    first = init_race(track, q0)
-    mems = tuple(_init_mem(p, q0, track, theta) for p in policies)
-
-    def tick(carry, _):
-        state, mems = carry
-        outs = [p.act(m, state, track) for p, m in zip(policies, mems)]
-        u = jnp.stack([o[0] for o in outs])
-        new, _ = race_step(track, state, u, dt)
-        fb = _fallback(outs[0][1])
-        return (new, tuple(o[1] for o in outs)), (new.q[0, 3], fb)
-
-    (last, _), (v_ego, fb) = jax.lax.scan(tick, (first, mems), None, length=steps)
-    return outcome(first, last), v_ego.mean(), fb.sum()
+    res = run_race(track, q0, policies, steps, params=(None, theta))
+    return res.outcome, res.q[1:, 0, 3].mean(), jnp.sum(res.info[0].fallback)
 
 
 @functools.lru_cache(maxsize=None)
@@ -379,9 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=10.0, help="race length (s)")
     ap.add_argument("--batch", type=int, default=10, help="races run at once (vmap)")
-    ap.add_argument("--horizon", type=int, default=21)
-    ap.add_argument("--ego-speed", type=float, default=0.7, help="ego's reference-speed scale")
-    ap.add_argument("--rival-speed", type=float, default=0.55, help="rival's reference-speed scale")
+    ap.add_argument("--horizon", type=int, default=HORIZON)
+    ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE, help="ego's reference-speed scale")
+    ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE, help="rival's reference-speed scale")
     ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/); "
                     "default: the shipped nnod_planner/models")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
@@ -410,7 +361,10 @@ def main(argv=None) -> int:
     import numpy as np
 
     from ..cli import load_track_or_none
+    from race_sim.runner import closed
+
     from ..costs import CostParams
+    from ..planner_step import game_policy
     from ..racing_game import RacingGame
     from .metrics import TABLE_HEADER, format_row, race_metrics
 
@@ -423,9 +377,9 @@ def main(argv=None) -> int:
     game = RacingGame(n_cars=n_cars, horizon=args.horizon)
     try:
         if args.setting == "bc_rival":
-            rival = _learned("e2e_bc", game, 1, ctx._replace(subdir=""))
+            rival = closed(_learned("e2e_bc", game, 1, ctx._replace(subdir="")))  # the drawn theta unused
         else:
-            rival = theta_game_policy(game, 1, cost)
+            rival = game_policy(game, 1, None, cost)
         egos = {m: METHODS[m](game, 0, ctx) for m in methods}
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)

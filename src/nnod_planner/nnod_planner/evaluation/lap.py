@@ -203,7 +203,7 @@ def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: 
     from race_sim.runner import run_race
 
     from ..costs import CostParams, default_weights
-    from ..policies import game_policy
+    from ..planner_step import game_policy
     from ..racing_game import RacingGame
     from .eval import METHODS, EvalContext, MethodUnavailable, method_label
 

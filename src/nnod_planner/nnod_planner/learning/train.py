@@ -31,6 +31,8 @@ Files in --out:
 CheckpointError (a ValueError) naming the problem for a missing, corrupt or mismatched file.
 """
 from __future__ import annotations
+# JAX and the core are imported inside the functions that use them: main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
 import hashlib
@@ -513,7 +515,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    from ..jax_setup import configure, split_host
+    from race_sim.jax_setup import configure, split_host
 
     if a.devices != 1:  # before JAX starts
         split_host(host_devices(a.batch))

@@ -1,6 +1,6 @@
 """Run-time policies of the trained models: what the planner node and nnod-eval drive with.
 
-Each model becomes a pure planner step with the signature of `policies.game_step`,
+Each model becomes a pure planner step with the signature of `planner_step.game_step`,
 `(track, args, mem, q, t) -> (u [2], Memory, StepInfo)`, with the network parameters traced
 in `args.model` (so one compiled step serves every checkpoint of a kind):
 
@@ -13,7 +13,7 @@ in `args.model` (so one compiled step serves every checkpoint of a kind):
               mode "nod": the opinions are the cost weights and evolve along the plan.
   mlp_ig      theta_t = h(x_t) on the same warm-start plan, opinion mode "schedule".
   e2e_bc      u = h(x)[car], no game.
-Every output goes through the guards of `policies.game_step` (minimal-risk control on a
+Every output goes through the guards of `planner_step.game_step` (minimal-risk control on a
 non-finite state or solution or a diverged plan) and is clipped to the actuator limits.
 """
 from __future__ import annotations
@@ -26,11 +26,11 @@ import jax.numpy as jnp
 
 from race_sim.race import minimal_risk_control
 from race_sim.runner import Policy
-from race_sim.vehicle import clip_controls, joint_step
+from race_sim.vehicle import clip_controls, step
 
 from .. import nod as nodm
 from ..costs import K_OPTIONS, CostParams, option_mask
-from ..policies import Memory, StepArgs, StepInfo, game_step, state_gate
+from ..planner_step import Memory, StepArgs, StepInfo, game_step, state_gate
 from ..racing_game import RacingGame
 from .networks import MODEL_KINDS, Predictor
 
@@ -54,7 +54,7 @@ def plan_states(game: RacingGame, q, U):
     """Joint states [T+1, N, 4] of controls U [T, N, 2] applied from q [N, 4]."""
 
     def body(x, u):
-        xn = joint_step(x, u, game.dt, game.vehicle)
+        xn = step(x, u, game.dt, game.vehicle)
         return xn, xn
 
     _, Q = jax.lax.scan(body, q, U)
@@ -110,20 +110,22 @@ def initial_memory(game: RacingGame, dtype) -> Memory:
 
 def learned_policy(kind: str, path: str | Path | None, game: RacingGame, car: int,
                    cost: CostParams = CostParams(), guard: bool = True, margin: float = 2.0) -> Policy:
-    """A race_sim.runner.Policy of car `car` driven by a checkpoint (None = shipped default)."""
+    """A race_sim.runner.Policy of car `car` driven by a checkpoint (None = shipped default);
+    its network parameters are closed over (params None), or traced when params are given;
+    info is the step's StepInfo."""
     g = runtime_game(game, kind)
-    pred, params, _ = load_model(kind, path)
+    pred, ck_params, _ = load_model(kind, path)
     step = functools.partial(learned_step, g, pred, guard)
 
-    def init(q0, track):
+    def init(params, q0, track):
         return initial_memory(g, q0.dtype)
 
-    def act(mem, state, track):
+    def act(params, mem, state, track):
         dt = state.q.dtype
+        model = ck_params if params is None else params
         args = StepArgs(jnp.asarray(car), jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt), cost), None,
                         jnp.zeros((g.n_cars, K_OPTIONS), dt), jnp.asarray(margin, dt),
-                        jax.tree_util.tree_map(lambda a: a.astype(dt), params))
-        u, mem, _ = step(track, args, mem, state.q, 0.0)
-        return u, mem
+                        jax.tree_util.tree_map(lambda a: a.astype(dt), model))
+        return step(track, args, mem, state.q, 0.0)
 
     return Policy(init, act)
