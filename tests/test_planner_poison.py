@@ -21,7 +21,8 @@ from race_sim import track as trk
 from race_sim.runner import grid_start
 from race_sim.vehicle import VehicleParams
 
-from nnod_planner.planner_node import Memory, PlannerCore
+from nnod_planner.planner_core import PlannerCore
+from nnod_planner.planner_step import Memory
 from nnod_planner.planner_step import OFF_MAP, PSI_MAX, REASONS, V_TOL
 
 VP = VehicleParams()

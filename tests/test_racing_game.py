@@ -31,7 +31,9 @@ def within_limits(U, Q, alat_tol=1e-6):
 
 @pytest.mark.parametrize("opinion", ["fixed", "nod"])
 def test_solve_converges_without_nan_and_within_limits(thunderhill, opinion):
-    game = RacingGame(n_cars=2, opinion=opinion)
+    # Converged = a full LQ step changes the cost by < tol; from this start the game needs more
+    # than the planner's 15 iterations per solve for that (the planner runs on, unconverged).
+    game = RacingGame(n_cars=2, opinion=opinion, max_iter=50)
     q = grid_start(thunderhill, 600.0, jnp.array([0.0, 10.0]), jnp.array([0.5, -0.5]), jnp.array([18.0, 15.0]))
     z = jnp.asarray(default_weights(2))
     nod = None

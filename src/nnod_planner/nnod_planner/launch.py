@@ -198,6 +198,11 @@ class Monitor:
         self.events: list = []
         self.node.create_subscription(JointState, topic_name("race_state"), self._on_state, qos_profile("race_state"))
         self.node.create_subscription(String, topic_name("events"), self._on_event, qos_profile("events"))
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.planner_counts: dict = {}  # agent -> the newest counts on /diagnostics
+        self.node.create_subscription(DiagnosticArray, topic_name("diagnostics"), self._on_diag,
+                                      qos_profile("diagnostics"))
         self.pub_events = self.node.create_publisher(String, topic_name("events"), qos_profile("events"))
 
     def _on_state(self, msg):
@@ -218,6 +223,15 @@ class Monitor:
             self.events.append(RaceEvent.from_msg(msg))
         except ValueError:
             pass
+
+    def _on_diag(self, msg):
+        from nnod_msgs_py.wrappers import PlannerDiagnostics
+
+        try:
+            d = PlannerDiagnostics.from_msg(msg)
+        except ValueError:
+            return
+        self.planner_counts[d.agent] = dict(d.counts)
 
     def car_state(self, car: str):
         """(stamp_ns, v, status) of `car` in the newest state, or None."""
@@ -273,13 +287,20 @@ def print_summary(s: dict | None, a, wall: float, monitor: Monitor | None) -> No
           f"lap time: {'%.2f s' % lap if lap is not None else 'n/a (no full lap)'}")
     if counts:
         print("  events: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    planners = {}
+    for agent, c in sorted((monitor.planner_counts if monitor else {}).items()):
+        planners[agent] = {k: int(c.get(k, 0)) for k in ("fallbacks", "stalls", "rejected")}
+        how = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in sorted(c.items()) if k.startswith("stalls."))
+        print(f"  planner {agent}: fallbacks {planners[agent]['fallbacks']}, stalls {planners[agent]['stalls']}"
+              + (f" ({how})" if how else "") + f", rejected states {planners[agent]['rejected']}")
     if s.get("ended") == "planner_died":
         for car, st in s.get("stopped", {}).items():
             print(f"  ended early: {car}'s planner died at sim {st['died_s']:.1f} s; "
                   + (f"{car} braked to a stop at sim {st['stopped_s']:.1f} s, "
                      f"{'safely' if st['safe'] else 'NOT safely (collided or off track)'}"
                      if st.get("stopped_s") is not None else f"{car} did not stop in time"))
-    print("RESULT " + json.dumps(dict(s, wall_s=round(wall, 3), events=counts), separators=(",", ":")))
+    print("RESULT " + json.dumps(dict(s, wall_s=round(wall, 3), events=counts, planners=planners),
+                                 separators=(",", ":")))
     sys.stdout.flush()
 
 

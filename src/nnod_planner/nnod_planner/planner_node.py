@@ -326,6 +326,9 @@ class PlannerNode:
                        f"minimal-risk control, warm start cleared")
         else:
             self.count("answered")
+        if REASONS[reason] in ("stall_recovery", "no_way_forward"):  # stall.py: counted, never silent
+            self.count("stalls", REASONS[reason], f"at {stamp / 1e9:.1f} s, v = {float(q[self.core.car, 3]):.2f} m/s: " + (
+                "creeping forward" if REASONS[reason] == "stall_recovery" else "no way forward at low speed, braking"))
         if self.deadline_ms > 0 and (time.perf_counter() - t_recv) * 1e3 > self.deadline_ms:
             self.deadline_misses += 1
             u = self.core.minimal_risk(q[self.core.car])

@@ -34,10 +34,9 @@
     diverge_margin: 2.0        # m: an unconverged plan this far beyond the track edge = diverged
     float32: false             # default float64
     cost:                      # costs.CostParams (tests/test_config.py keeps these equal to the code)
-      contour: 50.0            # weight on (e - e_race)^2 (1/m^2)
-      speed: 2.0               # weight on (v - v_target)^2 (s^2/m^2)
+      contour: 10.0            # weight on (e - e_race)^2 (1/m^2)
+      speed: 2.0               # weight on (v - v_scale v_ref)^2 (s^2/m^2), v_ref the track's feasible speed
       v_scale: 0.7             # reference-speed scale, a scalar or one per car (1)
-      corner_alat: 4.5         # m/s^2: the speed target respects this lateral acceleration
       progress: 1.0            # weight on -(s - s0) (1/m)
       accel: 1.0               # weight on a^2 (s^4/m^2)
       steer: 1.0               # weight on delta^2 (1/rad^2)
@@ -50,6 +49,6 @@
       prox_radius: 1.6         # m, two circles per car at +-prox_offset along the heading
       prox_offset: 1.25        # m
       prox_margin: 0.6         # m
-      lane: 100.0              # scale of the inside / outside terms (1/m^2)
+      lane: 20.0               # scale of the inside / outside terms (1/m^2)
       overtake_cap: 20.0       # m
       follow_gap: 5.0          # m

@@ -12,7 +12,8 @@ The limit lap time is the car's physical reference: the track's feasible speed p
 (race_sim.reference: turning radius, |a_lat| <= 5 m/s^2, accel and brake limits) scaled by
 `--speed` (the ego's reference-speed scale) and integrated over the racing line. Reports lap
 time, its ratio to the limit, mean and minimum speed, off-tracks, stalls (the ego below
-0.5 m/s for 1 s or more), fallbacks, and the sectors (50 m of the centre line) where the
+0.5 m/s for 1 s or more), minimal-risk fallbacks and stall recoveries (ticks the planner
+crept forward: `nnod_planner.stall`), and the sectors (50 m of the centre line) where the
 most time was lost, with their likely reason; writes a speed/lap figure.
 """
 from __future__ import annotations
@@ -94,6 +95,8 @@ def analyse(track, res, v_scale: float, laps: int, dt: float = 0.1) -> dict:
     stalls, and the sectors with the largest time loss."""
     from race_sim import track as trk
 
+    from ..planner_step import REASONS
+
     L = float(track.length)
     pos = np.asarray(res.position[:, 0]) - float(res.position[0, 0])
     q = np.asarray(res.q[:, 0])
@@ -143,6 +146,9 @@ def analyse(track, res, v_scale: float, laps: int, dt: float = 0.1) -> dict:
                             "limit_speed_mps": round(vl, 2),
                             "min_speed_mps": round(float(v[ks].min()), 2), "reason": reason})
     worst = sorted(sectors, key=lambda d: -d["loss_s"])[:5]
+    info = res.info[0] if res.info else None  # the ego policy's per-tick StepInfo
+    reason = np.asarray(getattr(info, "reason", np.zeros(end, int)))[:end]
+    fallbacks = int(np.asarray(getattr(info, "fallback", np.zeros(end, bool)))[:end].sum())
     return {
         "finished": lap_time is not None,
         "lap_time_s": None if lap_time is None else round(lap_time, 2),
@@ -151,7 +157,9 @@ def analyse(track, res, v_scale: float, laps: int, dt: float = 0.1) -> dict:
         "progress_m": round(float(pos[end]), 1),
         "mean_speed_mps": round(float(v[: end + 1].mean()), 2),
         "min_speed_mps": round(float(v[20: end + 1].min()) if end > 20 else float(v.min()), 2),
-        "off_tracks": len(offs), "stalls": len(stalls),
+        "off_tracks": len(offs), "stalls": len(stalls), "fallbacks": fallbacks,
+        "stall_recoveries": int((reason == REASONS.index("stall_recovery")).sum()),
+        "no_way_forward": int((reason == REASONS.index("no_way_forward")).sum()),
         "stall_at_m": [round(float(pos[st]), 1) for st, _ in stalls],
         "collisions": int(np.asarray(res.events.collision[:end, 0]).sum() > 0),
         "worst_sectors": worst, "_sectors": sectors,
