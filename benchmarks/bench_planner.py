@@ -61,7 +61,14 @@ def stats(xs):
             "max": round(float(a.max()), 3)}
 
 
-def receding(track, opinion: str, float64: bool, steps: int):
+# (s_ego m, rival gap m, lateral offsets m, speeds m/s) of the benchmark's starts: "moving"
+# entering the straight after turn 5, "klgame" the start of KLGame's racing notebook on
+# Thunderhill (near s = 2278 m, both cars at rest), where the old planner stalled.
+STARTS = {"moving": (600.0, 12.0, (0.5, -0.5), (20.0, 15.0)),
+          "klgame": (2278.0, 10.0, (0.0, 0.0), (0.0, 0.0))}
+
+
+def receding(track, opinion: str, float64: bool, steps: int, start: str = "moving"):
     """200 receding-horizon solves; the cars move by each solve's first controls."""
     import jax
     import jax.numpy as jnp
@@ -77,7 +84,8 @@ def receding(track, opinion: str, float64: bool, steps: int):
 
     dt = jnp.float64 if float64 else jnp.float32
     g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=15)
-    q = grid_start(track, 600.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([20.0, 15.0])).astype(dt)
+    s0, gap, e0, v0 = STARTS[start]
+    q = grid_start(track, s0, jnp.array([0.0, gap]), jnp.array(e0), jnp.array(v0)).astype(dt)
     z = jnp.asarray(default_weights(2), dt)
     p = nodm.default_params(2, 4, dtype=dt)
     nod = constant_nod(p._replace(b=z * p.d), 21) if opinion == "nod" else None
@@ -99,6 +107,8 @@ def receding(track, opinion: str, float64: bool, steps: int):
             z = g.unpack(sol.X)[1][1]
         U = shift_controls(sol.U)
     assert np.isfinite(np.asarray(q)).all()
+    if start == "klgame":
+        receding.klgame_end_speed = float(q[0, 3])
     return times, iters, conv
 
 
@@ -108,7 +118,12 @@ def measure(track, f64: bool, steps: int) -> dict:
 
     t_nod, it_nod, cv = receding(track, "nod", f64, steps)
     t_fix, _, _ = receding(track, "fixed", f64, steps)
+    t_kl, it_kl, cv_kl = receding(track, "nod", f64, steps, "klgame")
     return {
+        "klgame_start_ms": stats(t_kl),
+        "klgame_start_iterations": {"median": float(np.median(it_kl)), "max": int(max(it_kl))},
+        "klgame_start_converged_fraction": round(float(np.mean(cv_kl)), 3),
+        "klgame_start_ego_speed_after_mps": round(receding.klgame_end_speed, 2),
         "planner_step_ms": stats(t_nod),
         "iterations": {"median": float(np.median(it_nod)), "max": int(max(it_nod))},
         "converged_fraction": round(float(np.mean(cv)), 3),
@@ -182,13 +197,20 @@ def main(argv=None):
     res["projection_us"] = round(projection_us(track), 4)
     merge_json(res, args.out)
     rows = ["| figure | float64 | float32 | target |", "|---|---|---|---|"]
-    for key, tgt in (("planner_step_ms", "median <= 5, p99 <= 15"), ("baseline_fixed_weights_ms", "-")):
+    for key, tgt in (("planner_step_ms", "median <= 2, p99 <= 10"), ("baseline_fixed_weights_ms", "-"),
+                     ("klgame_start_ms", "-")):
         a, b = res["float64"][key], res["float32"][key]
         rows.append(f"| {key} median / p99 / max | {a['median']} / {a['p99']} / {a['max']} | "
                     f"{b['median']} / {b['p99']} / {b['max']} | {tgt} |")
     rows.append(f"| iterations median / max | {res['float64']['iterations']['median']} / {res['float64']['iterations']['max']} | "
                 f"{res['float32']['iterations']['median']} / {res['float32']['iterations']['max']} | <= 15 |")
     rows.append(f"| converged fraction | {res['float64']['converged_fraction']} | {res['float32']['converged_fraction']} | |")
+    a, b = res["float64"], res["float32"]
+    rows.append(f"| KLGame start (both at rest): iterations median / max, converged, ego speed after | "
+                f"{a['klgame_start_iterations']['median']} / {a['klgame_start_iterations']['max']}, "
+                f"{a['klgame_start_converged_fraction']}, {a['klgame_start_ego_speed_after_mps']} m/s | "
+                f"{b['klgame_start_iterations']['median']} / {b['klgame_start_iterations']['max']}, "
+                f"{b['klgame_start_converged_fraction']}, {b['klgame_start_ego_speed_after_mps']} m/s | |")
     rows.append(f"| NOD / fixed-weight median ratio | {res['float64']['ratio_to_baseline_median']} | {res['float32']['ratio_to_baseline_median']} | |")
     rows.append(f"| compile_s cold / cached (first solve, fresh process) | {cold:.2f} / {cached:.2f} | | <= 10 / <= 2 |")
     rows.append(f"| projection_us per query (10^5 vmapped) | {res['projection_us']} | | |")

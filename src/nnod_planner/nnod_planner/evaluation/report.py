@@ -2,8 +2,9 @@
 
 Example: python -m nnod_planner.evaluation.report --results docs/results --doc docs/RESULTS.md
 
-Reads docs/results/eval_<setting>_100.json (nnod-eval --json) and
-endurance_<track>_<method>.json (nnod-endurance --json) and rewrites the blocks between
+Reads docs/results/eval_<setting>_100.json (nnod-eval --json),
+endurance_<track>_<method>.json (nnod-endurance --json) and laps_game.json (the lap table,
+`python -m nnod_planner.evaluation.lap_table`) and rewrites the blocks between
 `<!-- table:<name> -->` and `<!-- /table:<name> -->` in the document; everything else (the
 commentary) is left alone. A missing result file gives a row that says so.
 """
@@ -74,6 +75,34 @@ def endurance_table(results: pathlib.Path, track: str = "thunderhill") -> str:
     return "\n".join(rows)
 
 
+def lap_table(results: pathlib.Path, name: str = "laps_game.json") -> str:
+    """Solo laps: one row per named track, then the random circuits summarised per scale."""
+    path = results / name
+    head = ("| track | method | speed scale | lap time | limit lap time | ratio | off-tracks | stalls | "
+            "fallbacks | min speed (m/s) |\n|---|---|---|---|---|---|---|---|---|---|")
+    if not path.is_file():
+        return head + f"\n| (not run: {path} missing) | | | | | | | | | |"
+    rows = json.loads(path.read_text())["rows"]
+    out = [head]
+    fmt = lambda x, f="{:.1f}": "-" if x is None else f.format(x)
+    for r in sorted((r for r in rows if not r["track"].startswith("random:")),
+                    key=lambda r: (r["method"], r["speed_scale"], r["track"].lower())):
+        lap = f"{r['lap_time_s']:.1f} s" if r["finished"] else f"DNF ({r['progress_m']:.0f} m)"
+        out.append(f"| {r['track']} | {r['method']} | {r['speed_scale']:g} | {lap} | {r['limit_lap_time_s']:.1f} s | "
+                   f"{fmt(r['ratio_to_limit'], '{:.3f}')} | {r['off_tracks']} | {r['stalls']} | "
+                   f"{r.get('fallbacks', '-')} | {r['min_speed_mps']:.1f} |")
+    rnd = [r for r in rows if r["track"].startswith("random:")]
+    for (m, v) in sorted({(r["method"], r["speed_scale"]) for r in rnd}):
+        g = [r for r in rnd if (r["method"], r["speed_scale"]) == (m, v)]
+        ok = [r for r in g if r["finished"] and r["stalls"] == 0 and r["off_tracks"] == 0]
+        ratios = [r["ratio_to_limit"] for r in g if r["finished"]]
+        rr = f"{min(ratios):.3f}-{max(ratios):.3f}" if ratios else "-"
+        out.append(f"| {len(g)} random circuits: {len(ok)} clean laps | {m} | {v:g} | | | {rr} | "
+                   f"{sum(r['off_tracks'] for r in g)} | {sum(r['stalls'] for r in g)} | "
+                   f"{sum(r.get('fallbacks', 0) or 0 for r in g)} | {min(r['min_speed_mps'] for r in g):.1f} |")
+    return "\n".join(out)
+
+
 def replace_block(text: str, name: str, body: str) -> str:
     start, end = f"<!-- table:{name} -->", f"<!-- /table:{name} -->"
     pat = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
@@ -93,6 +122,7 @@ def main(argv=None) -> int:
         for setting in PAPER:
             text = replace_block(text, setting, eval_table(results, setting))
         text = replace_block(text, "endurance", endurance_table(results))
+        text = replace_block(text, "laps", lap_table(results))
     except (OSError, ValueError) as e:
         print(f"nnod-report: {doc}: {e}", file=sys.stderr)
         return 2
