@@ -271,6 +271,15 @@ class Monitor:
                     lap_time_s=None, sim_time_s=l.stamp_ns / 1e9, source="launcher /race/state")
 
 
+def _braked_outcome(braking: dict, dead: set) -> tuple[int, dict]:
+    """(exit code, summary fields) of a race that ended while dead planners' cars braked:
+    3 if every such car stopped safely, else 1."""
+    ok = all(b["stopped_s"] is not None and b["safe"] for b in braking.values())
+    return (3 if ok else 1), {"ended": "planner_died", "dead_nodes": sorted(dead),
+                              "stopped": {car: {k: v for k, v in b.items() if k != "since"}
+                                          for car, b in braking.items()}}
+
+
 def print_summary(s: dict | None, a, wall: float, monitor: Monitor | None) -> None:
     print("=" * 64)
     if s is None:
@@ -439,11 +448,7 @@ def main(argv=None) -> int:
                     monitor.node_died("nnod_sim", sim.poll())
                     rc = 1
                 elif braking:  # the race reached its end while a dead planner's car was braking
-                    ok = all(b["stopped_s"] is not None and b["safe"] for b in braking.values())
-                    rc = 3 if ok else 1
-                    outcome = {"ended": "planner_died", "dead_nodes": sorted(handled),
-                               "stopped": {car: {k: v for k, v in b.items() if k != "since"}
-                                           for car, b in braking.items()}}
+                    rc, outcome = _braked_outcome(braking, handled)
                 break
             dead = [c for c in children if c is not sim and c.poll() is not None and c.name not in handled]
             end_now = False
@@ -482,11 +487,7 @@ def main(argv=None) -> int:
                               f"{a.stop_timeout} s; ending the race", flush=True)
                     else:
                         print("nnod-race: every car of a dead planner has stopped; ending the race", flush=True)
-                    ok = all(b["stopped_s"] is not None and b["safe"] for b in braking.values())
-                    rc = 3 if ok else 1
-                    outcome = {"ended": "planner_died", "dead_nodes": sorted(handled),
-                               "stopped": {car: {k: v for k, v in b.items() if k != "since"}
-                                           for car, b in braking.items()}}
+                    rc, outcome = _braked_outcome(braking, handled)
                     break
             if a.timeout and time.monotonic() - t0 > a.timeout:
                 print(f"nnod-race: --timeout {a.timeout} s reached; ending the race", flush=True)
