@@ -46,6 +46,7 @@ eval: $(STAMP)
 	$(EVAL) --setting noisy_data --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_noisy_data_100.json
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods game --scales 0.7,1.0 --random 20 --json docs/results/laps_game.json --no-progress  # resumable
+	$(VPY) -m nnod_planner.evaluation.lap_table --methods neural_nod,mlp_ig,e2e_bc --scales 0.7 --random 0 --json docs/results/laps_learned.json --no-progress
 	for m in game neural_nod mlp_ig e2e_bc; do \
 	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --json docs/results/endurance_thunderhill_$$m.json --out-dir docs/results || exit 1; \
 	done

@@ -3,8 +3,8 @@
 Example: python -m nnod_planner.evaluation.report --results docs/results --doc docs/RESULTS.md
 
 Reads docs/results/eval_<setting>_100.json (nnod-eval --json),
-endurance_<track>_<method>.json (nnod-endurance --json) and laps_game.json (the lap table,
-`python -m nnod_planner.evaluation.lap_table`) and rewrites the blocks between
+endurance_<track>_<method>.json (nnod-endurance --json) and laps_game.json, laps_learned.json
+(the lap tables, `python -m nnod_planner.evaluation.lap_table`) and rewrites the blocks between
 `<!-- table:<name> -->` and `<!-- /table:<name> -->` in the document; everything else (the
 commentary) is left alone. A missing result file gives a row that says so.
 """
@@ -75,14 +75,17 @@ def endurance_table(results: pathlib.Path, track: str = "thunderhill") -> str:
     return "\n".join(rows)
 
 
-def lap_table(results: pathlib.Path, name: str = "laps_game.json") -> str:
+def lap_table(results: pathlib.Path, names=("laps_game.json", "laps_learned.json")) -> str:
     """Solo laps: one row per named track, then the random circuits summarised per scale."""
-    path = results / name
+    path = results / names[0]
     head = ("| track | method | speed scale | lap time | limit lap time | ratio | off-tracks | stalls | "
             "fallbacks | min speed (m/s) |\n|---|---|---|---|---|---|---|---|---|---|")
     if not path.is_file():
         return head + f"\n| (not run: {path} missing) | | | | | | | | | |"
     rows = json.loads(path.read_text())["rows"]
+    for extra in names[1:]:
+        if (results / extra).is_file():
+            rows += json.loads((results / extra).read_text())["rows"]
     out = [head]
     fmt = lambda x, f="{:.1f}": "-" if x is None else f.format(x)
     for r in sorted((r for r in rows if not r["track"].startswith("random:")),
