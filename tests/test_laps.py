@@ -70,6 +70,12 @@ def test_stall_check_flags_only_a_free_stop():
     assert not bool(stall.check(tr, q, 0, moving, 0.1)[0])
     blocked = q.at[1].set(_at(tr, 510.0, 0.5, 0.0, 0.0))
     assert not bool(stall.check(tr, blocked, 0, still, 0.1)[0])
+    leaving = q.at[1].set(_at(tr, 520.0, 0.5, 0.0, 10.0))  # 20 m ahead and driving away
+    assert bool(stall.check(tr, leaving, 0, still, 0.1)[0])
+    # over the right edge by 0.5 m, pointed back in: it may creep back
+    back = q.at[0].set(_at(tr, 500.0, -float(tr.w_right[500]) - 0.5, 0.3, 0.0))
+    stalled, can, _ = stall.check(tr, back, 0, still, 0.1)
+    assert bool(stalled) and bool(can)
     # pointed straight at the edge, 1 m from it: no way forward at low speed
     wall = q.at[0].set(_at(tr, 500.0, float(tr.w_left[500]) - 1.0, 1.4, 0.0))
     stalled, can, _ = stall.check(tr, wall, 0, still, 0.1)

@@ -6,11 +6,12 @@ at a time and never moves the car; at rest the Gauss-Newton model is degenerate 
 steering does nothing at zero speed). `check` flags that case: the car is below
 STALL_SPEED, its plan does not speed it up in the next step or stays below STALL_SPEED for
 the next second, and no other car is in the way (within BLOCK_AHEAD metres ahead and BLOCK_LATERAL
-metres to either side). The car then gets the creep manoeuvre instead: accelerate at
+metres to either side, and either closer than BLOCK_CLOSE or itself slower than BLOCK_SPEED). The car then gets the creep manoeuvre instead: accelerate at
 CREEP_ACCEL and steer by pure pursuit of the racing line LOOKAHEAD metres ahead (within the
 actuator limits). Before it is used, the manoeuvre is rolled out for CHECK_STEPS steps; if
-that rollout would put the car's centre beyond a track edge, there is no way forward at low
-speed (the car cannot reverse), and the planner brakes and reports it.
+that rollout would take the car's centre farther beyond a track edge than it is now (by
+EDGE_TOL), there is no way forward at low speed (the car cannot reverse), and the planner
+brakes and reports it.
 Shapes: q [N, 4] joint physical state, plan [N, T+1, 4], u [2].
 """
 from __future__ import annotations
@@ -25,6 +26,9 @@ STALL_SPEED = 1.0  # m/s
 PLAN_LOOK = 10  # plan steps (1 s) that must all stay below STALL_SPEED
 BLOCK_AHEAD = 25.0  # m
 BLOCK_LATERAL = 3.5  # m
+BLOCK_CLOSE = 10.0  # m: a car this close ahead blocks whatever its speed
+BLOCK_SPEED = 2.0  # m/s: a car farther ahead (within BLOCK_AHEAD) blocks if slower than this
+EDGE_TOL = 0.1  # m
 CREEP_ACCEL = 2.0  # m/s^2
 LOOKAHEAD = 8.0  # m
 CHECK_STEPS = 30  # 3 s
@@ -44,12 +48,21 @@ def creep_control(track: trk.Track, qc, vp: VehicleParams = VehicleParams()):
     return clip_controls(qc, u, vp)
 
 
+def _beyond_edge(track, xy):
+    """How far (m) a point is beyond the nearer track edge (<= 0 on the track)."""
+    s, e = trk.frenet(track, xy)
+    tp = trk.lookup(track, s)
+    return jnp.maximum(e - tp.w_left, -tp.w_right - e)
+
+
 def _creep_stays_on_track(track, qc, dt, vp):
+    """Whether the creep manoeuvre never takes the car's centre farther beyond an edge than
+    it is now (a car already over an edge may creep back)."""
+    start = jnp.maximum(_beyond_edge(track, qc[:2]), 0.0) + EDGE_TOL
+
     def body(x, _):
         xn = step(x, creep_control(track, x, vp), dt, vp)
-        s, e = trk.frenet(track, xn[:2])
-        tp = trk.lookup(track, s)
-        return xn, (e <= tp.w_left) & (e >= -tp.w_right)
+        return xn, _beyond_edge(track, xn[:2]) <= start
 
     _, ok = jax.lax.scan(body, qc, None, length=CHECK_STEPS)
     return jnp.all(ok)
@@ -63,7 +76,9 @@ def check(track: trk.Track, q, car, plan, dt: float, vp: VehicleParams = Vehicle
     s, e = trk.frenet(track, qs[:, :2])
     ahead = trk.wrap_ds(track, s - s[car])
     others = jnp.arange(q.shape[0]) != car
-    blocked = jnp.any(others & (ahead > -1.0) & (ahead < BLOCK_AHEAD) & (jnp.abs(e - e[car]) < BLOCK_LATERAL))
+    near = (ahead > -1.0) & (ahead < BLOCK_AHEAD) & (jnp.abs(e - e[car]) < BLOCK_LATERAL)
+    in_the_way = (ahead < BLOCK_CLOSE) | (jnp.abs(qs[:, 3]) < BLOCK_SPEED)  # close, or itself slow
+    blocked = jnp.any(others & near & in_the_way)
     v_plan = jnp.nan_to_num(plan[car, : PLAN_LOOK + 1, 3], nan=0.0)
     not_going = jnp.all(v_plan < STALL_SPEED) | (v_plan[1] <= qc[3])
     stalled = (jnp.abs(qc[3]) < STALL_SPEED) & not_going & ~blocked

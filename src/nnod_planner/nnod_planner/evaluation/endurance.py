@@ -150,7 +150,7 @@ def main(argv=None) -> int:
         from race_sim import track as trk
 
         e_end = round(float(trk.frenet(track, state.q[0, :2])[1]), 2)  # stalled: where it stands
-        stall = {"at_s": round((done + 1) * dt, 2), "since_s": round((done + 1 - int(run[done])) * dt, 2),
+        stall = {"at_s": round(float((done + 1) * dt), 2), "since_s": round(float((done + 1 - int(run[done])) * dt), 2),
                  "progress_m": round(float(s_all[done + 1]), 1), "speed_mps": round(float(v_all[done + 1]), 3),
                  "lateral_offset_m": e_end, "collided": bool(np.concatenate(coll)[done]),
                  "off_track": bool(np.concatenate(off)[done]),
