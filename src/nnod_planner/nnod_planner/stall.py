@@ -1,15 +1,16 @@
 """No silent stalls: a planner that would leave its car standing on a free track moves it.
 
 A receding-horizon game can settle into "stay stopped": from rest, a plan whose first
-controls brake (accelerating "later") or whose speed stays near zero is applied one step
-at a time and never moves the car; at rest the Gauss-Newton model is degenerate too (the
+controls brake (accelerating "later") or whose speed stays near zero is applied one step at
+a time and never moves the car; at rest the Gauss-Newton model is degenerate too (the
 steering does nothing at zero speed). `check` flags that case: the car is below
 STALL_SPEED, its plan does not speed it up in the next step or stays below STALL_SPEED for
-the next second, and no other car is in the way (within BLOCK_AHEAD metres ahead and BLOCK_LATERAL
-metres to either side, and either closer than BLOCK_CLOSE or itself slower than BLOCK_SPEED). The car then gets the creep manoeuvre instead: accelerate at
-CREEP_ACCEL and steer by pure pursuit of the racing line LOOKAHEAD metres ahead (within the
-actuator limits). Before it is used, the manoeuvre is rolled out for CHECK_STEPS steps; if
-that rollout would take the car's centre farther beyond a track edge than it is now (by
+the next second, and no other car is in the way (within BLOCK_AHEAD metres ahead and
+BLOCK_LATERAL metres to either side, and either closer than BLOCK_CLOSE or itself slower
+than BLOCK_SPEED). The car then gets the creep manoeuvre instead: accelerate at CREEP_ACCEL
+and steer by pure pursuit of the racing line LOOKAHEAD metres ahead (within the actuator
+limits). Before it is used, the manoeuvre is rolled out for CHECK_STEPS steps; if that
+rollout would take the car's centre farther beyond a track edge than it is now (by
 EDGE_TOL), there is no way forward at low speed (the car cannot reverse), and the planner
 brakes and reports it.
 Shapes: q [N, 4] joint physical state, plan [N, T+1, 4], u [2].
