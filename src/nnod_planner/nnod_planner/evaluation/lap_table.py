@@ -4,7 +4,9 @@ Example: python -m nnod_planner.evaluation.lap_table --methods game --scales 0.7
     --random 20 --json docs/results/laps.json
 
 One row per (track, method, speed scale): `lap.run_lap` with --rivals 0. Rows are written to
-the JSON file as they finish, and a rerun skips the rows already there (resumable).
+the JSON file as they finish, and a rerun skips the rows already there (resumable). Each
+track has its own array shapes, so each row compiles its own executables; they are freed
+after the row (a long table once ran out of JIT code memory).
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ def main(argv=None) -> int:
     from race_sim.jax_setup import configure
 
     configure(float64=True)
+    import jax
     from race_sim.track import known_tracks, load_track
     from tqdm import tqdm
 
@@ -58,6 +61,7 @@ def main(argv=None) -> int:
         row["wall_s"] = round(time.perf_counter() - t0, 1)
         rows.append(row)
         path.write_text(json.dumps({"rows": rows}, indent=1))
+        jax.clear_caches()  # every track's shapes compile anew: free the old executables
         if args.no_progress:
             print(f"{t} {m} {v}: lap {row['lap_time_s']} s (limit {row['limit_lap_time_s']} s), "
                   f"stalls {row['stalls']}, off-tracks {row['off_tracks']}", flush=True)
