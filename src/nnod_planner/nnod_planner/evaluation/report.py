@@ -125,7 +125,8 @@ def main(argv=None) -> int:
         for setting in PAPER:
             text = replace_block(text, setting, eval_table(results, setting))
         text = replace_block(text, "endurance", endurance_table(results))
-        text = replace_block(text, "laps", lap_table(results))
+        if "<!-- table:laps -->" in text:  # optional: a document may leave the lap table out
+            text = replace_block(text, "laps", lap_table(results))
     except (OSError, ValueError) as e:
         print(f"nnod-report: {doc}: {e}", file=sys.stderr)
         return 2
