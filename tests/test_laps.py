@@ -76,6 +76,8 @@ def test_stall_check_flags_only_a_free_stop():
     back = q.at[0].set(_at(tr, 500.0, -float(tr.w_right[500]) - 0.5, 0.3, 0.0))
     stalled, can, _ = stall.check(tr, back, 0, still, 0.1)
     assert bool(stalled) and bool(can)
+    # told to stop (speed scale 0): a stop is not a stall
+    assert not bool(stall.check(tr, q, 0, still, 0.1, v_scale=jnp.array([0.0, 0.7]))[0])
     # pointed straight at the edge, 1 m from it: no way forward at low speed
     wall = q.at[0].set(_at(tr, 500.0, float(tr.w_left[500]) - 1.0, 1.4, 0.0))
     stalled, can, _ = stall.check(tr, wall, 0, still, 0.1)

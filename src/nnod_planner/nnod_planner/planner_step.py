@@ -103,7 +103,8 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     diverged = ~sol.converged & jnp.any(off)
     reason = jnp.where(~state_ok, gate, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
     # No silent stalls (stall.py): creep forward, or brake and say there is no way forward.
-    stalled, can_creep, u_creep = stall.check(track, q, car, jnp.moveaxis(qp, 1, 0), game.dt, vp)
+    stalled, can_creep, u_creep = stall.check(track, q, car, jnp.moveaxis(qp, 1, 0), game.dt, vp,
+                                              args.cost.v_scale)
     stalled = stalled & (reason == 0)
     reason = jnp.where(stalled, jnp.where(can_creep, REASONS.index("stall_recovery"),
                                           REASONS.index("no_way_forward")), reason)

@@ -5,7 +5,8 @@ controls brake (accelerating "later") or whose speed stays near zero is applied 
 a time and never moves the car; at rest the Gauss-Newton model is degenerate too (the
 steering does nothing at zero speed). `check` flags that case: the car is below
 STALL_SPEED, its plan does not speed it up in the next step or stays below STALL_SPEED for
-the next second, and no other car is in the way (within BLOCK_AHEAD metres ahead and
+the next second, its target speed here is not below 2 STALL_SPEED (a car told to stop may
+stop), and no other car is in the way (within BLOCK_AHEAD metres ahead and
 BLOCK_LATERAL metres to either side, and either closer than BLOCK_CLOSE or itself slower
 than BLOCK_SPEED). The car then gets the creep manoeuvre instead: accelerate at CREEP_ACCEL
 and steer by pure pursuit of the racing line LOOKAHEAD metres ahead (within the actuator
@@ -69,12 +70,15 @@ def _creep_stays_on_track(track, qc, dt, vp):
     return jnp.all(ok)
 
 
-def check(track: trk.Track, q, car, plan, dt: float, vp: VehicleParams = VehicleParams()):
+def check(track: trk.Track, q, car, plan, dt: float, vp: VehicleParams = VehicleParams(), v_scale=1.0):
     """Whether car `car` is stalled on a free track (module docstring), whether the creep
-    manoeuvre is possible, and its control. -> (stalled [], can_creep [], u [2])."""
+    manoeuvre is possible, and its control. v_scale (scalar or [N]) scales the track's v_ref
+    into each car's target: a car whose target here is below 2 STALL_SPEED is meant to stop.
+    -> (stalled [], can_creep [], u [2])."""
     qs = jnp.where(jnp.isfinite(q), q, 0.0)
     qc = qs[car]
     s, e = trk.frenet(track, qs[:, :2])
+    target = jnp.broadcast_to(jnp.asarray(v_scale, qs.dtype), (q.shape[0],))[car] * trk.lookup(track, s[car]).v_ref
     ahead = trk.wrap_ds(track, s - s[car])
     others = jnp.arange(q.shape[0]) != car
     near = (ahead > -1.0) & (ahead < BLOCK_AHEAD) & (jnp.abs(e - e[car]) < BLOCK_LATERAL)
@@ -82,5 +86,5 @@ def check(track: trk.Track, q, car, plan, dt: float, vp: VehicleParams = Vehicle
     blocked = jnp.any(others & near & in_the_way)
     v_plan = jnp.nan_to_num(plan[car, : PLAN_LOOK + 1, 3], nan=0.0)
     not_going = jnp.all(v_plan < STALL_SPEED) | (v_plan[1] <= qc[3])
-    stalled = (jnp.abs(qc[3]) < STALL_SPEED) & not_going & ~blocked
+    stalled = (jnp.abs(qc[3]) < STALL_SPEED) & not_going & ~blocked & (target > 2 * STALL_SPEED)
     return stalled, _creep_stays_on_track(track, qc, dt, vp), creep_control(track, qc, vp)
