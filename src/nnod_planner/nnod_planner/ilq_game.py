@@ -35,6 +35,10 @@ from .lq_game import solve_lq_game
 
 # Penalty codes for ResidualCost.kinds.
 SQUARE, LINEAR, EXP, HINGE_SQ = 0, 1, 2, 3
+# Convergence needs one of the first CONV_STEPS line-search trials (eps >= ls_base^-(k-1)^2)
+# to have been accepted, and a cost change < tol. 1: only the full step. Measured on the
+# planner benchmark (docs/BENCHMARKS.md): 3 and 5 still need a median of 12 and 8 iterations.
+CONV_STEPS = 1
 R_REG = 1e-3  # added to every R^{ii} of each LQ step (solve_game's r_reg)
 S_REG = 1e-6  # spectral shift of each LQ step's coupled matrix (solve_game's reg)
 _EXP_CAP = 10.0  # exp barriers grow linearly beyond exp(_EXP_CAP): bounded conditioning, same direction
@@ -230,7 +234,7 @@ def solve_game(
 
         c0 = jnp.zeros((N,), x0.dtype)
         k, ok, Xn, Un, c, Jn = jax.lax.while_loop(cond, body, (0, False, X, U, c0, J))
-        return ok, Xn, Un, c, Jn, k == 1
+        return ok, Xn, Un, c, Jn, k <= CONV_STEPS
 
     X = rollout(dynamics, x0, U0, args, project_u)
     U0 = U0 if project_u is None else jax.vmap(project_u)(X[:-1], U0)
