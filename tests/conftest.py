@@ -1,7 +1,10 @@
 """Test-wide setup: float64 (finite differences need it), the persistent JAX compilation
-cache (a second run starts fast), and per-run ROS isolation for the integration tests."""
+cache (a second run starts fast), per-run ROS isolation for the integration tests, test
+tiers, and the `procs` fixture that starts child processes and kills what is left."""
 import os
 import pathlib
+import signal
+import subprocess
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # The real tracks ship inside the repository as race_sim package data (nothing outside the
@@ -57,3 +60,25 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.ros)
         if name in SLOW_FILES or item.originalname in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture
+def procs(tmp_path):
+    """Start child processes (own process group, this test's ROS environment, output to a log
+    file); every one still running at the end is SIGKILLed."""
+    started = []
+
+    def start(cmd, name):
+        log = open(tmp_path / f"{name}.log", "w")
+        p = subprocess.Popen([str(c) for c in cmd], env=dict(os.environ), stdout=log,
+                             stderr=subprocess.STDOUT, start_new_session=True)
+        p.log_path = tmp_path / f"{name}.log"
+        started.append((p, log))
+        return p
+
+    yield start
+    for p, log in started:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=10)
+        log.close()

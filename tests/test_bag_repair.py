@@ -24,24 +24,6 @@ BIN = Path(sys.executable).parent
 RATE = 50.0
 
 
-@pytest.fixture
-def procs(tmp_path):
-    started = []
-
-    def start(cmd, name):
-        log = open(tmp_path / f"{name}.log", "w")
-        p = subprocess.Popen([str(c) for c in cmd], env=dict(os.environ), stdout=log,
-                             stderr=subprocess.STDOUT, start_new_session=True)
-        p.log_path = tmp_path / f"{name}.log"
-        started.append((p, log))
-        return p
-
-    yield start
-    for p, log in started:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(timeout=10)
-        log.close()
 
 
 def tool(*args, timeout=120):

@@ -37,26 +37,6 @@ RECORD = command("nnod-record", "nnod_msgs_py.record_node")
 REPLAY = command("nnod-replay", "nnod_msgs_py.replay_node")
 
 
-@pytest.fixture
-def procs(tmp_path):
-    """Start child processes (own process group, this test's ROS environment, output to a log
-    file); every one still running at the end is SIGKILLed."""
-    started = []
-
-    def start(cmd, name):
-        log = open(tmp_path / f"{name}.log", "w")
-        p = subprocess.Popen([str(c) for c in cmd], env=dict(os.environ), stdout=log,
-                             stderr=subprocess.STDOUT, start_new_session=True)
-        p.log_path = tmp_path / f"{name}.log"
-        started.append((p, log))
-        return p
-
-    yield start
-    for p, log in started:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(timeout=10)
-        log.close()
 
 
 def output(p) -> str:
