@@ -29,7 +29,7 @@ import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def shared_tracks() -> pathlib.Path:
+def packaged_tracks() -> pathlib.Path:
     """The folder of real tracks shipped with race_sim (src/race_sim/race_sim/tracks; the name
     is historical: they used to come from a sibling folder). Fails loudly if missing."""
     assert PACKAGED_TRACKS.is_dir(), f"packaged real tracks expected at {PACKAGED_TRACKS}"

@@ -60,18 +60,18 @@ def test_non_editable_build_has_the_tracks(tmp_path):
     assert names == ["default", *NAMES]
 
 
-def test_env_override_and_plain_path_still_work(tmp_path, shared_tracks):
+def test_env_override_and_plain_path_still_work(tmp_path, packaged_tracks):
     alt = tmp_path / "alt"
     (alt / "tumftm").mkdir(parents=True)
-    shutil.copy(shared_tracks / "tumftm" / "Monza.csv", alt / "tumftm" / "Monza.csv")
+    shutil.copy(packaged_tracks / "tumftm" / "Monza.csv", alt / "tumftm" / "Monza.csv")
     _, tdir, names, _ = _probe(tmp_path, NNOD_TRACKS_DIR=str(alt))
     assert tdir == alt and names == ["default", "Monza"]       # the override replaces the set
     from race_sim.track import load_track
     assert float(load_track(alt / "tumftm" / "Monza.csv").length) > 5000
 
 
-def test_tests_read_nothing_outside_the_repository(shared_tracks):
-    assert ROOT in shared_tracks.resolve().parents
+def test_tests_read_nothing_outside_the_repository(packaged_tracks):
+    assert ROOT in packaged_tracks.resolve().parents
 
 
 @pytest.mark.parametrize("path", ["tests", "src", "Makefile", "benchmarks"])

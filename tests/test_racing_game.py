@@ -17,7 +17,7 @@ COST = CostParams(v_scale=jnp.array([0.7, 0.35]))
 
 
 @pytest.fixture(scope="module")
-def thunderhill(shared_tracks):
+def thunderhill(packaged_tracks):
     return trk.load_track("thunderhill")
 
 

@@ -35,19 +35,19 @@ def _track(name: str, ds: float = 1.0) -> Track:
 @pytest.fixture(params=ALL)
 def name(request):
     if request.param != "default":
-        request.getfixturevalue("shared_tracks")  # fail loudly without the packaged tracks
+        request.getfixturevalue("packaged_tracks")  # fail loudly without the packaged tracks
     return request.param
 
 
-def _raw_length(shared, name):
+def _raw_length(tracks, name):
     """Perimeter of the raw centre polyline in the data file (m)."""
     if name == "thunderhill":
-        d = np.genfromtxt(shared / "thunderhill" / "thunderhill_track.csv", delimiter=",",
+        d = np.genfromtxt(tracks / "thunderhill" / "thunderhill_track.csv", delimiter=",",
                           names=True)
         p = 0.5 * (np.c_[d["inner_edgex"], d["inner_edgey"]] +
                    np.c_[d["outer_edgex"], d["outer_edgey"]])[:-1]
     else:
-        p = np.loadtxt(shared / "tumftm" / f"{name}.csv", delimiter=",")[:, :2]
+        p = np.loadtxt(tracks / "tumftm" / f"{name}.csv", delimiter=",")[:, :2]
     return float(np.linalg.norm(np.diff(np.vstack([p, p[:1]]), axis=0), axis=1).sum())
 
 
@@ -105,7 +105,7 @@ def test_load_sensible(name, request):
     if name == "thunderhill":
         assert abs(length - 2673.0) < 0.02 * 2673.0
     elif name != "default":
-        assert abs(length - _raw_length(request.getfixturevalue("shared_tracks"), name)) \
+        assert abs(length - _raw_length(request.getfixturevalue("packaged_tracks"), name)) \
             < 0.02 * length
     # widths positive and plausible, racing line on the track, speeds plausible
     assert np.all(np.asarray(tr.w_left) > 1.0) and np.all(np.asarray(tr.w_right) > 1.0)
@@ -133,9 +133,9 @@ def test_curvature_matches_heading(name):
     assert np.max(np.abs(dh / float(tr.ds) - k_mid)) < 2e-3
 
 
-def test_thunderhill_racing_line_matches_file(shared_tracks):
+def test_thunderhill_racing_line_matches_file(packaged_tracks):
     tr = _track("thunderhill")
-    d = np.genfromtxt(shared_tracks / "thunderhill" / "thunderhill_track.csv", delimiter=",",
+    d = np.genfromtxt(packaged_tracks / "thunderhill" / "thunderhill_track.csv", delimiter=",",
                       names=True)[:-1]
     s, e = _frenet(tr, jnp.asarray(np.c_[d["reflinex"], d["refliney"]]))
     p = lookup(tr, s)
@@ -240,7 +240,7 @@ def test_wrap_ds():
 @pytest.mark.parametrize("which", ["default", "thunderhill"])
 def test_gradients_match_finite_differences(which, request):
     if which != "default":
-        request.getfixturevalue("shared_tracks")
+        request.getfixturevalue("packaged_tracks")
     tr = _track(which)
     rng = np.random.default_rng(6)
     k = rng.integers(0, tr.xy.shape[0], 200)
@@ -405,13 +405,13 @@ def test_tumftm_csv_path(tmp_path):
     np.testing.assert_allclose(np.asarray(tr.v_ref), np.sqrt(5.0 * (80.0 - np.asarray(tr.e_race))), rtol=1e-3)
 
 
-def test_name_resolution(shared_tracks, monkeypatch):
+def test_name_resolution(packaged_tracks, monkeypatch):
     names = known_tracks()
     assert names[:2] == ["default", "thunderhill"] and set(TUMFTM) <= set(names)
     assert float(load_track("monza").length) == float(_track("Monza").length)   # any case
-    assert float(load_track(shared_tracks / "tumftm" / "Monza.csv").length) == \
+    assert float(load_track(packaged_tracks / "tumftm" / "Monza.csv").length) == \
         float(_track("Monza").length)
-    monkeypatch.setenv("NNOD_TRACKS_DIR", str(shared_tracks / "nowhere"))
+    monkeypatch.setenv("NNOD_TRACKS_DIR", str(packaged_tracks / "nowhere"))
     with pytest.raises(TrackError, match="unknown track name"):
         load_track("Monza")
 
@@ -463,8 +463,8 @@ def test_errors(tmp_path):
     assert "Nurburgring" in str(info.value) and "default" in str(info.value)
 
 
-def test_thunderhill_format_errors(tmp_path, shared_tracks):
-    src = (shared_tracks / "thunderhill" / "thunderhill_track.csv").read_text().splitlines()
+def test_thunderhill_format_errors(tmp_path, packaged_tracks):
+    src = (packaged_tracks / "thunderhill" / "thunderhill_track.csv").read_text().splitlines()
     lines = src[:200]
     cells = lines[50].split(",")
     cells[7] = "oops"                                            # inner_edge/x
