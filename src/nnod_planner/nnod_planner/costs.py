@@ -62,6 +62,48 @@ def default_weights(n_cars: int, block: float = RIVAL_BLOCK) -> np.ndarray:
     return theta
 
 
+# Opinions -> cost weights for the learned opinion games (RacingGame.weight_map "bounded"):
+#   theta_l = w_max_l * sigmoid(z_l + logit(w0_l / w_max_l))
+# a bounded, non-negative, increasing function of the opinion: z = 0 (neutral) gives the nominal
+# weight w0, z -> -inf (disfavour) drives the weight to 0, z -> +inf saturates at w_max. So no
+# opinion value makes a term a reward (a negative lane or follow weight would), and every lane
+# term keeps a positive Gauss-Newton curvature. Slots as EGO_OPTIONS / RIVAL_OPTIONS.
+OPINION_W0 = {"ego": (1.0, 1.0, 0.5, 0.5), "rival": (15.0, 0.5, 0.5)}
+OPINION_WMAX = {"ego": (4.0, 4.0, 2.0, 2.0), "rival": (100.0, 2.0, 2.0)}
+
+
+def _weight_bounds(n_cars: int):
+    """(w0 [N, K], w_max [N, K]) of the weight map; masked slots 0 and 1."""
+    w0 = np.zeros((n_cars, K_OPTIONS))
+    wmax = np.ones((n_cars, K_OPTIONS))
+    w0[0, :4], wmax[0, :4] = OPINION_W0["ego"], OPINION_WMAX["ego"]
+    w0[1:, :3], wmax[1:, :3] = OPINION_W0["rival"], OPINION_WMAX["rival"]
+    return w0, wmax
+
+
+def opinion_weights(z):
+    """Cost weights theta [..., N, K] of opinions z [..., N, K] (the map above; masked slots 0)."""
+    n = z.shape[-2]
+    w0, wmax = _weight_bounds(n)
+    mask = option_mask(n)
+    r = np.where(mask, w0 / wmax, 0.5)
+    c = np.log(r) - np.log1p(-r)  # logit(w0 / w_max) (0 in masked slots)
+    return jnp.where(mask, jnp.asarray(wmax, z.dtype) * jax.nn.sigmoid(z + jnp.asarray(c, z.dtype)), 0.0)
+
+
+def weight_opinions(theta, floor: float = 0.01):
+    """The inverse map: opinions z [..., N, K] whose weights are theta [..., N, K] (numpy),
+    each weight first clipped into [floor, 1 - floor] * w_max (a weight of 0 has no finite
+    opinion: it becomes floor * w_max)."""
+    theta = np.asarray(theta, float)
+    n = theta.shape[-2]
+    w0, wmax = _weight_bounds(n)
+    f = np.clip(theta / wmax, floor, 1 - floor)
+    r0 = np.clip(w0 / wmax, floor, 1 - floor)
+    z = (np.log(f) - np.log1p(-f)) - (np.log(r0) - np.log1p(-r0))
+    return np.where(option_mask(n), z, 0.0)
+
+
 class CostParams(NamedTuple):
     """Weights and shapes of the residual costs (floats; a traced pytree)."""
 
@@ -92,7 +134,7 @@ class GameArgs(NamedTuple):
     s0: jax.Array  # [N] each car's arc length at the start of the plan (progress origin)
     cost: CostParams
     nod: object = None  # NODParams with a leading time axis [T, ...] in opinion mode "nod"
-    Z: jax.Array | None = None  # [T+1, N, K] opinion trajectory a solve reads the weights from
+    Z: jax.Array | None = None  # [T+1, N, K] cost weights along the plan (RacingGame.weights of the opinions)
 
 
 def _circles(q, p: CostParams):

@@ -6,3 +6,5 @@ HORIZON = 21  # control steps T of every planner's game (the plan has T+1 states
 RIVAL_BLOCK = 30.0  # the rival's nominal block weight theta_bl (and the ego's model of it)
 EGO_V_SCALE = 0.7  # the ego's reference-speed scale (fraction of the track's v_ref)
 RIVAL_V_SCALE = 0.55  # the rival's reference-speed scale
+BLOCK_RANGE = {"id": (0.0, 30.0), "ood": (60.0, 80.0)}  # the rival's block weight draws (scenario.py)
+LANE_RANGE = (0.0, 1.0)  # the rival's lane-preference weight draws

@@ -32,7 +32,7 @@ from race_sim.vehicle import VehicleParams, clip_box, step
 
 from . import nod as nodm
 from .aot import aot_jit
-from .costs import K_OPTIONS, CostParams, GameArgs, option_mask, racing_cost
+from .costs import K_OPTIONS, CostParams, GameArgs, opinion_weights, option_mask, racing_cost
 from .defaults import HORIZON
 from .ilq_game import GameSolution, ResidualCost, solve_game
 
@@ -53,6 +53,7 @@ class RacingGame(NamedTuple):
     max_iter: int = 15
     tol: float = 5e-3
     vehicle: VehicleParams = VehicleParams()
+    weight_map: str = "identity"  # opinions -> weights: "identity" (the paper's z = theta) | "bounded"
 
     @property
     def nx(self) -> int:
@@ -83,6 +84,15 @@ class RacingGame(NamedTuple):
             return jnp.concatenate([z[None], jnp.where(mask, th, 0.0).astype(z.dtype)], 0)
         return jnp.broadcast_to(z, (T + 1,) + z.shape)
 
+    def weights(self, Z):
+        """Cost weights of opinions Z [..., N, K]: Z itself ("identity", the paper's "z is the
+        weight") or the bounded, non-negative `costs.opinion_weights` ("bounded")."""
+        if self.weight_map == "bounded":
+            return opinion_weights(Z)
+        if self.weight_map != "identity":
+            raise ValueError(f"unknown weight_map {self.weight_map!r}; use 'identity' or 'bounded'")
+        return Z
+
     def project_u(self, x, u):
         """Box limits, and the acceleration limited so that the speed stays in [v_min, v_max]
         (as the simulator does: a plan that reverses would be applied as "stay stopped").
@@ -100,7 +110,7 @@ class RacingGame(NamedTuple):
 
     def solve(self, track: trk.Track, q, z, U0, cost: CostParams = CostParams(), nod=None) -> GameSolution:
         """Solve from physical states q [N, 4], opinions z [N, K], warm start U0 [T, N, 2].
-        nod: NODParams with leading axis [T] (opinion "nod"), weights theta [T+1, N, K]
+        nod: NODParams with leading axis [T] or [1] (held; opinion "nod"), weights theta [T+1, N, K]
         (opinion "schedule") or None. The solution's X [T+1, nx] holds the physical states
         and the opinions; its gains P [T, N, 2, 4N] act on the physical states (the opinions
         follow Z whatever the controls)."""
@@ -132,7 +142,7 @@ def planned_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCo
 def _solve_impl(game: RacingGame, track, q, z, U0, cost, nod):
     Z = game.opinions(z, nod)
     s0, _ = trk.frenet(track, q[:, :2])
-    args = GameArgs(track=track, s0=s0, cost=cost, nod=nod, Z=Z)
+    args = GameArgs(track=track, s0=s0, cost=cost, nod=nod, Z=game.weights(Z))
     sol = solve_game(
         game.physical_dynamics, planned_cost(game.n_cars, game.vehicle), q.reshape(-1), U0, args,
         project_u=game.project_u, max_iter=game.max_iter, tol=game.tol,

@@ -39,9 +39,11 @@ import time
 from typing import Callable, NamedTuple
 
 from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
+from ..defaults import BLOCK_RANGE as SCENARIO_BLOCK
 
 SETTINGS = ("id", "ood", "bc_rival", "noisy_data")
-BLOCK_RANGE = {"id": (0.0, 30.0), "ood": (60.0, 80.0), "bc_rival": (0.0, 30.0), "noisy_data": (0.0, 30.0)}
+BLOCK_RANGE = {"id": SCENARIO_BLOCK["id"], "ood": SCENARIO_BLOCK["ood"], "bc_rival": SCENARIO_BLOCK["id"],
+               "noisy_data": SCENARIO_BLOCK["id"]}
 EGO_OVERTAKE_WEIGHT = 2.0
 NOMINAL_BLOCK = RIVAL_BLOCK  # the ego's model of the rival's block weight
 CHECKPOINT_HINT = "needs a trained checkpoint (nnod-train, docs/LEARNING.md)"
@@ -100,6 +102,14 @@ def _game(game, car, ctx: EvalContext):
     return game_policy(game._replace(opinion="fixed"), car, ego_weights(ctx.n_cars), ctx.cost)
 
 
+def _expert(game, car, ctx: EvalContext):
+    from ..learning.expert import expert_policy
+
+    if car != 0:
+        raise MethodUnavailable("the expert drives the ego (car 0) only")
+    return expert_policy(game, ctx.cost)
+
+
 def _nod_prior(game, car, ctx: EvalContext):
     from .. import nod as nodm
     from ..costs import K_OPTIONS, option_mask
@@ -116,7 +126,11 @@ METHODS: dict[str, Callable] = {
     "e2e_bc": functools.partial(_learned, "e2e_bc"),
     "game": _game,
     "nod_prior": _nod_prior,
+    "expert": _expert,
 }
+# Methods whose policy params are the rival's true weights theta_r (privileged information);
+# every other ego ignores its params.
+PRIVILEGED = frozenset({"expert"})
 
 
 def method_label(name: str, ctx: EvalContext) -> str:
@@ -124,6 +138,8 @@ def method_label(name: str, ctx: EvalContext) -> str:
         return "NOD game, untrained prior"
     if name == "game":
         return "game (fixed weights, overtake 2)"
+    if name == "expert":
+        return "expert (knows the rival's weights; the demonstrator)"
     where = "shipped" if not ctx.checkpoint_dir else ctx.checkpoint_dir
     return f"{name} ({where}{'/' + ctx.subdir if ctx.subdir else ''} checkpoint)"
 
@@ -135,13 +151,14 @@ def method_label(name: str, ctx: EvalContext) -> str:
 
 def race_with_theta(track, q0, theta, policies: tuple, steps: int):
     """One race of (ego, rival) policies (race_sim.runner.run_race) with the rival's weights
-    theta [N, K] as its traced params. Returns (RaceOutcome, ego mean speed [], ego fallback
+    theta [N, K] as both cars' traced params (an ego that must not see them is `closed`,
+    `build_egos`). Returns (RaceOutcome, ego mean speed [], ego fallback
     count [])."""
     import jax.numpy as jnp
 
     from race_sim.runner import run_race
 
-    res = run_race(track, q0, policies, steps, params=(None, theta))
+    res = run_race(track, q0, policies, steps, params=(theta, theta))
     return res.outcome, res.q[1:, 0, 3].mean(), jnp.sum(res.info[0].fallback)
 
 
@@ -156,26 +173,25 @@ def _batched(policies: tuple, steps: int):
 
 
 def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2):
-    """Per-trial starts q0 [n, N, 4] and rival weights theta [n, N, K], block weights [n];
-    trial t uses the key fold_in(PRNGKey(seed), t) (so trial t is the same for any n)."""
+    """Per-trial starts q0 [n, N, 4] and rival weights theta_r [n, N, K], block weights [n]:
+    trial t is `scenario.draw_scenario` of the key fold_in(PRNGKey(seed), t) (so trial t is the
+    same for any n, and the rival is drawn as in the training data)."""
     import jax
     import jax.numpy as jnp
 
-    from race_sim.runner import random_start
+    from ..scenario import draw_scenario
 
-    from ..costs import default_weights
-
-    lo, hi = BLOCK_RANGE[setting]
     base = jax.random.PRNGKey(seed)
+    sc = jax.vmap(lambda t: draw_scenario(jax.random.fold_in(base, t), track, n_cars, BLOCK_RANGE[setting]))(
+        jnp.arange(trials))
+    return sc["q0"], sc["theta_r"], sc["block"]
 
-    def one(t):
-        k_start, k_block = jax.random.split(jax.random.fold_in(base, t))
-        q0 = random_start(k_start, track, n_cars)
-        block = jax.random.uniform(k_block, (), minval=lo, maxval=hi)
-        theta = jnp.asarray(default_weights(n_cars, 0.0)).at[1:, 0].set(block)
-        return q0, theta, block
 
-    return jax.vmap(one)(jnp.arange(trials))
+def build_egos(methods, game, ctx: EvalContext) -> dict:
+    """{method: ego Policy}; non-privileged egos are `closed` (they never see theta_r)."""
+    from race_sim.runner import closed
+
+    return {m: (METHODS[m](game, 0, ctx) if m in PRIVILEGED else closed(METHODS[m](game, 0, ctx))) for m in methods}
 
 
 def evaluate(policies: tuple, track, q0s, thetas, steps: int, batch: int, desc: str = "", progress: bool = True,
@@ -328,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--track", default="default", help="default | thunderhill | a TUMFTM name | CSV path")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--duration", type=float, default=10.0, help="race length (s)")
+    ap.add_argument("--duration", type=float, default=20.0, help="race length (s; 20: docs/RESULTS.md, protocol)")
     ap.add_argument("--batch", type=int, default=10, help="races run at once (vmap)")
     ap.add_argument("--horizon", type=int, default=HORIZON)
     ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE, help="ego's reference-speed scale")
@@ -366,7 +382,7 @@ def main(argv=None) -> int:
     from ..costs import CostParams
     from ..planner_step import game_policy
     from ..racing_game import RacingGame
-    from .metrics import TABLE_HEADER, format_row, race_metrics
+    from .metrics import TABLE_HEADER, format_row, mcnemar, race_metrics
 
     track = load_track_or_none(prog, args.track)
     if track is None:
@@ -380,7 +396,7 @@ def main(argv=None) -> int:
             rival = closed(_learned("e2e_bc", game, 1, ctx._replace(subdir="")))  # the drawn theta unused
         else:
             rival = game_policy(game, 1, None, cost)
-        egos = {m: METHODS[m](game, 0, ctx) for m in methods}
+        egos = build_egos(methods, game, ctx)
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
@@ -405,7 +421,7 @@ def main(argv=None) -> int:
           f"seed={args.seed} batch={args.batch}; results to {out_path} (partial results per batch in "
           f"{partial.path}{'; resuming: ' + partial.describe() if partial.batches else ''})", flush=True)
     say = None if not args.no_progress else (lambda text: print(f"nnod-eval: {text}", flush=True))
-    rows = []
+    rows, results = [], {}
     for m in methods:
         label = method_label(m, ctx)
         if args.ros:
@@ -422,10 +438,19 @@ def main(argv=None) -> int:
                       **{k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in res.items()}}
                      for i in range(args.trials)]
         report["methods"][m] = {"label": label, "metrics": met, "timing": timing, "trials": per_trial}
+        results[m] = res
         rows.append(format_row(m, met) + f"   {timing['races_per_s']:.2f} races/s  ({label})")
     print(TABLE_HEADER)
     for r in rows:
         print(r)
+    if "neural_nod" in results:  # paired trials: exact McNemar tests of every method against Neural NOD
+        ref = results["neural_nod"]
+        report["mcnemar_vs_neural_nod"] = {
+            m: {k: mcnemar(ref[f], r[f]) for k, f in (("SR", "safe"), ("OR", "overtook"))}
+            for m, r in results.items() if m != "neural_nod"}
+        for m, t in report["mcnemar_vs_neural_nod"].items():
+            print(f"McNemar neural_nod vs {m}: SR p = {t['SR']['p']:.3g} ({t['SR']['b10']} only neural_nod safe, "
+                  f"{t['SR']['b01']} only {m}), OR p = {t['OR']['p']:.3g}")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".tmp")
     with open(tmp, "w") as f:

@@ -50,6 +50,22 @@ def bootstrap_mean_interval(x, seed: int = 0, n_boot: int = 2000, level: float =
     return (float(lo), float(hi))
 
 
+def mcnemar(a, b) -> dict:
+    """Exact McNemar test of paired binary outcomes a, b [n] (the same trials): b01 = trials
+    where a fails and b succeeds, b10 the reverse; p = two-sided binomial probability of a
+    split at least as uneven as (b01, b10) under p = 1/2. -> dict(b01, b10, p)."""
+    a = np.asarray(a, bool).ravel()
+    b = np.asarray(b, bool).ravel()
+    if a.shape != b.shape:
+        raise ValueError("paired outcomes must have the same length")
+    b01, b10 = int(np.sum(~a & b)), int(np.sum(a & ~b))
+    n, k = b01 + b10, min(b01, b10)
+    if n == 0:
+        return {"b01": 0, "b10": 0, "p": 1.0}
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return {"b01": b01, "b10": b10, "p": min(1.0, 2.0 * tail)}
+
+
 def race_metrics(outcomes: Mapping[str, np.ndarray], seed: int = 0) -> dict:
     """SR, OR, AELD (with 95 % intervals) and event counts from per-trial outcome arrays.
 

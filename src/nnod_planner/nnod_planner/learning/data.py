@@ -14,20 +14,15 @@ One race = one bag `race_NNNNN.mcap` in the ros2 profile, with the runtime's top
 and `manifest.json` beside the bags: format, seed, the full config, and per race its
 metadata (start, rival weights, option switches, outcome, message counts, noise draws).
 
-Races (car 0 = "ego", car 1 = "rival", `runner.random_start`: the rival 8-20 m ahead):
-  rival  a fixed-weight game player: block weight ~ U[0, 30] and one lane preference (inside
-         or outside, fair coin) with weight ~ U[0, 1]; it assumes the ego's default weights.
-  ego    a model-based expert: every tick it solves the game once per option set
-         (overtake-inside, overtake-outside, follow; `EGO_OPTIONS`), scores each plan by the
-         ego's cost under one common weight set (`score_weights`: its residual cost -
-         progress, racing line, speed, effort, limits, collision - plus the overtake term
-         with weight 1, no lane preference) and commits to the best, switching from its
-         current option set only if another is better by max(h_abs, h_rel |J|) (hysteresis,
-         5 and 5 %; the scores are exponentially smoothed over ticks, factor 0.7). It
-         assumes the rival blocks with weight 15 (the range's middle).
-Both play `RacingGame` (planner horizon 21, 15 ILQ iterations; a tick's four solves are one
-vmapped solve), warm-started from their previous plan; a non-finite plan gives the
-minimal-risk control (planner_step.safe_first_control).
+Races (car 0 = "ego", car 1 = "rival"): the scenario is drawn as the evaluation draws it
+(`scenario.draw_scenario`: start, the rival's block weight ~ U[0, 30] and lane preference).
+  rival  the evaluation's rival: a fixed-weight game player with its drawn weights
+         (`planner_step.game_policy`), assuming the ego's default weights.
+  ego    the expert (`expert.expert_policy`): it knows the rival's weights, solves the game
+         once per option set every tick and commits, with hysteresis, to the plan that leads
+         the rival most at the plan's end without coming close to it or to an edge.
+Both plan with `RacingGame` (planner horizon 21, 15 ILQ iterations), warm-started from their
+previous plans; a non-finite plan gives the minimal-risk control.
 
 Noisy-partial variant (--noisy), a stand-in for human demonstrations seen by sensors:
   reaction delay   the ego applies the control it chose `delay` ticks earlier, delay ~ U{0..2}
@@ -67,19 +62,13 @@ import numpy as np
 from race_sim.timing import CONTROL_HZ, DT
 
 from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
+from ..defaults import BLOCK_RANGE
+from .expert import ExpertConfig
 
 CARS = ("ego", "rival")
 DT_NS = 10**9 // CONTROL_HZ
 FORMAT = "nnod-dataset"
 VERSION = 1
-
-# Ego option sets: weights (overtake, follow, inside, outside).
-EGO_OPTIONS = {
-    "overtake_inside": (2.0, 0.0, 1.0, 0.0),
-    "overtake_outside": (2.0, 0.0, 0.0, 1.0),
-    "follow": (0.0, 2.0, 0.0, 0.0),
-}
-
 
 class NoisyConfig(NamedTuple):
     delay_max: int = 2  # ticks
@@ -100,14 +89,8 @@ class CollectConfig(NamedTuple):
     tol: float = 5e-3
     ego_v_scale: float = EGO_V_SCALE
     rival_v_scale: float = RIVAL_V_SCALE
-    rival_block: tuple = (0.0, 30.0)
-    rival_lane: tuple = (0.0, 1.0)
-    ego_belief_block: float = 15.0
-    ego_options: tuple = tuple(EGO_OPTIONS.items())
-    score_weights: tuple = (1.0, 0.0, 0.0, 0.0)  # ego option weights of the plan score
-    score_smoothing: float = 0.7  # each option's score is an EMA: J <- a J + (1 - a) J_now
-    hysteresis_abs: float = 5.0
-    hysteresis_rel: float = 0.05
+    block_range: tuple = BLOCK_RANGE["id"]  # the rival drawn as in evaluation (scenario.py)
+    expert: ExpertConfig = ExpertConfig()
     noisy: bool = False
     noise: NoisyConfig = NoisyConfig()
 
@@ -118,14 +101,17 @@ class CollectConfig(NamedTuple):
     def to_json(self) -> dict:
         d = self._asdict()
         d["noise"] = self.noise._asdict()
-        d["ego_options"] = [[k, list(v)] for k, v in self.ego_options]  # ordered: option indices
+        d["expert"] = self.expert._asdict()
+        d["expert"]["options"] = [[k, list(v)] for k, v in self.expert.options]  # ordered: option indices
         return json.loads(json.dumps(d))
 
     @staticmethod
     def from_json(d: dict) -> "CollectConfig":
         d = dict(d)
         d["noise"] = NoisyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["noise"].items()})
-        d["ego_options"] = tuple((k, tuple(v)) for k, v in d["ego_options"])
+        ex = {k: tuple(v) if isinstance(v, list) else v for k, v in d["expert"].items()}
+        ex["options"] = tuple((k, tuple(v)) for k, v in ex["options"])
+        d["expert"] = ExpertConfig(**ex)
         return CollectConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
@@ -147,17 +133,16 @@ def _game(cfg: CollectConfig):
 
 
 def race_draws(cfg: CollectConfig, seed: int, index: int) -> dict:
-    """The random draws of race `index` of dataset `seed` (host values; `key` for the race)."""
-    from race_sim.runner import random_start
+    """The random draws of race `index` of dataset `seed` (host values; `key` for the race):
+    the scenario (`scenario.draw_scenario`, as the evaluation draws it) and the reaction delay."""
+    from ..scenario import draw_scenario
 
     key = jax.random.fold_in(jax.random.PRNGKey(seed), index)
-    k_start, k_block, k_side, k_lane, k_delay, k_run = jax.random.split(key, 6)
-    q0 = np.asarray(random_start(k_start, _track(cfg.track), 2))
-    block = float(jax.random.uniform(k_block, (), minval=cfg.rival_block[0], maxval=cfg.rival_block[1]))
-    side = "inside" if bool(jax.random.bernoulli(k_side)) else "outside"
-    lane = float(jax.random.uniform(k_lane, (), minval=cfg.rival_lane[0], maxval=cfg.rival_lane[1]))
+    k_scn, k_delay, k_run = jax.random.split(key, 3)
+    sc = jax.tree_util.tree_map(np.asarray, draw_scenario(k_scn, _track(cfg.track), 2, cfg.block_range))
     delay = int(jax.random.randint(k_delay, (), 0, cfg.noise.delay_max + 1)) if cfg.noisy else 0
-    return dict(q0=q0, block=block, side=side, lane=lane, delay=delay, key=k_run)
+    return dict(q0=sc["q0"], theta_r=sc["theta_r"], block=float(sc["block"]),
+                side="inside" if bool(sc["inside"]) else "outside", lane=float(sc["lane"]), delay=delay, key=k_run)
 
 
 @functools.lru_cache(maxsize=4)
@@ -167,111 +152,63 @@ def _track(name: str):
     return load_track(name)
 
 
-def rival_weights(block: float, side: str, lane: float) -> np.ndarray:
-    """The rival's own weights (block, inside, outside, -)."""
-    w = np.zeros(4)
-    w[0] = block
-    w[1 if side == "inside" else 2] = lane
-    return w
-
-
-def expert_policy(cfg: CollectConfig):
-    """The expert of both cars as one race_sim.runner.Policy (a block of cars 0 and 1):
-    params (theta_rival [N, K] of the rival's game, delay [] int, key). Each tick one vmapped
-    solve covers the ego's C option sets and the rival's own game (index C), so the compiled
-    race holds a single copy of the solver; the ego applies the option of lowest smoothed task
-    cost (with hysteresis), after its reaction delay and control noise (noisy variant).
-    info: per-tick e [N], theta [N, K], option [], J [C], fallback [2], iterations [2]."""
+def demonstrator(cfg: CollectConfig):
+    """The recorded ego: the expert (`expert.expert_policy`) with the noisy variant's reaction
+    delay and control noise. A race_sim.runner.Policy of car 0 with params (theta_r [N, K],
+    delay [] int, key); info: the expert's."""
     import jax.numpy as jnp
 
-    from race_sim import track as trk
     from race_sim.runner import Policy
     from race_sim.vehicle import VehicleParams, clip_controls
 
-    from ..costs import GameArgs, default_weights, option_mask, racing_cost
-    from ..ilq_game import shift_controls, trajectory_costs
-    from ..planner_step import safe_first_control
+    from .expert import expert_policy
 
-    game = _game(cfg)
-    vp = VehicleParams()
-    cost = cost_params(cfg)
-    rc = racing_cost(2, vp)
-    C = len(cfg.ego_options)
-    belief = jnp.asarray(default_weights(2, cfg.ego_belief_block))
-    thetas = jnp.stack([belief.at[0].set(jnp.asarray(w)) for _, w in cfg.ego_options])  # [C, N, K]
-    mask = option_mask(2)
-    thetas = jnp.where(mask, thetas, 0.0)
+    ex = expert_policy(_game(cfg), cost_params(cfg), cfg.expert)
     D = cfg.noise.delay_max + 1
     u_sigma = jnp.asarray(cfg.noise.u_sigma)
-    score_w = jnp.asarray(cfg.score_weights)
-
-    def task_cost(track, X, U, s0):
-        X = X.at[:, 8:12].set(score_w)  # every plan scored with the same ego weights
-        J = trajectory_costs(rc, X, U, GameArgs(track=track, s0=s0, cost=cost, nod=None))[0]
-        return jnp.where(jnp.isfinite(J), J, jnp.inf)
+    vp = VehicleParams()
 
     def init(params, q0, track):
-        U_cold = game.initial_controls(track, q0)
-        Ue0 = jnp.broadcast_to(U_cold, (C,) + U_cold.shape)
-        fifo0 = jnp.broadcast_to(U_cold[0, 0], (D, 2))
-        J0 = jnp.full((C,), jnp.inf, q0.dtype)
-        return Ue0, jnp.array(0), U_cold, fifo0, J0
+        return ex.init(params[0], q0, track), jnp.full((D, 2), jnp.nan, q0.dtype)
 
     def act(params, mem, state, track):
-        theta_rival, delay, key = params
-        Ue, cur, Ur, fifo, J_prev = mem
-        q = state.q
-        s0, e_now = trk.frenet(track, q[:, :2])
-        allsol = jax.vmap(lambda th, U: game.solve(track, q, th, U, cost))(
-            jnp.concatenate([thetas, theta_rival[None]]), jnp.concatenate([Ue, Ur[None]]))
-        sols = jax.tree_util.tree_map(lambda a: a[:C], allsol)
-        sol_r = jax.tree_util.tree_map(lambda a: a[C], allsol)
-        J_now = jax.vmap(task_cost, in_axes=(None, 0, 0, None))(track, sols.X, sols.U, s0)
-        a = cfg.score_smoothing
-        J = jnp.where(jnp.isfinite(J_prev) & jnp.isfinite(J_now), a * J_prev + (1 - a) * J_now, J_now)
-        best = jnp.argmin(J)
-        margin = jnp.maximum(cfg.hysteresis_abs, cfg.hysteresis_rel * jnp.abs(J[cur]))
-        switch = ~jnp.isfinite(J[cur]) | (J[best] < J[cur] - margin)
-        new = jnp.where(switch, best, cur)
-        sol_e = jax.tree_util.tree_map(lambda a: a[new], sols)
-        u_e, fb_e = safe_first_control(game, track, q, sol_e, 0)
-        u_r, fb_r = safe_first_control(game, track, q, sol_r, 1)
-        # Reaction delay and control noise (noisy variant): fifo[0] is the newest choice.
-        fifo = jnp.concatenate([u_e[None], fifo[:-1]], 0)
-        u_app = fifo[delay]
+        theta_r, delay, key = params
+        m, fifo = mem
+        u, m, info = ex.act(theta_r, m, state, track)
+        fifo = jnp.concatenate([u[None], fifo[:-1]], 0)  # fifo[0]: the newest choice
+        u_app = jnp.where(jnp.isfinite(fifo[delay]), fifo[delay], u)
         if cfg.noisy:
             u_app = u_app + u_sigma * jax.random.normal(jax.random.fold_in(key, state.t), (2,), u_app.dtype)
-        u = clip_controls(q, jnp.stack([u_app, u_r]), vp)
-        cold = game.initial_controls(track, jnp.where(jnp.isfinite(q), q, 0.0))
-        ok_e = jax.vmap(lambda s: jnp.all(jnp.isfinite(s.U)) & jnp.all(jnp.isfinite(s.X)))(sols)
-        Ue = jnp.where(ok_e[:, None, None, None], jax.vmap(shift_controls)(sols.U), cold[None])
-        Ur = jnp.where(fb_r, cold, shift_controls(sol_r.U))
-        info = dict(e=e_now, theta=thetas[new], option=new, J=J, fallback=jnp.stack([fb_e, fb_r]),
-                    iterations=jnp.stack([sol_e.iterations, sol_r.iterations]))
-        return u, (Ue, new, Ur, fifo, J), info
+        return clip_controls(state.q[0], u_app, vp), (m, fifo), info
 
     return Policy(init, act)
 
 
 @functools.lru_cache(maxsize=8)
-def _expert(cfg: CollectConfig):
-    return expert_policy(cfg)
+def _policies(cfg: CollectConfig):
+    from ..planner_step import game_policy
+
+    return demonstrator(cfg), game_policy(_game(cfg), 1, None, cost_params(cfg))
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _race(cfg: CollectConfig, track, q0, theta_rival, delay, key):
-    """One race of the expert (`expert_policy`) in one scan (race_sim.runner.run_race).
-    theta_rival [N, K] (the rival's game), delay [] int. Returns per-tick arrays (see
+def _race(cfg: CollectConfig, track, q0, theta_r, delay, key):
+    """One race of the demonstrator against the rival (race_sim.runner.run_race).
+    theta_r [N, K] (the rival's game), delay [] int. Returns per-tick arrays (see
     `simulate`)."""
+    import jax.numpy as jnp
+
     from race_sim import track as trk
     from race_sim.runner import run_race
 
-    res = run_race(track, q0, (_expert(cfg),), cfg.steps, DT, params=((theta_rival, delay, key),))
+    res = run_race(track, q0, _policies(cfg), cfg.steps, DT, params=((theta_r, delay, key), theta_r))
     st, info = res.states, res.info[0]
     pre = lambda a: a[:-1]  # the state each tick's control answers
-    out = dict(q=pre(st.q), s=pre(st.s), e=info["e"], progress=pre(st.progress), collided=pre(st.collided),
-               off_track=pre(st.off_track), u=res.u, **{k: info[k] for k in ("theta", "option", "J", "fallback",
-                                                                            "iterations")})
+    _, e = jax.vmap(lambda q: trk.frenet(track, q[:, :2]))(pre(st.q))
+    out = dict(q=pre(st.q), s=pre(st.s), e=e, progress=pre(st.progress), collided=pre(st.collided),
+               off_track=pre(st.off_track), u=res.u, theta=info["theta"], option=info["option"], J=info["J"],
+               fallback=jnp.stack([info["fallback"], res.info[1].fallback], -1),
+               iterations=jnp.stack([info["iterations"], res.info[1].iterations], -1))
     last = res.final
     _, e_last = trk.frenet(track, last.q[:, :2])
     final = dict(q=last.q, s=last.s, e=e_last, progress=last.progress, collided=last.collided,
@@ -281,23 +218,19 @@ def _race(cfg: CollectConfig, track, q0, theta_rival, delay, key):
 
 def simulate(cfg: CollectConfig, seed: int, index: int) -> dict:
     """Race `index` of dataset `seed`: numpy arrays q [S+1, N, 4], s, e, progress [S+1, N],
-    status [S+1, N], u [S, N, 2], theta [S, N, K], option [S] (index into cfg.ego_options),
+    status [S+1, N], u [S, N, 2], theta [S, N, K], option [S] (index into cfg.expert.options),
     and metadata."""
     import jax.numpy as jnp
 
-    from ..costs import default_weights
-
     draws = race_draws(cfg, seed, index)
     track = _track(cfg.track)
-    theta_r = default_weights(2, 0.0)
-    theta_r[1] = rival_weights(draws["block"], draws["side"], draws["lane"])
-    out, final, pos_end, pos_start = _race(cfg, track, jnp.asarray(draws["q0"]), jnp.asarray(theta_r),
+    out, final, pos_end, pos_start = _race(cfg, track, jnp.asarray(draws["q0"]), jnp.asarray(draws["theta_r"]),
                                            jnp.asarray(draws["delay"]), draws["key"])
     out = jax.tree_util.tree_map(np.asarray, out)
     final = jax.tree_util.tree_map(np.asarray, final)
     cat = lambda k: np.concatenate([out[k], final[k][None]], 0)
     status = (cat("collided").astype(np.int64) * 1) | (cat("off_track").astype(np.int64) * 2)
-    names = [k for k, _ in cfg.ego_options]
+    names = [k for k, _ in cfg.expert.options]
     opt = out["option"].astype(int)
     pos_end, pos_start = np.asarray(pos_end), np.asarray(pos_start)
     meta = dict(
@@ -644,6 +577,33 @@ def pad_windows(w: Windows, horizon: int) -> Windows:
     pad = lambda a, n: np.concatenate([a, np.zeros((B, n) + a.shape[2:], a.dtype)], 1)
     return Windows(pad(w.x, extra), pad(w.mask_x, extra), pad(w.u, extra), pad(w.mask_u, extra), w.episode,
                    w.start, w.skipped)
+
+
+def filled_races(episodes: Sequence[Episode], n_cars: int = 2) -> np.ndarray:
+    """Every race's states with unobserved entries filled as the losses fill them
+    (`inverse_game.fill_masked`) -> [E, S+1, N, 4] (races of equal length)."""
+    import jax.numpy as jnp
+
+    from .inverse_game import fill_masked
+
+    lengths = {e.x.shape[0] for e in episodes}
+    if len(lengths) != 1:
+        raise ValueError(f"races of different lengths {sorted(lengths)}: one dataset has one race duration")
+    fill = jax.jit(jax.vmap(fill_masked))
+    X = np.asarray(fill(jnp.asarray(np.stack([e.x for e in episodes])), jnp.asarray(np.stack([e.mask_x for e in episodes]))))
+    return X.reshape(X.shape[0], X.shape[1], n_cars, 4)
+
+
+def opinion_context(races: np.ndarray, Z: np.ndarray, episode, start, L: int):
+    """`inverse_game.OpinionContext` of windows (episode [B], start [B] ticks) from the filled
+    races [E, S+1, N, 4] and their unrolled opinions Z [E, S+1, N, K] (numpy arrays)."""
+    from .inverse_game import OpinionContext
+
+    episode, start = np.asarray(episode), np.asarray(start)
+    ticks = start[:, None] - L + np.arange(L)[None]  # [B, L]
+    q_hist = races[episode[:, None], np.maximum(ticks, 0)]
+    z_hist = Z[episode, np.maximum(start - L, 0)]
+    return OpinionContext(z_hist, q_hist, ticks >= 0, ticks == 0, start == 0)
 
 
 def normalisation_stats(windows: Windows, track, n_cars: int = 2) -> dict:

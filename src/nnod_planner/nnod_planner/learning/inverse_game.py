@@ -7,8 +7,10 @@ read: they are replaced before any arithmetic, so changing them cannot change a 
 
 Inverse game, after Li et al. (2023, *Cost inference for feedback dynamic games from noisy
 partial state observations and incomplete trajectories*):
-  1. Opinion inputs from the model: neural_nod gives z_0 = h_z0(x_0) and eta_t = h_eta(x_t)
-     (opinion mode "nod"); mlp_ig gives theta_t = h(x_t), t = 0..T (mode "schedule").
+  1. Opinion inputs from the model, as the run-time policy forms them (learned_policy):
+     neural_nod carries its opinions into the window from the race before it (`carried_opinions`)
+     and holds eta = h_eta(x_0) along the plan (opinion mode "nod", bounded weight map);
+     mlp_ig gives theta = h(x_0) (a fixed-weight game).
      x_t here are the observed states with unobserved entries interpolated in time from the
      observed ones (`fill_masked`); at run time a planner feeds its warm-start plan instead.
   2. Forward game: the ILQ feedback-Nash solve (`RacingGame.solve`) from x_0 with every input
@@ -49,9 +51,11 @@ from jax.sharding import PartitionSpec
 
 from race_sim import track as trk
 
-from ..costs import CostParams, GameArgs
+from .. import nod as nodm
+from ..costs import CostParams, GameArgs, option_mask
 from ..ilq_game import GameSolution, feedback_rollout, lq_approximation, solve_lq_approximation
 from ..racing_game import RacingGame, planned_cost
+from .learned_policy import opinion_eta
 from .networks import Predictor
 
 
@@ -71,6 +75,21 @@ class Window(NamedTuple):
     mask_u: jax.Array  # [T, N, 2] bool
     u_warm: jax.Array | None = None  # [T, N, 2] warm start of the forward solve (previous equilibrium)
     warm: jax.Array | None = None  # [] bool: start the forward solve from u_warm
+    ctx: "OpinionContext | None" = None  # neural_nod: where the window's carried opinions come from
+
+
+class OpinionContext(NamedTuple):
+    """The L ticks of the race before a window, so that its opinions are carried as at run time
+    (`carried_opinions`): z_hist [N, K] the opinions at tick start - L (the race unrolled with
+    the current parameters, held fixed: truncated backpropagation through L ticks), q_hist
+    [L, N, 4] the (filled) states of ticks start - L .. start - 1, valid [L] (tick >= 0), first
+    [L] (tick == 0: z = h_z0 there), at_start [] (the window starts the race: z = h_z0(x_0))."""
+
+    z_hist: jax.Array
+    q_hist: jax.Array
+    valid: jax.Array
+    first: jax.Array
+    at_start: jax.Array
 
 
 def check_observed(mask_x, mask_u) -> None:
@@ -148,7 +167,7 @@ def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, op
     sg = jax.lax.stop_gradient
     s0, _ = trk.frenet(track, q0[:, :2])
     Z = game.opinions(z0, opin)  # [T+1, N, K], depends on the parameters
-    args = GameArgs(track=track, s0=sg(s0), cost=cost, Z=Z)
+    args = GameArgs(track=track, s0=sg(s0), cost=cost, Z=game.weights(Z))
     Xs, Us = sg(sol.X[:, :nq]), sg(sol.U)
     lq = lq_approximation(game.physical_dynamics, planned_cost(N, game.vehicle), Xs, Us, args)
     P, ff = solve_lq_approximation(lq._replace(A=sg(lq.A), B=sg(lq.B)))  # ff: the LQ alpha (not NOD's)
@@ -190,13 +209,33 @@ def _filled(game: RacingGame, track, w: Window):
     return Qf, U0
 
 
-def opinion_inputs(pred: Predictor, params, track, Qf):
-    """The model's opinion inputs from filled states Qf [T+1, N, 4]: (z0, opin)."""
+def carried_opinions(pred: Predictor, game: RacingGame, params, track, ctx: OpinionContext, q_start, guard: bool = True):
+    """The opinions z [N, K] the run-time policy carries into a window that starts at q_start
+    [N, 4]: `learned_policy.opinion_unroll`'s step over the context's L ticks (differentiable in
+    the parameters over those ticks)."""
+    mask = option_mask(pred.n_cars)
+
+    def body(z, inp):
+        q, valid, first = inp
+        z = jnp.where(first, pred.z0(params, track, q), z)
+        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, game.dt, game.nod_method)
+        return jnp.where(valid, zn, z), None
+
+    z, _ = jax.lax.scan(body, ctx.z_hist, (ctx.q_hist, ctx.valid, ctx.first))
+    return jnp.where(ctx.at_start, pred.z0(params, track, q_start), z)
+
+
+def opinion_inputs(pred: Predictor, game: RacingGame, params, track, Qf, ctx=None, guard: bool = True):
+    """The model's opinion inputs of a window with filled states Qf [T+1, N, 4]: (z0, opin).
+    neural_nod: the carried opinions (`carried_opinions`; h_z0(x_0) without a context) and
+    eta = opinion_eta(x_0) with a leading [1] axis (held along the plan, as at run time);
+    mlp_ig: theta = h(x_0) as fixed weights (opin None)."""
     if pred.kind == "neural_nod":
-        return pred.z0(params, track, Qf[0]), pred.eta(params, track, Qf[:-1])
+        z = pred.z0(params, track, Qf[0]) if ctx is None else carried_opinions(pred, game, params, track, ctx, Qf[0], guard)
+        eta = opinion_eta(pred, params, track, Qf[0], guard)
+        return z, jax.tree_util.tree_map(lambda a: a[None], eta)
     if pred.kind == "mlp_ig":
-        theta = pred.theta(params, track, Qf)
-        return theta[0], theta
+        return pred.theta(params, track, Qf[0]), None
     raise ValueError(f"{pred.kind} plays no game")
 
 
@@ -216,21 +255,22 @@ class ConstantWeights(NamedTuple):
     def init(self, value) -> dict:
         return {"theta": jnp.full((len(self.free),), value, jnp.float64)}
 
-    def theta(self, params, track, Q):
+    def theta(self, params, track, q):
+        """theta [N, K] (the same for every state q)."""
         i, l = zip(*self.free)
-        th = jnp.asarray(self.base, params["theta"].dtype).at[np.array(i), np.array(l)].set(params["theta"])
-        return jnp.broadcast_to(th, (Q.shape[0],) + th.shape)
+        return jnp.asarray(self.base, params["theta"].dtype).at[np.array(i), np.array(l)].set(params["theta"])
 
 
 def game_for(kind: str, n_cars: int, horizon: int, max_iter: int = 50, tol: float = 1e-6) -> RacingGame:
-    """The racing game a model kind's inverse game solves ("nod" or "schedule" opinions).
+    """The racing game a model kind's inverse game solves ("nod" opinions or fixed weights).
     The forward solve is run tighter than a planner's (50 iterations, relative cost change
     1e-6): the LQ rebuild assumes an equilibrium, where the Newton step alpha is ~0; the
     planner's 5e-3 stops on a small cost change that can leave alpha at metres per step."""
-    opinion = {"neural_nod": "nod", "mlp_ig": "schedule"}.get(kind)
+    opinion = {"neural_nod": "nod", "mlp_ig": "fixed"}.get(kind)
     if opinion is None:
         raise ValueError(f"{kind} plays no game")
-    return RacingGame(n_cars=n_cars, horizon=horizon, opinion=opinion, max_iter=max_iter, tol=tol)
+    return RacingGame(n_cars=n_cars, horizon=horizon, opinion=opinion, max_iter=max_iter, tol=tol,
+                      weight_map="bounded" if kind == "neural_nod" else "identity")
 
 
 def forward_batch(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8, mesh=None):
@@ -268,7 +308,7 @@ def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams
 
     def inputs(w):
         Qf, U0 = _filled(game, track, w)
-        return (Qf[0], U0) + opinion_inputs(pred, params, track, Qf)
+        return (Qf[0], U0) + opinion_inputs(pred, game, params, track, Qf, w.ctx)
 
     q0, U0, z0, opin = jax.vmap(inputs)(batch)
     sol = forward_batch(game, track, cost, q0, z0, opin, U0, restarts, mesh)

@@ -4,14 +4,15 @@ Each model becomes a pure planner step with the signature of `planner_step.game_
 `(track, args, mem, q, t) -> (u [2], Memory, StepInfo)`, with the network parameters traced
 in `args.model` (so one compiled step serves every checkpoint of a kind):
 
-  neural_nod  z_0 = h_z0(x) when the memory is cold (race start, reset, respawn, after a
-              fallback), then the opinions carried from the previous plan's z_1;
-              eta_t = h_eta(x_t) on the states of the warm-start plan (the previous plan
-              shifted, rolled out from the current state), held over the ILQ iterations;
-              with `guard`, each eta_t passes the Theorem-1 guard (`nod.break_indecision`),
-              so z = 0 stays unstable and the ego cannot hesitate. The game runs in opinion
-              mode "nod": the opinions are the cost weights and evolve along the plan.
-  mlp_ig      theta_t = h(x_t) on the same warm-start plan, opinion mode "schedule".
+  neural_nod  the opinion process (`opinion_eta`, `opinion_unroll`; training runs the same
+              functions): z_0 = h_z0(x) when the memory is cold (race start, reset, respawn,
+              after a fallback), then the opinions carried from tick to tick,
+              z_{k+1} = g(z_k; eta_k) with eta_k = h_eta(x_k) of the current state (through
+              the Theorem-1 guard with `guard`). The game runs in opinion mode "nod" with the
+              bounded weight map: along the plan the opinions evolve with eta_k held, and
+              every weight is `costs.opinion_weights` of its opinion.
+  mlp_ig      theta_k = h(x_k) of the current state, a fixed-weight game (weights bounded by
+              the same map).
   e2e_bc      u = h(x)[car], no game.
 Every output goes through the guards of `planner_step.game_step` (minimal-risk control on a
 non-finite state or solution or a diverged plan) and is clipped to the actuator limits.
@@ -26,7 +27,7 @@ import jax.numpy as jnp
 
 from race_sim.race import minimal_risk_control
 from race_sim.runner import Policy
-from race_sim.vehicle import clip_controls, step
+from race_sim.vehicle import clip_controls
 
 from .. import nod as nodm
 from ..costs import K_OPTIONS, CostParams, option_mask
@@ -35,7 +36,7 @@ from ..racing_game import RacingGame
 from .networks import MODEL_KINDS, Predictor
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-OPINION_MODE = {"neural_nod": "nod", "mlp_ig": "schedule", "e2e_bc": "fixed"}
+OPINION_MODE = {"neural_nod": "nod", "mlp_ig": "fixed", "e2e_bc": "fixed"}
 
 
 def default_checkpoint(kind: str) -> Path:
@@ -46,19 +47,30 @@ def default_checkpoint(kind: str) -> Path:
 
 
 def runtime_game(game: RacingGame, kind: str) -> RacingGame:
-    """The planner's game with the opinion mode a model kind needs."""
-    return game._replace(opinion=OPINION_MODE[kind])
+    """The planner's game with the opinion mode (and the bounded weight map) a kind needs."""
+    return game._replace(opinion=OPINION_MODE[kind], weight_map="bounded" if kind == "neural_nod" else "identity")
 
 
-def plan_states(game: RacingGame, q, U):
-    """Joint states [T+1, N, 4] of controls U [T, N, 2] applied from q [N, 4]."""
+def opinion_eta(pred: Predictor, params, track, q, guard: bool = True):
+    """eta_k = h_eta(x_k) of joint state q [N, 4] (no leading axes), through the Theorem-1
+    guard (`nod.break_indecision`) with `guard`: the NOD parameters of tick k."""
+    eta = pred.eta(params, track, q)
+    return nodm.break_indecision(eta, option_mask(pred.n_cars)) if guard else eta
 
-    def body(x, u):
-        xn = step(x, u, game.dt, game.vehicle)
-        return xn, xn
 
-    _, Q = jax.lax.scan(body, q, U)
-    return jnp.concatenate([q[None], Q], 0)
+def opinion_unroll(pred: Predictor, game: RacingGame, params, track, Q, guard: bool = True, z_start=None):
+    """The carried opinions of a race: Q [S+1, N, 4] states tick by tick -> Z [S+1, N, K],
+    Z[0] = h_z0(Q[0]) (or z_start), Z[k+1] = g(Z[k]; opinion_eta(Q[k])) (the NOD step of the
+    game, `nod.nod_step`): what the run-time policy carries when no fallback intervenes."""
+    mask = option_mask(pred.n_cars)
+    z0 = pred.z0(params, track, Q[0]) if z_start is None else z_start
+
+    def body(z, q):
+        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, game.dt, game.nod_method)
+        return zn, zn
+
+    _, Z = jax.lax.scan(body, z0, Q[:-1])
+    return jnp.concatenate([z0[None], Z], 0)
 
 
 def learned_step(game: RacingGame, pred: Predictor, guard: bool, track, args: StepArgs, mem: Memory, q, t):
@@ -78,20 +90,16 @@ def learned_step(game: RacingGame, pred: Predictor, guard: bool, track, args: St
         info = StepInfo(plan, mem.z, jnp.array(0), jnp.array(True), ~ok, reason)
         return u, mem._replace(cold=~ok), info
 
-    U = jnp.where(mem.cold, game.initial_controls(track, qs), mem.U)
-    Q = plan_states(game, qs, U)
-    mask = option_mask(game.n_cars)
     if pred.kind == "neural_nod":
         z0 = pred.z0(params, track, qs)
-        eta = pred.eta(params, track, Q[:-1])
-        if guard:
-            eta = jax.vmap(functools.partial(nodm.break_indecision, opt_mask=mask))(eta)
+        eta = opinion_eta(pred, params, track, qs, guard)
         mem = mem._replace(z=jnp.where(mem.cold, z0, mem.z))
-        u, mem, info = game_step(game, track, args._replace(nod=eta, z0=z0), mem, q, t)
-        return u, mem, info._replace(nod=jax.tree_util.tree_map(lambda a: a[0], eta))
-    theta = pred.theta(params, track, Q)  # mlp_ig
-    mem = mem._replace(z=theta[0])
-    return game_step(game, track, args._replace(nod=theta, z0=theta[0]), mem, q, t)
+        nod = jax.tree_util.tree_map(lambda a: a[None], eta)  # [1]: held along the plan
+        u, mem, info = game_step(game, track, args._replace(nod=nod, z0=z0), mem, q, t)
+        return u, mem, info._replace(nod=eta)
+    theta = pred.theta(params, track, qs)  # mlp_ig
+    mem = mem._replace(z=theta)
+    return game_step(game, track, args._replace(nod=None, z0=theta), mem, q, t)
 
 
 def load_model(kind: str, path: str | Path | None = None, dtype=jnp.float64):
@@ -108,24 +116,30 @@ def initial_memory(game: RacingGame, dtype) -> Memory:
     return Memory(game.zero_controls(dtype), jnp.zeros((game.n_cars, K_OPTIONS), dtype), jnp.array(True))
 
 
-def learned_policy(kind: str, path: str | Path | None, game: RacingGame, car: int,
-                   cost: CostParams = CostParams(), guard: bool = True, margin: float = 2.0) -> Policy:
-    """A race_sim.runner.Policy of car `car` driven by a checkpoint (None = shipped default);
-    its network parameters are closed over (params None), or traced when params are given;
+def model_policy(pred: Predictor, params, game: RacingGame, car: int, cost: CostParams = CostParams(),
+                 guard: bool = True, margin: float = 2.0) -> Policy:
+    """A race_sim.runner.Policy of car `car` driven by model `pred`: its network parameters
+    `params` are closed over (policy params None), or traced when the race gives params;
     info is the step's StepInfo."""
-    g = runtime_game(game, kind)
-    pred, ck_params, _ = load_model(kind, path)
+    g = runtime_game(game, pred.kind)
     step = functools.partial(learned_step, g, pred, guard)
 
-    def init(params, q0, track):
+    def init(_, q0, track):
         return initial_memory(g, q0.dtype)
 
-    def act(params, mem, state, track):
+    def act(traced, mem, state, track):
         dt = state.q.dtype
-        model = ck_params if params is None else params
+        model = params if traced is None else traced
         args = StepArgs(jnp.asarray(car), jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt), cost), None,
                         jnp.zeros((g.n_cars, K_OPTIONS), dt), jnp.asarray(margin, dt),
                         jax.tree_util.tree_map(lambda a: a.astype(dt), model))
         return step(track, args, mem, state.q, 0.0)
 
     return Policy(init, act)
+
+
+def learned_policy(kind: str, path: str | Path | None, game: RacingGame, car: int,
+                   cost: CostParams = CostParams(), guard: bool = True, margin: float = 2.0) -> Policy:
+    """`model_policy` of a checkpoint (None = the shipped default)."""
+    pred, params, _ = load_model(kind, path)
+    return model_policy(pred, params, game, car, cost, guard, margin)

@@ -35,7 +35,9 @@ from __future__ import annotations
 
 from typing import NamedTuple, Sequence
 
+import flax
 import flax.linen as nn
+import flax.traverse_util
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -44,7 +46,7 @@ from race_sim import track as trk
 from race_sim.vehicle import VehicleParams
 
 from .. import nod as nodm
-from ..costs import K_OPTIONS, default_weights, option_mask
+from ..costs import K_OPTIONS, default_weights, opinion_weights, option_mask, weight_opinions
 
 MODEL_KINDS = ("neural_nod", "mlp_ig", "e2e_bc")
 DEFAULT_HIDDEN = (256,) * 5
@@ -73,27 +75,29 @@ def std_floor(n_cars: int) -> np.ndarray:
 
 
 def prior_weights(n_cars: int, block: float = 15.0) -> np.ndarray:
-    """The weights an untrained MLP-IG / z_0 network predicts [N, K]: ego inside 1, rivals'
-    block `block` (the middle of the data's U[0, 30]), all else 0."""
-    return default_weights(n_cars, block)
+    """The weights an untrained model gives [N, K]: the fixed-weight game's ego (overtake 2,
+    inside 1, `evaluation.eval.ego_weights`), rivals blocking with `block` (the middle of the
+    data's U[0, 30]), all else (nearly) 0."""
+    theta = default_weights(n_cars, block)
+    theta[0, 0] = 2.0
+    return theta
 
 
-def option_scale(n_cars: int) -> np.ndarray:
-    """Per-slot output scale [N, K]: rival block 10 (weights up to ~30), all else 1."""
-    sc = np.ones((n_cars, K_OPTIONS))
-    sc[1:, 0] = 10.0
-    return sc
+def prior_opinions(n_cars: int) -> np.ndarray:
+    """Opinions z_p [N, K] whose cost weights (`costs.opinion_weights`) are `prior_weights`
+    (weights of 0 become 1 % of their bound)."""
+    return weight_opinions(prior_weights(n_cars))
 
 
 def _softplus_inv(y: float) -> float:
     return float(np.log(np.expm1(y)))
 
 
+PRIOR_LAM = 1.5  # the prior's attention: 1.5 x lam* (= 1 for d = alpha = 1), away from the bifurcation
 # Offsets of the raw h_eta outputs, so that an untrained network gives the NOD prior
-# nod.default_params: d = alpha = lam = 1 and (almost) no inter-option coupling beta (softplus
-# never reaches 0: 0.01). constrain(0) alone would give d = alpha = lam = beta = 0.69, and
-# beta = 0.69 couples every option of a car to its others from the start.
-NOD_RAW_OFFSET = {"d": _softplus_inv(1.0 - 1e-3), "alpha": _softplus_inv(1.0), "lam": _softplus_inv(1.0 - 1e-3),
+# d = alpha = 1, lam = PRIOR_LAM and (almost) no inter-option coupling beta (softplus never
+# reaches 0: 0.01).
+NOD_RAW_OFFSET = {"d": _softplus_inv(1.0 - 1e-3), "alpha": _softplus_inv(1.0), "lam": _softplus_inv(PRIOR_LAM - 1e-3),
                   "beta": _softplus_inv(0.01)}
 
 
@@ -143,21 +147,28 @@ class NeuralNOD(nn.Module):
         return self.z0(f0), self.eta(ft)
 
     def eta(self, f):
+        """NOD parameters of features f [..., F]. The bias b = d z_p - lam S(z_p) + (network
+        term) makes the prior opinions z_p an equilibrium of the untrained NOD."""
         raw = self.h_eta(f)
+        lead = raw.shape[:-1]
+        raw = raw.reshape((-1, raw.shape[-1]))
         leaves, o = {}, 0
         for name, shape in self.sizes.items():
             n = int(np.prod(shape, dtype=int))
-            leaves[name] = raw[..., o:o + n].reshape(raw.shape[:-1] + tuple(shape))
+            leaves[name] = raw[:, o:o + n].reshape((raw.shape[0],) + tuple(shape))
             o += n
-        leaves["b"] = leaves["b"] * jnp.asarray(option_scale(self.n_cars), raw.dtype)
         for name, off in NOD_RAW_OFFSET.items():
             leaves[name] = leaves[name] + jnp.asarray(off, raw.dtype)
         p = nodm.constrain(nodm.NODParams(**leaves))
-        return p._replace(b=p.b + p.d * jnp.asarray(prior_weights(self.n_cars), raw.dtype))
+        mask = option_mask(self.n_cars)
+        zp = jnp.asarray(prior_opinions(self.n_cars), raw.dtype)
+        sat = jax.vmap(lambda q: nodm.saturation(zp, q, mask))(p)
+        p = p._replace(b=p.b + p.d * zp - p.lam[:, None, None] * sat)
+        return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), p)
 
     def z0(self, f):
         z = _unflatten_active(self.h_z0(f), self.n_cars)
-        return jnp.asarray(prior_weights(self.n_cars), z.dtype) + jnp.asarray(option_scale(self.n_cars), z.dtype) * z
+        return jnp.asarray(prior_opinions(self.n_cars), z.dtype) + z
 
 
 class MLPIG(nn.Module):
@@ -169,8 +180,7 @@ class MLPIG(nn.Module):
     @nn.compact
     def __call__(self, f):
         z = _unflatten_active(MLP(self.hidden, int(option_mask(self.n_cars).sum()), name="h_theta")(f), self.n_cars)
-        theta = jnp.asarray(prior_weights(self.n_cars), z.dtype) + jnp.asarray(option_scale(self.n_cars), z.dtype) * z
-        return jnp.where(option_mask(self.n_cars), theta, 0.0)
+        return opinion_weights(jnp.asarray(prior_opinions(self.n_cars), z.dtype) + z)
 
 
 class E2EBC(nn.Module):
@@ -188,6 +198,13 @@ class E2EBC(nn.Module):
         lo = jnp.array([vp.a_min, -vp.delta_max], out.dtype)
         hi = jnp.array([vp.a_max, vp.delta_max], out.dtype)
         return 0.5 * (hi + lo) + 0.5 * (hi - lo) * jnp.tanh(out)
+
+
+def prior_params(params):
+    """`params` with every output layer zeroed: the model's exact prior (an untrained network's
+    small random output layer moves it slightly), a candidate of checkpoint selection."""
+    flat = flax.traverse_util.flatten_dict(params)
+    return flax.traverse_util.unflatten_dict({k: (jnp.zeros_like(v) if "out" in k else v) for k, v in flat.items()})
 
 
 class Norm(NamedTuple):

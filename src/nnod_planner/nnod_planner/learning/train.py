@@ -46,10 +46,10 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 FORMAT = "nnod-checkpoint"
-VERSION = 2  # 2: Neural NOD bias b = d * prior_weights + network term
+VERSION = 3  # 3: bounded opinion -> weight map, opinions carried, eta of the current state
 
 
-RESUME_FREE = ("epochs", "patience", "devices")  # may change between a run and its --resume
+RESUME_FREE = ("epochs", "patience", "devices", "select_races", "select_duration")  # may change between a run and its --resume
 
 
 class CheckpointError(ValueError):
@@ -73,6 +73,10 @@ class TrainConfig(NamedTuple):
     restarts: int = 2  # forward solves from the previous solution (inverse_game.forward_solve)
     warm_start: bool = False  # start each window's forward solve from its equilibrium of the last epoch
     tol: float = 1e-6
+    carry: int = 10  # neural_nod: ticks of carried opinions backpropagated into each window
+    weight_decay: float = 0.0  # AdamW decoupled weight decay (regularisation)
+    select_races: int = 20  # closed-loop validation races of checkpoint selection (0: by loss only)
+    select_duration: float = 20.0  # s
     sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
     sigma_u: tuple = (1.0, 0.02)
     devices: int = 0  # 0 = all
@@ -340,7 +344,10 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     from . import data as D
     from .inverse_game import Sigma, game_for
-    from .networks import Norm, make_predictor
+    from .learned_policy import opinion_unroll
+    from .networks import Norm, make_predictor, prior_params
+    from .select import VAL_SEED, closed_loop_table, select
+    from .select import summary as selection_summary
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -366,7 +373,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     mesh = make_mesh(cfg.devices)
     n_dev = mesh.devices.size
     B = max(n_dev, (min(cfg.batch, len(w_tr)) // n_dev) * n_dev)
-    tx = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adam(cfg.lr))
+    tx = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adamw(cfg.lr, weight_decay=cfg.weight_decay))
     train_step, eval_terms = make_steps(pred, game, cost, sigma, tx, mesh, cfg.restarts)
     repl = NamedSharding(mesh, P())
     shard = NamedSharding(mesh, P("data"))
@@ -392,13 +399,24 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     params = jax.device_put(params, repl)
     opt_state = jax.device_put(opt_state, repl)
 
-    def put(b):
-        return jax.device_put(to_window(b), shard)
+    # neural_nod: every window carries the opinions of the race before it (OpinionContext),
+    # from the races unrolled with the current parameters (refreshed every epoch).
+    carry = cfg.model == "neural_nod"
+    if carry:
+        races = D.filled_races(episodes, n_cars)  # [E, S+1, N, 4]
+        unroll = jax.jit(lambda p: jax.vmap(lambda Q: opinion_unroll(pred, game, p, track, Q))(races))
+
+    def put(b, Z=None):
+        w = to_window(b)
+        if Z is not None:
+            w = w._replace(ctx=D.opinion_context(races, Z, b.episode, b.start, cfg.carry))
+        return jax.device_put(w, shard)
 
     def evaluate(p, w):
         S = C = 0.0
+        Z = np.asarray(unroll(p)) if carry else None
         for b in _padded_batches(w, B):
-            s, c = eval_terms(p, track_d, put(b))
+            s, c = eval_terms(p, track_d, put(b, Z))
             S, C = S + float(s), C + float(c)
         return S / max(C, 1.0)
 
@@ -425,13 +443,14 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
             break
         t0 = time.perf_counter()
         order = np.random.default_rng([cfg.seed, epoch]).permutation(len(w_tr))
+        Z = np.asarray(unroll(params)) if carry else None
         n_b = max(1, len(order) // B)
         losses = []
         bar = tqdm(range(n_b), desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}", unit="batch",
                    disable=not progress, leave=False)
         for i in bar:
             idx = order[i * B:(i + 1) * B]
-            b = put(w_tr.take(idx))
+            b = put(w_tr.take(idx), Z)
             if warm is not None:
                 b = b._replace(u_warm=jax.device_put(warm[idx], shard), warm=jax.device_put(has_warm[idx], shard))
             params, opt_state, loss, U = train_step(params, opt_state, track_d, b)
@@ -469,7 +488,20 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     side.pop("sha256"), side.pop("format"), side.pop("version"), side.pop("model"), side.pop("params_file")
     side["summary"] = dict(best_val=state["best_val"], best_epoch=state["best_epoch"], epochs_run=state["epoch"])
     ck = load_checkpoint(out)
-    save_checkpoint(out, cfg.model, ck.params, side)
+    chosen = ck.params
+    if cfg.select_races > 0:  # closed-loop selection (select.py), the untrained prior a candidate
+        cands = {"prior": prior_params(jax.device_get(params)), "best_loss": ck.params, "last": jax.device_get(params)}
+        t0 = time.perf_counter()
+        table = closed_loop_table(ck.predictor(), cands, track, cost, cfg.select_races, cfg.select_duration)
+        pick = select(table)
+        chosen = cands[pick]
+        side["selection"] = dict(chosen=pick, seed=VAL_SEED, races=cfg.select_races, duration_s=cfg.select_duration,
+                                 candidates=selection_summary(table), seconds=time.perf_counter() - t0)
+        summary["selection"] = side["selection"]
+        if progress:
+            print(f"{cfg.model}: selected {pick!r} on {cfg.select_races} closed-loop races: " + ", ".join(
+                f"{n} SR {m['SR']:.2f} OR {m['OR']:.2f}" for n, m in table.items()), file=sys.stderr)
+    save_checkpoint(out, cfg.model, chosen, side)
     return summary
 
 
@@ -508,6 +540,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "(fewer ILQ iterations per step; not used for the shipped checkpoints)")
     ap.add_argument("--devices", type=int, default=0,
                     help="data-parallel devices (0 = all; on a CPU one host device per core, see the docstring)")
+    ap.add_argument("--carry", type=int, default=d.carry,
+                    help="neural_nod: ticks of carried opinions backpropagated into each window")
+    ap.add_argument("--weight-decay", type=float, default=d.weight_decay, help="AdamW weight decay")
+    ap.add_argument("--select-races", type=int, default=d.select_races,
+                    help="closed-loop validation races of checkpoint selection (learning/select.py; 0: by loss)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -522,7 +559,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure(float64=True)
     cfg = TrainConfig(model=a.model, hidden=tuple(a.hidden), window=a.window, horizon=a.horizon,
                       stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
-                      val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts,
+                      val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
+                      weight_decay=a.weight_decay, select_races=a.select_races,
                       devices=a.devices, warm_start=a.warm_start)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)

@@ -1,0 +1,115 @@
+"""The expert ego: the demonstrator the learned models imitate, and the ceiling of every table.
+
+It races one game with the rival and knows the rival's weights (privileged: its policy params
+are the rival's theta_r [N, K], `scenario.rival_theta`). Every tick it solves that game once per
+option set (`ExpertConfig.options`: the ego's weights (overtake, follow, inside, outside); the
+rival's row is its true one), all C solves one vmapped `RacingGame.solve`, warm-started from
+their own previous plans, and scores each plan by what the race is scored on:
+  J_c = -(ego's lead over the rival at the plan's end, m) + unsafe_cost * unsafe_c + option_cost_c
+where a plan is unsafe if it brings the cars' collision circles within `safety_margin` m of
+touching or takes the ego within `edge_margin` m of an edge. Scores are smoothed over ticks
+(EMA `smoothing`) and the expert keeps its current option set unless another is better by
+`hysteresis` m (one option per stretch of race, not a switch every tick).
+Its applied control is the chosen plan's first one through `planner_step.safe_first_control`.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from race_sim import track as trk
+from race_sim.runner import Policy
+
+from ..costs import CostParams, _circles, option_mask
+from ..ilq_game import shift_controls
+from ..planner_step import safe_first_control
+from ..racing_game import RacingGame
+
+# Ego option sets: weights (overtake, follow, inside, outside).
+EXPERT_OPTIONS = (
+    ("race", (2.0, 0.0, 0.0, 0.0)),
+    ("overtake_inside", (3.0, 0.0, 1.0, 0.0)),
+    ("overtake_outside", (3.0, 0.0, 0.0, 1.0)),
+    ("follow", (0.0, 2.0, 0.0, 0.0)),
+)
+# m-equivalents added to an option's score: leaving the racing line for a lane has to buy at
+# least this much lead (more than the hysteresis, so that the expert returns to the racing line
+# once a pass is done).
+EXPERT_OPTION_COST = (0.0, 3.0, 3.0, 0.0)
+
+
+class ExpertConfig(NamedTuple):
+    options: tuple = EXPERT_OPTIONS
+    option_cost: tuple = EXPERT_OPTION_COST
+    safety_margin: float = 1.0  # m added to the collision distance a plan must keep
+    edge_margin: float = 1.0  # m a plan must keep from an edge
+    unsafe_cost: float = 1000.0  # m-equivalents added to an unsafe plan's score
+    smoothing: float = 0.5  # EMA factor of the scores over ticks
+    hysteresis: float = 2.0  # m by which another option must be better to switch
+
+    def thetas(self, theta_r):
+        """[C, N, K] the game weights of every option set (rival rows from theta_r)."""
+        ego = jnp.asarray([w for _, w in self.options], theta_r.dtype)
+        th = jnp.broadcast_to(theta_r, (ego.shape[0],) + theta_r.shape)
+        return th.at[:, 0, :4].set(ego)
+
+
+def plan_score(track, X, q_dim: int, cost: CostParams, cfg: ExpertConfig):
+    """Score of one plan X [T+1, nx] (module docstring) -> (J [], unsafe [] bool)."""
+    q = X[:, :q_dim].reshape(X.shape[0], -1, 4)
+    s, e = trk.frenet(track, q[:, :, :2].reshape(-1, 2))
+    s, e = s.reshape(q.shape[:2]), e.reshape(q.shape[:2])
+    tp = trk.lookup(track, s[:, 0])
+    off = jnp.any((e[:, 0] > tp.w_left - cfg.edge_margin) | (e[:, 0] < -(tp.w_right - cfg.edge_margin)))
+    c0 = jax.vmap(lambda x: _circles(x, cost))(q[:, 0])  # [T+1, 2, 2]
+    d_safe = 2 * cost.prox_radius + cfg.safety_margin
+    close = jnp.zeros((), bool)
+    lead = jnp.zeros((), X.dtype)
+    for j in range(1, q.shape[1]):
+        cj = jax.vmap(lambda x: _circles(x, cost))(q[:, j])
+        d = jnp.sqrt(jnp.sum((c0[:, :, None] - cj[:, None]) ** 2, -1))
+        close = close | jnp.any(d < d_safe)
+        lead = jnp.where(j == 1, trk.wrap_ds(track, s[-1, 0] - s[-1, j]), lead)
+    unsafe = off | close
+    return -lead + cfg.unsafe_cost * unsafe, unsafe
+
+
+def expert_policy(game: RacingGame, cost: CostParams = CostParams(), cfg: ExpertConfig = ExpertConfig()) -> Policy:
+    """The expert as a race_sim.runner.Policy of car 0; params = theta_r [N, K] (the rival's
+    true weights). memory (U [C, T, N, 2], option [] int, J [C]); info dict(option, theta
+    [N, K] of the chosen game, J [C], unsafe [C], fallback, iterations, plan [N, T+1, 4])."""
+    game = game._replace(opinion="fixed")
+    C = len(cfg.options)
+    mask = option_mask(game.n_cars)
+    nq = 4 * game.n_cars
+
+    def init(params, q0, track):
+        U = game.initial_controls(track, q0)
+        return jnp.broadcast_to(U, (C,) + U.shape), jnp.array(0), jnp.full((C,), jnp.inf, q0.dtype)
+
+    def act(theta_r, mem, state, track):
+        U, cur, J_prev = mem
+        q = state.q
+        qs = jnp.where(jnp.isfinite(q), q, 0.0)
+        thetas = jnp.where(mask, cfg.thetas(jnp.asarray(theta_r, q.dtype)), 0.0)
+        sols = jax.vmap(lambda th, U0: game.solve(track, q, th, U0, cost))(thetas, U)
+        J_now, unsafe = jax.vmap(lambda X: plan_score(track, X, nq, cost, cfg))(sols.X)
+        ok = jax.vmap(lambda X, Uc: jnp.all(jnp.isfinite(X)) & jnp.all(jnp.isfinite(Uc)))(sols.X, sols.U)
+        J_now = jnp.where(ok, J_now + jnp.asarray(cfg.option_cost, J_now.dtype), jnp.inf)
+        a = cfg.smoothing
+        J = jnp.where(jnp.isfinite(J_prev) & jnp.isfinite(J_now), a * J_prev + (1 - a) * J_now, J_now)
+        best = jnp.argmin(J)
+        switch = ~jnp.isfinite(J[cur]) | (J[best] < J[cur] - cfg.hysteresis)
+        new = jnp.where(switch, best, cur)
+        sol = jax.tree_util.tree_map(lambda x: x[new], sols)
+        u, fb = safe_first_control(game, track, q, sol, 0)
+        cold = game.initial_controls(track, qs)
+        U_next = jnp.where(ok[:, None, None, None], jax.vmap(shift_controls)(sols.U), cold[None])
+        qp, _ = game.unpack(sol.X)
+        info = dict(option=new, theta=thetas[new], J=J, unsafe=unsafe, fallback=fb, iterations=sol.iterations,
+                    plan=jnp.moveaxis(qp, 1, 0))
+        return u, (U_next, new, J), info
+
+    return Policy(init, act)

@@ -1,0 +1,127 @@
+"""The learning issue's checks: the bounded opinion -> weight map, one opinion process for
+training and deployment, the expert against the fixed-weight game, and checkpoint selection
+that can pick the untrained prior."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nnod_planner.costs import (CostParams, GameArgs, _term_layout, _weight_bounds, opinion_weights, option_mask, racing_cost,
+                                weight_opinions)
+from nnod_planner.ilq_game import quadratize
+from nnod_planner.learning import data as D
+from nnod_planner.learning import inverse_game as ig
+from nnod_planner.learning.learned_policy import model_policy, opinion_unroll, runtime_game
+from nnod_planner.learning.networks import make_predictor, prior_opinions, prior_params, prior_weights
+from nnod_planner.planner_step import game_policy
+from nnod_planner.racing_game import RacingGame
+from race_sim.runner import grid_start, run_race
+from race_sim.track import load_track
+
+
+@pytest.fixture(scope="module")
+def track():
+    return load_track("default")
+
+
+def test_weight_map_is_bounded_non_negative_and_keeps_lane_curvature(track):
+    mask = option_mask(2)
+    w0, wmax = _weight_bounds(2)
+    rng = np.random.default_rng(0)
+    z = np.concatenate([rng.uniform(-60, 60, (400, 2, 4)), np.linspace(-60, 60, 41)[:, None, None] * np.ones((1, 2, 4))])
+    W = np.asarray(opinion_weights(jnp.asarray(z)))
+    assert np.isfinite(W).all()
+    assert (W[:, mask] >= 0).all() and (W[:, mask] <= wmax[mask]).all()
+    assert (W[:, ~mask] == 0).all()
+    np.testing.assert_allclose(np.asarray(opinion_weights(jnp.zeros((2, 4))))[mask], w0[mask], rtol=1e-12)
+    # monotone: a stronger opinion never lowers its weight
+    zs = jnp.linspace(-20, 20, 201)[:, None, None] * jnp.ones((1, 2, 4))
+    assert (np.diff(np.asarray(opinion_weights(zs))[:, mask], axis=0) >= 0).all()
+    # the inverse map reproduces weights inside the bounds
+    th = prior_weights(2)
+    np.testing.assert_allclose(np.asarray(opinion_weights(jnp.asarray(weight_opinions(th))))[th > 0], th[th > 0], rtol=1e-9)
+    # every lane term's Gauss-Newton curvature is positive for opinions over the whole range
+    rc = racing_cost(2)
+    q = grid_start(track, 300.0, jnp.array([0.0, 10.0]), jnp.array([1.0, -1.0]), jnp.array([15.0, 14.0]))
+    s0 = jnp.zeros(2)
+    names = [f"{c}.{t}" for c in range(2) for t in ("inside", "outside")]
+    layout = _term_layout(2)[0]
+    for zi in z[::20]:
+        Wz = opinion_weights(jnp.asarray(zi))
+        args = GameArgs(track=track, s0=s0, cost=CostParams(), Z=Wz[None])
+        w = rc.weights(jnp.concatenate([q.reshape(-1), Wz.reshape(-1)]), 0, args)
+        for nm in names:
+            car = int(nm[0])
+            assert float(w[car, layout.index(nm)]) > 0.0, (nm, zi)
+        Q, _, R, _, _ = quadratize(rc, jnp.concatenate([q.reshape(-1), Wz.reshape(-1)]), jnp.zeros((2, 2)), 0, args)
+        assert np.all(np.linalg.eigvalsh(np.asarray(Q[:, :8, :8])) >= -1e-9)
+
+
+def _untrained_nnod(scale=30.0):
+    """A small Neural NOD whose output layers are scaled up so that its opinions move."""
+    pred = make_predictor("neural_nod", 2, (16, 16))
+    p = pred.init(jax.random.PRNGKey(3), jnp.float64)
+    p = jax.tree_util.tree_map_with_path(
+        lambda path, a: a * scale if any(getattr(k, "key", None) == "out" for k in path) else a, p)
+    return pred, jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), p)
+
+
+def test_training_and_deployment_share_one_opinion_rollout(track):
+    pred, params = _untrained_nnod()
+    game = RacingGame(n_cars=2)
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
+    q0 = grid_start(track, 200.0, jnp.array([0.0, 12.0]), jnp.array([1.0, -1.0]), jnp.array([15.0, 13.0]))
+    theta_r = jnp.asarray(np.array([[0, 0, 1.0, 0], [20.0, 0.5, 0, 0]]))
+    res = run_race(track, q0, (model_policy(pred, params, game, 0, cost), game_policy(game, 1, None, cost)), 100,
+                   params=(None, theta_r))
+    info = res.info[0]
+    assert not np.asarray(info.fallback).any()
+    Z_run = np.asarray(info.z)  # [100, N, K]: the opinions each tick's solve used
+    g = runtime_game(game, "neural_nod")
+    Z_train = np.asarray(opinion_unroll(pred, g, params, track, res.q))
+    assert np.abs(Z_run).max() > 0.5 and np.ptp(Z_run[:, 0], axis=0).max() > 0.1  # the opinions do move
+    np.testing.assert_allclose(Z_train[:100], Z_run, atol=1e-9, rtol=0)
+    # the training windows' carried opinions (truncated backpropagation through L ticks) are the same
+    races = np.asarray(res.q)[None]
+    starts = np.array([0, 3, 10, 47, 90])
+    ctx = D.opinion_context(races, Z_train[None], np.zeros(5, int), starts, 10)
+    ig_game = ig.game_for("neural_nod", 2, 21)
+    zc = jax.vmap(lambda c, q: ig.carried_opinions(pred, ig_game, params, track, c, q))(
+        jax.tree_util.tree_map(jnp.asarray, ctx), jnp.asarray(races[0, starts]))
+    np.testing.assert_allclose(np.asarray(zc), Z_train[starts], atol=1e-9, rtol=0)
+
+
+def test_untrained_prior_holds_the_fixed_game_weights(track):
+    pred = make_predictor("neural_nod", 2, (8, 8))
+    p0 = prior_params(pred.init(jax.random.PRNGKey(0), jnp.float64))
+    q = grid_start(track, 500.0, jnp.array([0.0, 10.0]), jnp.array([0.0, 0.0]), jnp.array([14.0, 14.0]))
+    Q = jnp.stack([q] * 31)
+    g = runtime_game(RacingGame(n_cars=2), "neural_nod")
+    Z = np.asarray(opinion_unroll(pred, g, p0, track, Q))
+    np.testing.assert_allclose(Z, np.broadcast_to(prior_opinions(2), Z.shape), atol=1e-9)
+    W = np.asarray(opinion_weights(jnp.asarray(Z[-1])))
+    np.testing.assert_allclose(W[0, :3], [2.0, 0.04, 1.0], atol=1e-9)
+    assert abs(W[1, 0] - 15.0) < 1e-6
+
+
+def test_checkpoint_selection_can_pick_the_untrained_prior(track):
+    from nnod_planner.learning.select import closed_loop_table, select
+
+    pred = make_predictor("mlp_ig", 2, (8, 8))
+    p = pred.init(jax.random.PRNGKey(0), jnp.float64)
+    broken = jax.tree_util.tree_map(lambda a: a, p)  # a model that tells the ego to follow the rival forever
+    broken["h_theta"]["out"]["bias"] = jnp.asarray([-20.0, 20.0, -20.0, -20.0, -20.0, -20.0, -20.0])
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
+    table = closed_loop_table(pred, {"trained": broken, "prior": prior_params(p)}, track, cost, races=4,
+                              duration=6.0, batch=4)
+    assert select(table) == "prior", table
+
+
+def test_mcnemar_exact():
+    from nnod_planner.evaluation.metrics import mcnemar
+
+    a = np.array([0] * 8 + [1] * 12, bool)  # 8 trials turn from unsafe to safe, none back
+    r = mcnemar(a, np.ones(20, bool))
+    assert (r["b01"], r["b10"]) == (8, 0) and abs(r["p"] - 2 / 256) < 1e-12
+    assert mcnemar(a, a)["p"] == 1.0
+    assert abs(mcnemar(np.array([1, 0, 1, 0], bool), np.array([0, 1, 0, 1], bool))["p"] - 1.0) < 1e-12
