@@ -157,6 +157,7 @@ class PlannerCore:
         self.fn = STEP_BUILDERS[policy](self, opts)  # (track, args, mem, q, t) -> (u, mem, info)
         self._step = self._compiled(policy, break_indecision)
         self._mrc = jax.jit(lambda track, q: _mrc(track, q))
+        self._weights = jax.jit(self.game.weights)
         self.reset()
 
     def _load_network(self, policy, checkpoint, N):
@@ -197,6 +198,10 @@ class PlannerCore:
         u, self.mem, info = self._step(self.track, self.args, self.mem, q, np.asarray(t, self.dtype))
         u, info = jax.device_get((u, info))
         return np.asarray(u, np.float64), info._asdict()
+
+    def cost_weights(self, z) -> np.ndarray:
+        """The cost weights theta [N, K] the game gives opinions z [N, K] (`RacingGame.weights`)."""
+        return np.asarray(self._weights(jnp.asarray(z, self.dtype)), np.float64)
 
     def minimal_risk(self, q_car) -> np.ndarray:
         """The bounded minimal-risk control of this car, q_car [4]."""

@@ -13,7 +13,8 @@ Subscribes
 Publishes (stamp = the answered state's stamp)
   /<agent>/control        sensor_msgs/JointState   (accel, steer), always finite and within limits
   /<agent>/opinion        sensor_msgs/JointState   opinions z of every player (game policies)
-  /<agent>/cost_weights   sensor_msgs/JointState   weights theta used by this solve
+  /<agent>/cost_weights   sensor_msgs/JointState   weights theta of those opinions (RacingGame.weights:
+                                                   neural_nod's bounded map; z itself otherwise)
   /<agent>/nod_params     sensor_msgs/JointState   NOD parameters (neural_nod)
   /<agent>/plan           std_msgs/Float64MultiArray  planned joint trajectory [N, T+1, 4]
   /diagnostics            diagnostic_msgs/DiagnosticArray  nnod_planner/<agent>: solve_ms,
@@ -349,10 +350,12 @@ class PlannerNode:
                                                   {"reason": REASONS[reason], "solve_ms": round(solve_ms, 3)}).to_msg())
         self.prev_reason = reason if fallback else 0
         if self.p["policy"] in ("game", "neural_nod", "mlp_ig"):
-            z = np.asarray(info["z"], np.float64)[self.core.mask]
+            z_all = np.asarray(info["z"], np.float64)
+            z = z_all[self.core.mask]
             if np.all(np.isfinite(z)):
                 self.pub_opinion.publish(LabelledVector(stamp, self.core.labels, z).to_msg())
-                self.pub_weights.publish(LabelledVector(stamp, self.core.labels, z).to_msg())
+                w = self.core.cost_weights(z_all)[self.core.mask]
+                self.pub_weights.publish(LabelledVector(stamp, self.core.labels, w).to_msg())
             nv = self.core.nod_vector(info.get("nod"))
             if nv is not None:
                 self.pub_nod.publish(LabelledVector(stamp, *nv).to_msg())

@@ -17,8 +17,9 @@ Methods (METHODS, each `(game, car, ctx) -> Policy`):
   neural_nod_unguarded  the same without the Theorem-1 guard (an ablation)
   mlp_ig      the trained MLP-IG (per-step weights theta_t = h(x_t), game)
   e2e_bc      the trained behaviour-cloning policy u = h(x)
-  nod_prior   the NOD-guided game with the untrained NOD prior (nod.default_params +
-              break_indecision): what neural_nod is without learning
+  nod_prior   the untrained Neural NOD (its prior: the fixed-weight game's weights as a stable
+              opinion equilibrium, networks.prior_params): what neural_nod is without learning
+  expert      the demonstrator (learning.expert): it knows the rival's weights; the ceiling
 With --ros every trial is a lockstep `nnod-race` instead (the trial's start as the sim's
 initial_state, the same weights, checkpoints and speed scales as parameters): the same races
 through the ROS nodes, one at a time, for checking that both paths give the same metrics.
@@ -111,12 +112,16 @@ def _expert(game, car, ctx: EvalContext):
 
 
 def _nod_prior(game, car, ctx: EvalContext):
-    from .. import nod as nodm
-    from ..costs import K_OPTIONS, option_mask
-    from ..planner_step import game_policy
+    """The untrained Neural NOD: its exact prior (`networks.prior_params`, output layers zero,
+    so the network size and normalisation do not matter), opinions carried, guard on."""
+    import jax
 
-    p = nodm.break_indecision(nodm.default_params(ctx.n_cars, K_OPTIONS), option_mask(ctx.n_cars))
-    return game_policy(game._replace(opinion="nod"), car, ego_weights(ctx.n_cars), ctx.cost, p)
+    from ..costs import CostParams
+    from ..learning.learned_policy import model_policy
+    from ..learning.networks import make_predictor, prior_params
+
+    pred = make_predictor("neural_nod", ctx.n_cars, (8,))
+    return model_policy(pred, prior_params(pred.init(jax.random.PRNGKey(0))), game, car, ctx.cost or CostParams())
 
 
 METHODS: dict[str, Callable] = {
@@ -248,7 +253,7 @@ def evaluate(policies: tuple, track, q0s, thetas, steps: int, batch: int, desc: 
 # ----------------------------------------------------------------------------------------
 
 ROS_POLICY = {"game": "game", "neural_nod": "neural_nod", "mlp_ig": "mlp_ig", "e2e_bc": "e2e_bc",
-              "nod_prior": "neural_nod", "neural_nod_unguarded": "neural_nod"}
+              "neural_nod_unguarded": "neural_nod"}
 OUTCOME_KEYS = {"safe": "safe", "overtook": "overtook", "leading_distance": "leading_distance_m",
                 "collided": "collided", "off_track": "off_track", "overtakes": "overtakes"}
 
@@ -261,9 +266,7 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
     common = {"horizon": int(horizon), "float32": bool(float32),
               "cost": {"v_scale": np.asarray(cost.v_scale, float).reshape(-1).tolist()}}
     ego = {"weights": ego_weights(ctx.n_cars).reshape(-1).tolist()}
-    if method == "nod_prior":
-        ego["checkpoint"] = "prior"
-    elif method in ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded"):
+    if method in ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded"):
         ego["checkpoint"] = str(_checkpoint(ROS_POLICY[method], ctx))
     if method == "neural_nod_unguarded":
         ego["nod"] = {"break_indecision": False}
@@ -368,6 +371,10 @@ def main(argv=None) -> int:
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         print(f"{prog}: unknown method(s) {unknown}; choose from {', '.join(METHODS)}", file=sys.stderr)
+        return 2
+    if args.ros and any(m not in ROS_POLICY for m in methods):
+        print(f"{prog}: --ros races {', '.join(ROS_POLICY)} only (the expert and the untrained prior run "
+              f"headless)", file=sys.stderr)
         return 2
 
     from race_sim.jax_setup import configure
