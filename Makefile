@@ -37,11 +37,12 @@ bench: $(STAMP)
 	$(VPY) benchmarks/bench_train.py
 	$(VPY) benchmarks/bench_eval.py
 
-# Regenerates docs/results (docs/RESULTS.md) with the shipped checkpoints.
-EVAL := $(VENV)/bin/nnod-eval --trials 100 --batch 10 --duration 10 --seed 0 --no-progress
+# Regenerates docs/results (docs/RESULTS.md) with the shipped checkpoints. 20 s races (docs/RESULTS.md,
+# protocol); every method races the same 100 seeded starts per setting; resumable per batch.
+EVAL := $(VENV)/bin/nnod-eval --trials 100 --batch 10 --duration 20 --seed 0 --no-progress
 eval: $(STAMP)
-	$(EVAL) --setting id --methods game,nod_prior,neural_nod,neural_nod_unguarded,mlp_ig,e2e_bc --json docs/results/eval_id_100.json
-	$(EVAL) --setting ood --methods game,neural_nod,mlp_ig,e2e_bc --json docs/results/eval_ood_100.json
+	$(EVAL) --setting id --methods neural_nod,expert,game,nod_prior,neural_nod_unguarded,mlp_ig,e2e_bc --json docs/results/eval_id_100.json
+	$(EVAL) --setting ood --methods neural_nod,expert,game,mlp_ig,e2e_bc --json docs/results/eval_ood_100.json
 	$(EVAL) --setting bc_rival --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_bc_rival_100.json
 	$(EVAL) --setting noisy_data --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_noisy_data_100.json
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
@@ -50,26 +51,32 @@ eval: $(STAMP)
 	for m in game neural_nod mlp_ig e2e_bc; do \
 	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --json docs/results/endurance_thunderhill_$$m.json --out-dir docs/results || exit 1; \
 	done
-	$(VENV)/bin/nnod-collect --races 16 --out bags/expert --seed 0 --duration 15 --workers 2  # fig 4's recorded race (skipped if there)
 	$(VPY) -m nnod_planner.evaluation.figures --out-dir docs/results
 	$(VPY) -m nnod_planner.evaluation.report --results docs/results --doc docs/RESULTS.md
 
-# Regenerates the shipped checkpoints (docs/LEARNING.md): datasets, then the three models on
-# each (expert -> models/<m>, noisy-partial -> models/noisy/<m>). Seeded; resumable collection.
+# Regenerates the shipped checkpoints (docs/LEARNING.md): two datasets of 100 expert races of 20 s
+# (expert, seed 0; noisy-partial, seed 1), then every model with training seeds 0, 1, 2 into
+# runs/models/<dataset>/<model>/seed<k> (each selected on closed-loop validation races, the
+# untrained prior a candidate); seed 0 is shipped (models/<m>, models/noisy/<m>), named in
+# its sidecar, whatever it scores. Seeded and resumable (collection per race, training per epoch).
 MODELS := src/nnod_planner/nnod_planner/models
-GAME_TRAIN := --epochs 10 --patience 5 --batch 16 --lr 1e-3 --window 10 --horizon 21 --stride 10 --hidden 64x5 --seed 0 --devices 1
-BC_TRAIN := --epochs 60 --patience 10 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 64x5 --seed 0 --devices 1
+SEEDS ?= 0 1 2
+GAME_TRAIN := --epochs 8 --patience 3 --batch 16 --lr 1e-3 --window 10 --horizon 21 --stride 10 --hidden 256x5 --devices 1
+BC_TRAIN := --epochs 60 --patience 10 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 256x5 --devices 1 --weight-decay 1e-4
 models: $(STAMP)
-	$(VENV)/bin/nnod-collect --races 16 --out bags/expert --seed 0 --duration 15 --workers 2
-	$(VENV)/bin/nnod-collect --races 16 --out bags/noisy --seed 1 --duration 15 --noisy --workers 2
-	for d in expert noisy; do \
-	  out=$(MODELS)$$( [ $$d = noisy ] && echo /noisy ); \
+	$(VENV)/bin/nnod-collect --races 100 --out bags/expert --seed 0 --duration 20 --workers 2
+	$(VENV)/bin/nnod-collect --races 100 --out bags/noisy --seed 1 --duration 20 --noisy --workers 2
+	for d in expert noisy; do for s in $(SEEDS); do \
 	  for m in neural_nod mlp_ig; do \
-	    $(VENV)/bin/nnod-train --model $$m --data bags/$$d --out $$out/$$m $(GAME_TRAIN) || exit 1; \
+	    $(VENV)/bin/nnod-train --model $$m --data bags/$$d --out runs/models/$$d/$$m/seed$$s $(GAME_TRAIN) --seed $$s --resume || exit 1; \
 	  done; \
-	  $(VENV)/bin/nnod-train --model e2e_bc --data bags/$$d --out $$out/e2e_bc $(BC_TRAIN) || exit 1; \
+	  $(VENV)/bin/nnod-train --model e2e_bc --data bags/$$d --out runs/models/$$d/e2e_bc/seed$$s $(BC_TRAIN) --seed $$s --resume || exit 1; \
+	done; done
+	for m in neural_nod mlp_ig e2e_bc; do \
+	  mkdir -p $(MODELS)/$$m $(MODELS)/noisy/$$m; \
+	  cp runs/models/expert/$$m/seed0/model.* runs/models/expert/$$m/seed0/curves.png runs/models/expert/$$m/seed0/history.json $(MODELS)/$$m/; \
+	  cp runs/models/noisy/$$m/seed0/model.* runs/models/noisy/$$m/seed0/curves.png runs/models/noisy/$$m/seed0/history.json $(MODELS)/noisy/$$m/; \
 	done
-	rm -f $(MODELS)/*/state.* $(MODELS)/noisy/*/state.*
 
 clean:
 	rm -rf $(VENV) .cache

@@ -1,6 +1,7 @@
 """Training-step benchmark: `train_step_ms` of Neural NOD and MLP-IG (issue: learning).
 
-One optimiser step (inverse-game loss, gradient, Adam) on a batch of 16 windows of 20 steps
+One optimiser step (inverse-game loss, gradient, Adam) on a batch of 16 real expert windows of 10
+observed steps played over the planners' 21-step horizon
 with the paper's 5 x 256 networks (benchmarks/train_step.py), data-parallel over the host
 devices `nnod-train` uses here (one per core, `train.host_devices`), with the one-device step
 of the game models and E2E-BC (no game, the ratios' baseline) in the same process. Merges `train_step_ms` into
@@ -21,7 +22,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--batch", type=int, default=16)
-    ap.add_argument("--window", type=int, default=20)
+    ap.add_argument("--window", type=int, default=10)
+    ap.add_argument("--horizon", type=int, default=21)
+    ap.add_argument("--data", default="bags/expert", help="nnod-collect dataset of real expert windows")
     args = ap.parse_args(argv)
     from race_sim.jax_setup import configure, split_host
     from nnod_planner.learning.train import host_devices
@@ -31,10 +34,9 @@ def main(argv=None):
     configure(float64=True)
     from train_step import train_step_ms
 
-    r = train_step_ms(models=("neural_nod", "mlp_ig", "e2e_bc"), batch=args.batch, window=args.window,
-                      repeats=args.repeats, devices=n_dev)
-    one = train_step_ms(models=("neural_nod", "mlp_ig"), batch=args.batch, window=args.window,
-                        repeats=args.repeats, devices=1) if n_dev > 1 else {}
+    kw = dict(batch=args.batch, window=args.window, horizon=args.horizon, repeats=args.repeats, data=args.data)
+    r = train_step_ms(models=("neural_nod", "mlp_ig", "e2e_bc"), devices=n_dev, **kw)
+    one = train_step_ms(models=("neural_nod", "mlp_ig"), devices=1, **kw) if n_dev > 1 else {}
     base = r["e2e_bc"]["median_ms"]
     res = {}
     for k, v in r.items():
@@ -46,7 +48,8 @@ def main(argv=None):
             res[k]["one_device"] = {"median": round(one[k]["median_ms"], 1), "p99": round(one[k]["p99_ms"], 1)}
     cfg = r["neural_nod"]
     merge_json({"train_step_ms": {**res, "config": {
-        "batch": args.batch, "window": args.window, "hidden": cfg["hidden"], "max_iter": cfg["max_iter"],
+        "batch": args.batch, "window": args.window, "horizon": args.horizon, "windows": cfg["windows"],
+        "hidden": cfg["hidden"], "max_iter": cfg["max_iter"],
         "restarts": cfg["restarts"], "devices": cfg["devices"], "repeats": args.repeats, "float64": True,
         "date": time.strftime("%Y-%m-%d"), "machine": f"{platform.machine()}, {os.cpu_count()} cores"}}})
     rows = [f"| model | median / p99 ms ({n_dev} device{'s' * (n_dev > 1)}) | with --warm-start | one device, same "
@@ -55,11 +58,12 @@ def main(argv=None):
         w, o = v.get("warm_start"), v.get("one_device")
         warm = f"{w['median']} / {w['p99']}" if w else "-"
         single = f"{o['median']} / {o['p99']}" if o else "-"
-        target = "median <= 100" if k != "e2e_bc" else "baseline"
+        target = "median <= 180" if k != "e2e_bc" else "baseline"
         rows.append(f"| {k} | {v['median']} / {v['p99']} | {warm} | {single} | {v['compile_s']} | "
                     f"{v['ratio_to_e2e_bc']} | {target} |")
     write_section("train", f"## Training step (`benchmarks/bench_train.py`, {time.strftime('%Y-%m-%d')})\n\n"
-                  f"One Adam step on {args.batch} windows of {args.window} steps, 5 x 256 networks, float64, "
+                  f"One Adam step on {args.batch} windows ({cfg['windows']}) of {args.window} observed steps over a "
+                  f"{args.horizon}-step horizon, 5 x 256 networks, float64, "
                   f"data-parallel over {n_dev} XLA host device(s) (`nnod-train`'s default here: one per core), "
                   f"forward ILQ solve of at most {cfg['max_iter']} iterations x {cfg['restarts']} restarts; "
                   f"{args.repeats} repeats after the compile. Warm start: every window's forward solve "

@@ -3,13 +3,13 @@
     from train_step import train_step_ms  # benchmarks/ on sys.path, as bench_train.py runs
     train_step_ms()  # {"neural_nod": {"median_ms": ..., "p99_ms": ...}, "mlp_ig": {...}, ...}
 
-Each step is `train.make_steps`' train_step on a batch of `batch` windows of `window` steps
-(the inverse game's horizon), on the default track, with the given networks and the training
-defaults of the forward solve (`train.TrainConfig`: 30 ILQ iterations, 2 restarts). The windows are
-synthetic but realistic for the solver: random starts (`runner.random_start`), the untrained
-model's own equilibrium as observations, then noise on the observed states (0.1 m, 0.01 rad,
-0.1 m/s) and controls (0.5 m/s^2, 0.01 rad), so that the forward solve has to iterate as it
-does on recorded races. The first call (compile) is reported apart (compile_s); repeats are
+Each step is `train.make_steps`' train_step on a batch of `batch` real expert windows of
+`window` observed steps, played over the planners' `horizon` (21) as `nnod-train` does, from an
+nnod-collect dataset (`data`, default bags/expert: `make models` makes it), with the given
+networks and the training defaults of the forward solve (`train.TrainConfig`). The windows
+come from different races (seeded choice); Neural NOD's carry the opinions of their race
+(`inverse_game.OpinionContext`), as in training. Without a dataset the windows are synthetic
+(random starts, the untrained model's equilibrium plus noise) and the result says so. The first call (compile) is reported apart (compile_s); repeats are
 timed with block_until_ready. For the game models a second series ("warm_") starts every
 forward solve from the previous step's equilibrium of the same window (`nnod-train
 --warm-start`, the steady state of a window revisited every epoch). Call after
@@ -44,8 +44,45 @@ def _windows(pred, game, cost, sigma, params, track, batch, window, seed):
                   jnp.ones(w0.mask_u.shape, bool))
 
 
-def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int = 20,
-                  hidden=(256,) * 5, repeats: int = 10, seed: int = 0, devices: int = 1) -> dict:
+def _real_windows(pred_kind, hidden, track, data, batch, window, horizon, seed, carry):
+    """(predictor with the data's normalisation, Window batch) of real expert windows."""
+    import jax
+    import jax.numpy as jnp
+
+    from nnod_planner.learning import data as D
+    from nnod_planner.learning.inverse_game import game_for
+    from nnod_planner.learning.learned_policy import opinion_unroll
+    from nnod_planner.learning.networks import Norm, make_predictor
+    from nnod_planner.learning.train import to_window
+
+    _, episodes = D.load_dataset(data)
+    w = D.make_windows(episodes, window, window)
+    stats = D.normalisation_stats(w, track, 2)
+    pred = make_predictor(pred_kind, 2, hidden, Norm(np.asarray(stats["feature_mean"]), np.asarray(stats["feature_std"])))
+    rng = np.random.default_rng(seed)
+    idx = []
+    for e in rng.permutation(len(episodes)):  # one window per race, a random one
+        cand = np.flatnonzero(w.episode == e)
+        if cand.size:
+            idx.append(rng.choice(cand))
+        if len(idx) == batch:
+            break
+    b = w.take(np.asarray(idx))
+    if pred_kind != "e2e_bc":
+        b = D.pad_windows(b, horizon)
+    win = to_window(b)
+    if pred_kind == "neural_nod":
+        races = D.filled_races(episodes, 2)
+        params = pred.init(jax.random.PRNGKey(seed))
+        game = game_for("neural_nod", 2, horizon)
+        Z = np.asarray(jax.jit(jax.vmap(lambda Q: opinion_unroll(pred, game, params, track, Q)))(jnp.asarray(races)))
+        win = win._replace(ctx=jax.tree_util.tree_map(jnp.asarray, D.opinion_context(races, Z, b.episode, b.start, carry)))
+    return pred, win
+
+
+def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int = 10, horizon: int = 21,
+                  hidden=(256,) * 5, repeats: int = 10, seed: int = 0, devices: int = 1,
+                  data: str | None = "bags/expert") -> dict:
     """Median and p99 wall time (ms) of one training step per model kind (module docstring)."""
     import jax
     import optax
@@ -64,17 +101,25 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
     mesh = make_mesh(devices)
     tc = TrainConfig()
     out = {}
+    import os
+
+    real = data is not None and os.path.isfile(os.path.join(data, "manifest.json"))
     for kind in models:
-        pred = make_predictor(kind, 2, hidden)
-        game = None if kind == "e2e_bc" else game_for(kind, 2, window, tc.max_iter, tc.tol)
+        H = window if kind == "e2e_bc" else horizon
+        game = None if kind == "e2e_bc" else game_for(kind, 2, H, tc.max_iter, tc.tol)
+        if real:
+            pred, w = _real_windows(kind, hidden, track, data, batch, window, H, seed, tc.carry)
+        else:
+            pred = make_predictor(kind, 2, hidden)
+            if game is None:
+                w = _windows(make_predictor("mlp_ig", 2, (8,)), game_for("mlp_ig", 2, window), cost, sigma,
+                             make_predictor("mlp_ig", 2, (8,)).init(jax.random.PRNGKey(seed)), track, batch, window, seed)
+            else:
+                w = _windows(make_predictor(kind, 2, hidden), game, cost, sigma,
+                             make_predictor(kind, 2, hidden).init(jax.random.PRNGKey(seed)), track, batch, H, seed)
         params = pred.init(jax.random.PRNGKey(seed))
         tx = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(1e-3))
         step, _ = make_steps(pred, game, cost, sigma, tx, mesh, tc.restarts)
-        if game is None:
-            w = _windows(make_predictor("mlp_ig", 2, (8,)), game_for("mlp_ig", 2, window), cost, sigma,
-                         make_predictor("mlp_ig", 2, (8,)).init(jax.random.PRNGKey(seed)), track, batch, window, seed)
-        else:
-            w = _windows(pred, game, cost, sigma, params, track, batch, window, seed)
         shard = NamedSharding(mesh, P("data"))
         w = jax.device_put(w, shard)
         tr = jax.device_put(track, NamedSharding(mesh, P()))
@@ -83,8 +128,9 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
         params, opt, loss, U = step(params, opt, tr, w)
         jax.block_until_ready(loss)
         compile_s = time.perf_counter() - t0
-        rec = dict(repeats=repeats, compile_s=compile_s, batch=batch, window=window, hidden=list(hidden),
-                   devices=int(mesh.devices.size), max_iter=tc.max_iter, restarts=tc.restarts)
+        rec = dict(repeats=repeats, compile_s=compile_s, batch=batch, window=window, horizon=H, hidden=list(hidden),
+                   devices=int(mesh.devices.size), max_iter=tc.max_iter, restarts=tc.restarts,
+                   windows="real: " + data if real else "synthetic (no dataset)")
         modes = {"cold": w}
         if game is not None:  # the amortised warm start of `nnod-train --warm-start`
             modes["warm"] = w._replace(u_warm=U, warm=jax.device_put(np.ones(batch, bool), shard))

@@ -59,9 +59,9 @@ class CheckpointError(ValueError):
 class TrainConfig(NamedTuple):
     model: str = "neural_nod"
     hidden: tuple = (256,) * 5
-    window: int = 20  # observed steps per window
-    horizon: int = 0  # inverse-game horizon >= window (0 = window); the rest is masked
-    stride: int = 5
+    window: int = 10  # observed steps per window
+    horizon: int = 21  # inverse-game horizon >= window (0 = window); the rest is masked (21: the planners')
+    stride: int = 10
     batch: int = 16
     epochs: int = 20
     lr: float = 1e-3
@@ -69,10 +69,10 @@ class TrainConfig(NamedTuple):
     seed: int = 0
     val_frac: float = 0.2
     patience: int = 5
-    max_iter: int = 30  # forward ILQ iterations per solve
-    restarts: int = 2  # forward solves from the previous solution (inverse_game.forward_solve)
-    warm_start: bool = False  # start each window's forward solve from its equilibrium of the last epoch
-    tol: float = 1e-6
+    max_iter: int = 15  # forward ILQ iterations per solve (the planners' budget: train what is deployed)
+    restarts: int = 1  # forward solves from the previous solution (inverse_game.forward_solve)
+    warm_start: bool = True  # start each window's forward solve from its equilibrium of the last epoch
+    tol: float = 5e-3  # the planners' convergence tolerance
     carry: int = 10  # neural_nod: ticks of carried opinions backpropagated into each window
     weight_decay: float = 0.0  # AdamW decoupled weight decay (regularisation)
     select_races: int = 20  # closed-loop validation races of checkpoint selection (0: by loss only)
@@ -535,9 +535,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--patience", type=int, default=d.patience)
     ap.add_argument("--max-iter", type=int, default=d.max_iter, help="forward ILQ iterations per solve")
     ap.add_argument("--restarts", type=int, default=d.restarts, help="forward solves per window (restarts)")
-    ap.add_argument("--warm-start", action="store_true",
-                    help="start each window's forward solve from its equilibrium of the previous epoch "
-                         "(fewer ILQ iterations per step; not used for the shipped checkpoints)")
+    ap.add_argument("--warm-start", action=argparse.BooleanOptionalAction, default=d.warm_start,
+                    help="start each window's forward solve from its equilibrium of the previous epoch")
     ap.add_argument("--devices", type=int, default=0,
                     help="data-parallel devices (0 = all; on a CPU one host device per core, see the docstring)")
     ap.add_argument("--carry", type=int, default=d.carry,
