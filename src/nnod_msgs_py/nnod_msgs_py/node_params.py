@@ -4,8 +4,10 @@ Parameters live in one YAML file per node (`/**: ros__parameters:`); a node decl
 of it (`yaml_defaults` + `declare_params`, types checked against the defaults), rclpy.init gets
 that file as its first, lowest-priority params file (`ros_args_with_defaults`), and a node's
 own command-line options become `-p name:=value` overrides (`split_cli`, `overrides_from`,
-`with_overrides`). Tools that stop on SIGINT / SIGTERM themselves start and end rclpy with
-`init_ros_stoppable` / `close_ros`.
+`with_overrides`); `run_ros_node` starts rclpy, runs a node and ends rclpy. Tools that stop
+on SIGINT / SIGTERM themselves start and end rclpy with `init_ros_stoppable` / `close_ros`.
+ROS is imported only in the functions that start or end it: the rest serves tests and tools
+without rclpy.
 """
 from __future__ import annotations
 
@@ -124,6 +126,34 @@ def with_overrides(ros: list[str], params_file: str | None, overrides: list[str]
     if not extra:
         return ros
     return ros + (["--ros-args"] if "--ros-args" not in ros else []) + extra
+
+
+def run_ros_node(prog: str, ros: list[str], defaults_file: Path, make) -> int:
+    """rclpy.init with `defaults_file` as the lowest-priority params file, then node = make()
+    and node.run(). Ctrl-C or an external shutdown: node.interrupted() (if it has one), exit 0;
+    a ValueError (bad parameters, unknown track): the message on stderr, exit 2. node.close()
+    and the end of rclpy always follow."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=ros_args_with_defaults(ros, defaults_file))
+    node = None
+    try:
+        node = make()
+        node.run()
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        if node is not None and hasattr(node, "interrupted"):
+            node.interrupted()
+        return 0
+    except ValueError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.close()
+        if rclpy.ok():
+            rclpy.shutdown()
 
 
 def init_ros_stoppable(prog: str, ros: list[str]) -> list:

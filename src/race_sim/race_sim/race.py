@@ -12,13 +12,14 @@ The track position of a car is s_init + progress; "ahead" compares those.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from . import track as trk
+from .bookkeeping import lap_fraction, rising  # noqa: F401 - re-exported: race_sim.race's bookkeeping API
 from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap, step
 
 BRAKE = -6.0  # m/s^2 of the minimal-risk manoeuvre
@@ -106,6 +107,18 @@ def race_step(track: trk.Track, state: RaceState, u: jax.Array, dt: float,
     return new, StepEvents(coll, off, overtake, lap)
 
 
+def drive(track: trk.Track, state: RaceState, u: jax.Array, dt: float, vp: VehicleParams = VehicleParams(),
+          brake: jax.Array | None = None):
+    """One race step as the runner and the sim take it: controls u [N, 2]; the cars whose
+    brake [N] is set use the minimal-risk control instead. Returns (new RaceState, StepEvents,
+    the applied controls [N, 2], clipped to the actuator limits)."""
+    if brake is not None:
+        u_mrc = jax.vmap(functools.partial(minimal_risk_control, vp=vp), in_axes=(None, 0))(track, state.q)
+        u = jnp.where(brake[:, None], u_mrc, u.astype(state.q.dtype))
+    new, ev = race_step(track, state, u, dt, vp)
+    return new, ev, clip_controls(state.q, u, vp)
+
+
 class RaceOutcome(NamedTuple):
     """The paper's per-race outcomes (for the ego against rival 1, and any rival)."""
 
@@ -127,9 +140,9 @@ def outcome(first: RaceState, last: RaceState) -> RaceOutcome:
                        last.off_track[0], last.overtakes[1:].sum())
 
 
-# ------------------------------------------------------------------ race bookkeeping
-# One source for what the sim node, the endurance lap and the launcher summary each did: where a
-# passed rival respawns, when a lap is done, and the rising edges that become events.
+# ------------------------------------------------------------------ respawn
+# One source for where a passed rival respawns (the sim node, the endurance lap); the host-side
+# bookkeeping (event edges, laps, lap time) is race_sim.bookkeeping.
 
 
 def place(track: trk.Track, s, e, v) -> jax.Array:
@@ -166,24 +179,3 @@ def respawn_passed(track: trk.Track, state: RaceState, margin, gap, speed):
         moved = respawn(track, state, j, pos[0] + gap, speed)
         state = jax.tree_util.tree_map(lambda a, b: jnp.where(passed[j], a, b), moved, state)
     return state, passed
-
-
-def lap_fraction(progress_before, progress_after, length):
-    """Where in a tick a car's progress reached `length` (m, one lap): the fraction in (0, 1]
-    of the tick (linear interpolation), for a lap time (k + fraction) dt of tick k. Works on
-    floats and arrays alike."""
-    return (length - progress_before) / np.maximum(progress_after - progress_before, 1e-9)
-
-
-def rising(now, before):
-    """Rising edges of a flag (bool arrays or lists): set now, not set before."""
-    return np.asarray(now, bool) & ~np.asarray(before, bool)
-
-
-def outcome_from_positions(pos_first, pos_last, bad_last) -> dict:
-    """The paper's outcomes (`outcome`) from track positions (m) of the first and last states
-    [N] and whether the ego was ever collided or off track (numpy; the launcher's summary from
-    /race/state): safe, overtook, leading_distance_m."""
-    lead = float(pos_last[0] - pos_last[1])
-    safe = not bool(bad_last)
-    return dict(safe=safe, overtook=safe and bool(pos_first[0] < pos_first[1]) and lead > 0, leading_distance_m=lead)

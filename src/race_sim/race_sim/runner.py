@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 
 from . import track as trk
-from .race import RaceOutcome, RaceState, StepEvents, init_race, outcome, place, race_step
+from .race import RaceOutcome, RaceState, StepEvents, drive, init_race, outcome, place
 from .timing import DT
-from .vehicle import VehicleParams, clip_controls
+from .vehicle import VehicleParams
 
 
 class Policy(NamedTuple):
@@ -75,7 +75,7 @@ def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: f
         state, mems = carry
         outs = [p.act(a, m, state, track) for p, a, m in zip(policies, params, mems)]
         u = jnp.concatenate([jnp.reshape(o[0], (-1, 2)) for o in outs])
-        new, ev = race_step(track, state, u, dt, vp)
+        new, ev, applied = drive(track, state, u, dt, vp)
         mems = tuple(o[1] for o in outs)
         reset = jnp.zeros(len(policies), bool)
         if between is not None:
@@ -83,7 +83,7 @@ def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: f
             mems = tuple(jax.tree_util.tree_map(lambda a, b: jnp.where(reset[i], a, b),
                                                 p.init(a_, new.q, track), m)
                          for i, (p, a_, m) in enumerate(zip(policies, params, mems)))
-        rec = (new, clip_controls(state.q, u, vp), ev, tuple(o[2] for o in outs), reset)
+        rec = (new, applied, ev, tuple(o[2] for o in outs), reset)
         return (new, mems), rec
 
     (last, mems), (states, u, ev, info, resets) = jax.lax.scan(tick, (first, mems), None, length=steps)

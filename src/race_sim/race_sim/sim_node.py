@@ -1,7 +1,10 @@
 """nnod-sim: the race simulator as a ROS 2 node, a thin adapter around race_sim's pure-JAX core.
 
-The node owns the sim clock and steps the joint bicycle model (`race.race_step`, one jitted
-step) of every car; it knows nothing of planning. Every other node runs with use_sim_time.
+The node owns the sim clock, translates messages and schedules ticks; it knows nothing of
+planning, and the race logic is ROS-free: the jitted step and start poses (`race_sim.sim_core`:
+`race.drive`, the runner's step, with braking cars on the minimal-risk control), the tick
+schedule and control verdicts (`race_sim.lockstep`), events, laps and respawns
+(`race_sim.bookkeeping`, `race.respawn_passed`). Every other node runs with use_sim_time.
 
 Publishes
   /clock                 rosgraph_msgs/Clock            every sim tick
@@ -57,61 +60,40 @@ import sys
 import time
 from pathlib import Path
 
-from nnod_msgs_py.node_params import (declare_params, overrides_from, ros_args_with_defaults, split_cli, with_overrides,
-                                      yaml_defaults)
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
+from nnod_msgs_py.node_params import (declare_params, overrides_from, run_ros_node, split_cli, with_overrides,
+                                      yaml_defaults)
+from nnod_msgs_py.topics import qos_profile, service_name, topic_name
+from nnod_msgs_py.wrappers import CarStatus, Control, MessageError, RaceEvent, RaceState, clock, odometry, stamp_from_ns
+
+from . import bookkeeping as bk
+from . import lockstep as ls
 from .jax_setup import configure_jax
 from .timing import CONTROL_HZ
 
-CONTROL_PERIOD_NS = 10**9 // CONTROL_HZ
 CONFIG = Path(__file__).resolve().parent / "config" / "sim.yaml"
 NODE_NAME = "nnod_sim"
 CONTROL_QUEUE = 1000  # depth of the control subscriptions (keep_last): a flood is queued, not lost
-LOST_GAP_MAX = 10**6  # a larger jump in publication sequence numbers is another publisher
 DRAIN_MAX = 2000  # callbacks taken per loop iteration at most
+CLI_PARAMS = {"track": "track", "duration": "duration", "seed": "seed", "lockstep": "lockstep"}  # option -> parameter
 
-
-# ------------------------------------------------------------------ the core, jitted
-
-def make_core(sim_hz: int):
-    """Jitted pure functions of the sim (no ROS): step and respawn.
-
-    step(track, state, u [N, 2], brake [N] bool) -> (state', StepEvents, e [N], u_applied [N, 2]):
-      cars with brake set use the minimal-risk control; controls are clipped by race_step.
-    respawn(track, state, margin, gap, speed) -> (state, respawned [N]): race.respawn_passed.
-    """
-    import jax
-    import jax.numpy as jnp
-
-    from . import track as trk
-    from .race import minimal_risk_control, race_step, respawn_passed
-    from .vehicle import clip_controls
-
-    dt = 1.0 / sim_hz
-
-    @jax.jit
-    def step(track, state, u, brake):
-        u_mrc = jax.vmap(minimal_risk_control, in_axes=(None, 0))(track, state.q)
-        u = jnp.where(brake[:, None], u_mrc, u.astype(state.q.dtype))
-        applied = clip_controls(state.q, u)
-        new, ev = race_step(track, state, u, dt)
-        _, e = trk.frenet(track, new.q[:, :2])
-        return new, ev, e, applied
-
-    return step, jax.jit(respawn_passed)
-
-
-# ------------------------------------------------------------------ the node
 
 class SimNode:
-    """Holds the rclpy node; `run()` is the main loop (spin_once + pacing/lockstep logic)."""
+    """Holds the rclpy node; `run()` is the main loop (spin_once, then the lockstep / real-time
+    schedule of race_sim.lockstep); the race itself is race_sim.sim_core and .bookkeeping."""
 
     def __init__(self):
-        import numpy as np
-        from rclpy.node import Node
-        from rclpy.parameter import Parameter
-
-        self.np = np
         self.node = Node(NODE_NAME)
         n = self.node
         p = declare_params(n, yaml_defaults(CONFIG))
@@ -123,12 +105,11 @@ class SimNode:
         self._validate(p)
 
         configure_jax(bool(p["float32"]))
-        import jax
+        import jax  # after configure_jax: the precision is set before any JAX array is made
         import jax.numpy as jnp
 
         from . import track as trk
-        from .race import init_race, outcome
-        from .runner import grid_start, random_start
+        from .sim_core import make_core, start_poses
 
         self.jax, self.jnp = jax, jnp
         self.cars = tuple(p["cars"])
@@ -137,30 +118,16 @@ class SimNode:
         self.sub_steps = self.sim_hz // CONTROL_HZ
         self.track = trk.load_track(p["track"])
         self.length = float(self.track.length)
-        if q_init is not None:
-            q0 = np.asarray(q_init, float)
-            if q0.size != 4 * N or not np.all(np.isfinite(q0)):
-                raise ValueError(f"parameter initial_state: {4 * N} finite values (x, y, psi, v of each "
-                                 f"car, row-major [N, 4]) expected, got {list(q0)}")
-            q0 = jnp.asarray(q0.reshape(N, 4), jnp.result_type(float))
-        elif int(p["seed"]) >= 0:  # jitted: eager JAX compiles every op separately (slow)
-            q0 = jax.jit(random_start, static_argnums=2)(jax.random.PRNGKey(int(p["seed"])), self.track, N)
-        else:
-            q0 = jax.jit(grid_start)(self.track, float(p["grid.s_ego"]), jnp.arange(N) * float(p["grid.gap"]),
-                                     jnp.full(N, float(p["grid.offset"])), jnp.full(N, float(p["grid.speed"])))
-        self.q0 = q0
-        init = jax.jit(init_race)
-        self._init_race = lambda: init(self.track, self.q0)
-        self._frenet_e = jax.jit(lambda track, q: trk.frenet(track, q[:, :2])[1])
-        self._outcome = jax.jit(outcome)
-        self._step, self._respawn = make_core(self.sim_hz)
+        self.q0 = start_poses(self.track, N, int(p["seed"]),
+                              tuple(p[f"grid.{k}"] for k in ("s_ego", "gap", "offset", "speed")), q_init)
+        self.core = make_core(self.sim_hz)
 
         # Compile before the first tick (the persistent cache makes this fast the second time).
         t0 = time.perf_counter()
-        st = jax.device_get(self._init_race())
+        st = jax.device_get(self.core.init(self.track, self.q0))
         for _ in range(2):  # numpy states in, as in the loop: one signature
-            st = jax.device_get(self._step(self.track, st, jnp.zeros((N, 2)), jnp.zeros(N, bool))[0])
-        self._respawn(self.track, st, 1e9, 0.0, -1.0)[0].q.block_until_ready()
+            st = jax.device_get(self.core.step(self.track, st, jnp.zeros((N, 2)), jnp.zeros(N, bool))[0])
+        self.core.respawn(self.track, st, 1e9, 0.0, -1.0)[0].q.block_until_ready()
         n.get_logger().info(f"core compiled in {time.perf_counter() - t0:.2f} s")
 
         self._setup_ros()
@@ -182,8 +149,6 @@ class SimNode:
     # -- setup
     @staticmethod
     def _validate(p):
-        from nnod_msgs_py.topics import topic_name
-
         if int(p["sim_hz"]) <= 0 or int(p["sim_hz"]) % CONTROL_HZ:
             raise ValueError(f"sim_hz must be a positive multiple of {CONTROL_HZ}, got {p['sim_hz']}")
         cars = list(p["cars"])
@@ -196,15 +161,6 @@ class SimNode:
                 raise ValueError(f"{k} must be finite and >= 0, got {p[k]}")
 
     def _setup_ros(self):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from nav_msgs.msg import Odometry
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-        from std_srvs.srv import Trigger
-
-        from nnod_msgs_py.topics import qos_profile, service_name, topic_name
-
         n = self.node
         self.pub_clock = n.create_publisher(Clock, topic_name("clock"), qos_profile("clock"))
         self.pub_state = n.create_publisher(JointState, topic_name("race_state"), qos_profile("race_state"))
@@ -222,21 +178,16 @@ class SimNode:
 
     def _reset_race(self, initial=False):
         N = len(self.cars)
-        self.state = self.jax.device_get(self._init_race())
+        self.state = self.jax.device_get(self.core.init(self.track, self.q0))
         self.first = self.state
-        self.prev_coll = [False] * N
-        self.prev_off = [False] * N
         self.respawned = [not initial] * N
-        self.laps = [0] * N
-        self.last_lap_ns = [None] * N
-        self.lap_done_ns = None  # sim ns when the ego's progress first reached one lap
-        self.e = self.np.asarray(self._frenet_e(self.track, self.state.q))
-        self.t0_ns = getattr(self, "k", 0) * 10**9 // self.sim_hz
+        self.e = np.asarray(self.core.lateral(self.track, self.state.q))
+        self.tally = bk.new_tally(N, self.stamp_ns(getattr(self, "k", 0)))
         self.logged = set()  # a new episode: every reason is logged again
 
     # -- time
     def stamp_ns(self, k=None) -> int:
-        return (self.k if k is None else k) * 10**9 // self.sim_hz
+        return ls.stamp_ns(self.k if k is None else k, self.sim_hz)
 
     def on_grid(self, k=None) -> bool:
         return (self.k if k is None else k) % self.sub_steps == 0
@@ -246,16 +197,14 @@ class SimNode:
         self.counts[i][key] = self.counts[i].get(key, 0) + n
 
     def _on_control(self, i, msg, info):
-        from nnod_msgs_py.wrappers import Control, MessageError
-
         car = self.cars[i]
         self.n_controls += 1
         self._count(i, "received")
         seq = (info or {}).get("publication_sequence_number") if isinstance(info, dict) else None
         if isinstance(seq, int):
-            last = self.last_seq[i]
-            if last is not None and last < seq <= last + LOST_GAP_MAX:
-                self._count(i, "lost", seq - last - 1)
+            lost = ls.lost_between(self.last_seq[i], seq)
+            if lost is not None:
+                self._count(i, "lost", lost)
             self.last_seq[i] = seq  # a step back: another publisher or a restart (not counted)
         try:
             c = Control.from_msg(msg, topic=f"/{car}/control")
@@ -279,20 +228,19 @@ class SimNode:
                                             f"{self.rejected[i]} in all): {err}")
             return
         held = self.ctrl[i]
-        if held is not None and c.stamp_ns < held.stamp_ns:
+        verdict = ls.control_verdict(None if held is None else held.stamp_ns, self.applied[i], c.stamp_ns)
+        if verdict == "out_of_order":
             self._count(i, "dropped")
             self._count(i, "dropped.out_of_order")
             if (car, "out_of_order") not in self.logged:
                 self.logged.add((car, "out_of_order"))
                 self.node.get_logger().warn(f"dropped control from {car} (out_of_order): stamp {c.stamp_ns} ns "
                                             f"is older than the held {held.stamp_ns} ns")
-            return  # out of order: keep the newer one
+            return  # keep the newer one
         self._count(i, "accepted")
-        if held is not None and c.stamp_ns == held.stamp_ns:
-            self._count(i, "repeated")
-        elif held is not None and not self.applied[i]:
-            self._count(i, "superseded")
-        self.applied[i] = self.applied[i] and held is not None and c.stamp_ns == held.stamp_ns
+        if verdict != "new":
+            self._count(i, verdict)
+        self.applied[i] = self.applied[i] and verdict == "repeated"
         self.ctrl[i] = c
         if c.stamp_ns == self.grid_stamp() and not self.active[i]:
             self.active[i] = True
@@ -306,13 +254,10 @@ class SimNode:
 
     def grid_stamp(self) -> int:
         """Stamp of the current control tick (the last one at or before now)."""
-        return self.stamp_ns(self.k - self.k % self.sub_steps)
+        return self.stamp_ns(ls.grid_tick(self.k, self.sub_steps))
 
     # -- publishing
     def publish_state(self):
-        from nnod_msgs_py.wrappers import CarStatus, RaceState, clock, odometry
-
-        np = self.np
         st = self.state
         ts = self.stamp_ns()
         status = np.zeros(len(self.cars), np.int64)
@@ -329,20 +274,14 @@ class SimNode:
         self.last_publish = time.monotonic()
 
     def event(self, type_, cars=(), **detail):
-        from nnod_msgs_py.wrappers import RaceEvent
-
         try:
             self.pub_events.publish(RaceEvent(self.stamp_ns(), type_, tuple(cars), detail).to_msg())
         except Exception as exc:  # a bad detail must not stop the race
             self.node.get_logger().error(f"cannot publish {type_} event: {exc}")
 
     def publish_diagnostics(self):
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-
-        from nnod_msgs_py.wrappers import stamp_from_ns
-
         wall = time.monotonic() - self.wall_start if self.wall_start else 0.0
-        sim = (self.stamp_ns() - 0) / 1e9
+        sim = self.stamp_ns() / 1e9
         kv = [("ticks", self.k), ("sim_time_s", f"{sim:.3f}"), ("rejected_controls", sum(self.rejected))]
         kv += [(f"rejected_controls/{c}", r) for c, r in zip(self.cars, self.rejected)]
         keys = sorted({k for c in self.counts for k in c})
@@ -361,21 +300,14 @@ class SimNode:
 
     # -- one tick
     def tick(self):
-        np, jnp = self.np, self.jnp
         N = len(self.cars)
         now = self.stamp_ns()
         u = np.zeros((N, 2))
         brake = np.zeros(N, bool)
         timeout_ns = int(round(float(self.p["control_timeout"]) * 1e9))
-        lockstep = bool(self.p["lockstep"])
         for i, c in enumerate(self.ctrl):
-            reason = None
-            if c is None:
-                reason = "no control received"
-            elif lockstep and c.stamp_ns != self.grid_stamp():
-                reason = f"no control for t = {self.grid_stamp() / 1e9:.1f} s within lockstep_timeout"
-            elif now - c.stamp_ns > timeout_ns:
-                reason = f"latest control is {(now - c.stamp_ns) / 1e9:.2f} s old"
+            reason = ls.stale_reason(None if c is None else c.stamp_ns, now, self.grid_stamp(),
+                                     bool(self.p["lockstep"]), timeout_ns)
             if reason is None:
                 u[i] = (c.a, c.delta)
                 self.applied[i] = True
@@ -390,7 +322,7 @@ class SimNode:
                 self.node.get_logger().info(f"{self.cars[i]}: control fresh again")
             self.stale[i] = bool(brake[i])
         prev = self.state
-        out = self._step(self.track, prev, jnp.asarray(u), jnp.asarray(brake))
+        out = self.core.step(self.track, prev, self.jnp.asarray(u), self.jnp.asarray(brake))
         self.state, ev, e, _ = self.jax.device_get(out)  # numpy from here on
         self.k += 1
         self.respawned = [False] * N
@@ -401,64 +333,43 @@ class SimNode:
             self.node.get_logger().info("race reset to the start poses")
         else:
             self.e = np.asarray(e)
-            self._events(prev, ev)
+            self._bookkeep(prev, ev)
         self.publish_state()
-        if self.on_grid():
-            period = max(1, int(round(float(self.p["diagnostics_period"]) * CONTROL_HZ)))
-            if (self.k // self.sub_steps) % period == 0:
-                self.publish_diagnostics()
+        if ls.diagnostics_due(self.k, self.sub_steps, float(self.p["diagnostics_period"])):
+            self.publish_diagnostics()
 
-    def _events(self, prev, ev):
-        from .race import lap_fraction, rising  # here, not at the top: jax is configured first (configure_jax)
-
-        np = self.np
-        st = self.state
-        names = self.cars
-        coll, off = np.asarray(ev.collision), np.asarray(ev.off_track)
-        new_coll = [names[i] for i in np.nonzero(rising(coll, self.prev_coll))[0]]
-        if new_coll:
-            self.event("collision", new_coll)
-        for i in np.nonzero(rising(off, self.prev_off))[0]:
-            self.event("off_track", [names[i]], s=float(st.s[i]), e=float(self.e[i]))
-        self.prev_coll, self.prev_off = coll.tolist(), off.tolist()
-        for j in np.nonzero(np.asarray(ev.overtake))[0]:
-            self.event("overtake", [names[0], names[j]], overtakes=int(st.overtakes[j]))
-        now = self.stamp_ns()
-        for i in np.nonzero(np.asarray(ev.lap))[0]:
-            self.laps[i] += 1
-            lap_t = None if self.last_lap_ns[i] is None else (now - self.last_lap_ns[i]) / 1e9
-            self.last_lap_ns[i] = now
-            self.event("lap", [names[i]], lap=self.laps[i], time_s=(now - self.t0_ns) / 1e9, lap_time_s=lap_t)
-        if self.lap_done_ns is None and float(st.progress[0]) >= self.length:
-            frac = lap_fraction(float(prev.progress[0]), float(st.progress[0]), self.length)
-            self.lap_done_ns = self.stamp_ns(self.k - 1) + int(round(frac * 1e9 / self.sim_hz))
+    def _bookkeep(self, prev, ev):
+        """Events of the step from prev (race_sim.bookkeeping), then the respawn rule."""
+        self.tally, events = bk.after_step(self.tally, self.cars, prev.progress, self.state, ev, self.e,
+                                           self.stamp_ns(self.k - 1), self.stamp_ns(), self.length, self.sim_hz)
         if self.p["respawn_rival_ahead"]:
-            target = float(st.position[0]) + float(self.p["respawn_gap"])
-            state, moved = self.jax.device_get(self._respawn(
-                self.track, self.state, float(self.p["respawn_pass"]), float(self.p["respawn_gap"]),
-                float(self.p["respawn_speed"])))
+            gap = float(self.p["respawn_gap"])
+            target = float(self.state.position[0]) + gap
+            state, moved = self.jax.device_get(self.core.respawn(
+                self.track, self.state, float(self.p["respawn_pass"]), gap, float(self.p["respawn_speed"])))
+            self.tally, more = bk.after_respawn(self.tally, self.cars, moved, target, gap)
+            events += more
             for j in np.nonzero(moved)[0]:
                 self.respawned[j] = True
-                self.prev_coll[j] = self.prev_off[j] = False
-                self.event("respawn", [names[j]], reason="passed", position=target,
-                           gap=float(self.p["respawn_gap"]))
             if moved.any():
                 self.state = state
-                self.e = np.asarray(self._frenet_e(self.track, self.state.q))
+                self.e = np.asarray(self.core.lateral(self.track, self.state.q))
+        for type_, cars, detail in events:
+            self.event(type_, cars, **detail)
 
     # -- summary
     def summary(self) -> dict:
-        o = self.jax.device_get(self._outcome(self.first, self.state))
+        o = self.jax.device_get(self.core.outcome(self.first, self.state))
         wall = time.monotonic() - self.wall_start if self.wall_start else 0.0
         sim_s = self.stamp_ns() / 1e9
-        lap = None if self.lap_done_ns is None else (self.lap_done_ns - self.t0_ns) / 1e9
         return dict(
             cars=list(self.cars), track=str(self.p["track"]), seed=int(self.p["seed"]),
             mode="lockstep" if self.p["lockstep"] else "real_time", sim_time_s=sim_s,
             ticks=self.k, wall_s=round(wall, 3), real_time_factor=round(sim_s / wall, 3) if wall > 0 else None,
             safe=bool(o.safe), overtook=bool(o.overtook), leading_distance_m=float(o.leading_distance),
             collided=bool(o.collided), off_track=bool(o.off_track), overtakes=int(o.overtakes),
-            lap_time_s=lap, laps=list(self.laps), progress_m=[float(x) for x in self.state.progress],
+            lap_time_s=bk.lap_time_s(self.tally), laps=list(self.tally.laps),
+            progress_m=[float(x) for x in self.state.progress],
             rejected_controls=dict(zip(self.cars, self.rejected)), stale_events=self.stale_events,
         )
 
@@ -478,16 +389,25 @@ class SimNode:
         self.finished = True
 
     # -- main loop
-    def run(self):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+    def _spin(self, ex, wait):
+        """One wait for callbacks, then every control that is waiting (not one per loop)."""
+        ex.spin_once(timeout_sec=wait)
+        for _ in range(DRAIN_MAX):
+            before = self.n_controls
+            ex.spin_once(timeout_sec=0.0)
+            if self.n_controls == before:
+                break
 
+    def _republish_if_due(self, now):
+        if now - self.last_publish > float(self.p["republish_period"]):
+            self.publish_state()
+
+    def run(self):
         ex = SingleThreadedExecutor(context=self.node.context)
         ex.add_node(self.node)
         p = self.p
         log = self.node.get_logger()
-        N = len(self.cars)
-        end_k = int(round(float(p["duration"]) * self.sim_hz)) if float(p["duration"]) > 0 else None
+        end_k = ls.end_tick(float(p["duration"]), self.sim_hz)
         lockstep = bool(p["lockstep"])
         rf = float(p["rate_factor"])
         period = 1.0 / (self.sim_hz * rf) if rf > 0 else 0.0
@@ -498,60 +418,56 @@ class SimNode:
         wait_start = time.monotonic()  # start of the current wait for controls
         next_wall = None
         while rclpy.ok() and not self.finished:
-            wait = 0.01 if lockstep or not started else min(0.01, max(0.0, next_wall - time.monotonic()))
-            ex.spin_once(timeout_sec=wait)
-            for _ in range(DRAIN_MAX):  # take every control that is waiting, not one per loop
-                before = self.n_controls
-                ex.spin_once(timeout_sec=0.0)
-                if self.n_controls == before:
-                    break
+            self._spin(ex, 0.01 if lockstep or not started else min(0.01, max(0.0, next_wall - time.monotonic())))
             now = time.monotonic()
             fresh = [c is not None and c.stamp_ns == self.grid_stamp() for c in self.ctrl]
             if not started:
-                if all(fresh) or now - wait_start > float(p["startup_timeout"]):
-                    missing = [c for c, f in zip(self.cars, fresh) if not f]
-                    if missing:
-                        log.warn(f"startup_timeout: no first control from {missing}; they brake")
-                        self.active = fresh[:]
-                    started = True
-                    self.wall_start = now
-                    next_wall = now
-                    log.info(f"race started after {now - wait_start:.1f} s")
-                elif now - self.last_publish > float(p["republish_period"]):
-                    self.publish_state()
+                started, missing = ls.startup_gate(fresh, now - wait_start, float(p["startup_timeout"]))
+                if not started:
+                    self._republish_if_due(now)
+                    continue
+                if missing:
+                    log.warn(f"startup_timeout: no first control from {[self.cars[i] for i in missing]}; they brake")
+                    self.active = fresh[:]
+                self.wall_start = next_wall = now
+                log.info(f"race started after {now - wait_start:.1f} s")
                 continue
             if end_k is not None and self.k >= end_k:
                 self.finish()
                 break
             if lockstep:
-                if self.on_grid():
-                    waiting = [i for i in range(N) if self.active[i] and not fresh[i]]
-                    if waiting:
-                        if now - wait_start > float(p["lockstep_timeout"]):
-                            for i in waiting:
-                                self.active[i] = False
-                            log.warn(f"lockstep_timeout: no control from {[self.cars[i] for i in waiting]} "
-                                     f"for t = {self.grid_stamp() / 1e9:.1f} s; not waiting for them")
-                        else:
-                            if now - self.last_publish > float(p["republish_period"]):
-                                self.publish_state()
-                            continue
+                step, dropped = ls.lockstep_gate(self.on_grid(), fresh, self.active, now - wait_start,
+                                                 float(p["lockstep_timeout"]))
+                if not step:
+                    self._republish_if_due(now)
+                    continue
+                if dropped:
+                    for i in dropped:
+                        self.active[i] = False
+                    log.warn(f"lockstep_timeout: no control from {[self.cars[i] for i in dropped]} "
+                             f"for t = {self.grid_stamp() / 1e9:.1f} s; not waiting for them")
                 self.tick()
                 wait_start = time.monotonic()
             else:
-                if now >= next_wall:
+                step, next_wall = ls.pace(now, next_wall, period)
+                if step:
                     self.tick()
-                    next_wall += period
-                    if now - next_wall > 1.0:  # far behind: do not try to catch up
-                        next_wall = now
         # Let the last messages go out (events are transient-local for late readers).
         t_end = time.monotonic() + 0.3
         while rclpy.ok() and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.05)
         ex.remove_node(self.node)
 
+    def interrupted(self):
+        """Ctrl-C: the summary so far, if the race had started and not finished."""
+        if self.wall_start is not None and not self.finished:
+            self.write_summary(interrupted=True)
 
-def main(argv: list[str] | None = None) -> int:
+    def close(self):
+        self.node.destroy_node()
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="nnod-sim", description=__doc__.split("\n\n")[0],
         epilog="Other arguments go to ROS (e.g. --ros-args --params-file F.yaml -p sim_hz:=20). "
@@ -562,31 +478,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, help="sim seconds, 0 = forever")
     parser.add_argument("--seed", type=int, help="random start seed (< 0: fixed grid)")
     parser.add_argument("--lockstep", action="store_true", default=None, help="lockstep mode")
-    ns, ros = split_cli(parser, argv)
-    ros = with_overrides(ros, ns.params, overrides_from(
-        ns, {"track": "track", "duration": "duration", "seed": "seed", "lockstep": "lockstep"}))
+    return parser
 
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
 
-    rclpy.init(args=ros_args_with_defaults(ros, CONFIG))
-    node = None
-    try:
-        node = SimNode()
-        node.run()
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        if node is not None and node.wall_start is not None and not node.finished:
-            node.write_summary(interrupted=True)
-        return 0
-    except ValueError as exc:  # bad parameters, unknown track
-        print(f"nnod-sim: error: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(argv: list[str] | None = None) -> int:
+    ns, ros = split_cli(build_parser(), argv)
+    return run_ros_node("nnod-sim", with_overrides(ros, ns.params, overrides_from(ns, CLI_PARAMS)), CONFIG, SimNode)
 
 
 if __name__ == "__main__":
