@@ -23,6 +23,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
+from std_msgs.msg import Float64MultiArray
 
 from nnod_msgs_py import wrappers as W
 from nnod_msgs_py.bag import (BagError, BagReader, BagTruncatedWarning, BagWriter,
@@ -169,7 +170,7 @@ def test_message_definition_text():
 
 def test_serialize_is_exact():
     store = get_typestore(Stores.ROS2_JAZZY)
-    msgs = [W.Control(1, 2.0, 3.0).to_msg(), W.JointState(), W.Float64MultiArray(),
+    msgs = [W.Control(1, 2.0, 3.0).to_msg(), W.JointState(), Float64MultiArray(),
             W.String(data="héllo"), W.PlannerDiagnostics(1, "ego", 1.0, 2, True, False, 0, "p").to_msg(),
             W.odometry(1, "ego", [1, 2, 3, 4]), W.Plan(CARS, np.ones((2, 2, 4))).to_msg()]
     for msg in msgs:

@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
@@ -153,12 +154,12 @@ def test_event_diagnostics_odometry_clock_round_trip():
     d = W.PlannerDiagnostics(42, "ego", 3.1415926, 12, False, True, 3, "neural_nod")
     msg = d.to_msg()
     (status,) = msg.status
-    assert status.name == "nnod_planner/ego" and status.level == W.DiagnosticStatus.WARN
+    assert status.name == "nnod_planner/ego" and status.level == DiagnosticStatus.WARN
     assert {k.key: k.value for k in status.values}["fallback_used"] == "true"
     assert W.PlannerDiagnostics.from_msg(msg) == W.PlannerDiagnostics.from_msg(cdr(msg), agent="ego") == d
     ok = W.PlannerDiagnostics(42, "rival", 1.0, 3, True, False, 0, "mlp_ig").to_msg()
-    assert ok.status[0].level == W.DiagnosticStatus.OK
-    both = W.DiagnosticArray(status=[msg.status[0], ok.status[0]])
+    assert ok.status[0].level == DiagnosticStatus.OK
+    both = DiagnosticArray(status=[msg.status[0], ok.status[0]])
     assert W.PlannerDiagnostics.from_msg(both, agent="rival").policy == "mlp_ig"
     with pytest.raises(W.MessageError, match="expected one status"):
         W.PlannerDiagnostics.from_msg(both)

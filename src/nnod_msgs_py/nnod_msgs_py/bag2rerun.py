@@ -15,17 +15,16 @@ from __future__ import annotations
 
 import argparse
 import sys
-import warnings
 from pathlib import Path
 from typing import Sequence
 
-from .bag import BagError, BagReader, BagTruncatedWarning
+from .bag import BagError, BagReader, reported_truncation
 from .topics import find_topic
 
 
 def convert(bag: Path | str, out: Path | str, track: str | None = None) -> dict[str, int]:
     """Write ``out`` (.rrd) from ``bag``; returns {topic: messages logged}. Raises BagError."""
-    import rerun as rr
+    import rerun as rr  # rerun (and viz, which imports it) only to convert: --help and errors stay fast
 
     from .viz import RaceViz, default_blueprint, log_track_spec, make_recording
 
@@ -52,26 +51,31 @@ def convert(bag: Path | str, out: Path | str, track: str | None = None) -> dict[
     return logged
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nnod-bag2rerun",
                                 description="Convert a race bag (MCAP) to a rerun .rrd recording.")
     p.add_argument("bag", metavar="BAG", help="MCAP bag (e.g. from nnod-record)")
     p.add_argument("out", metavar="OUT.rrd", help="rerun recording to write (overwritten)")
     p.add_argument("--track", metavar="SPEC", help="track to draw: default, thunderhill, a TUMFTM name or a CSV")
-    a = p.parse_args(argv)
+    return p
+
+
+def run(a: argparse.Namespace) -> int:
+    """Convert a.bag to a.out and print what was logged; 1 with a message on a bad bag or track."""
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", BagTruncatedWarning)
+        with reported_truncation("nnod-bag2rerun: warning: "):
             logged = convert(a.bag, a.out, a.track)
-        for text in dict.fromkeys(str(w.message) for w in caught):
-            print(f"nnod-bag2rerun: warning: {text}", file=sys.stderr)
     except (BagError, ValueError) as exc:  # TrackError is a ValueError
         print(f"nnod-bag2rerun: error: {exc}", file=sys.stderr)
         return 1
     per = ", ".join(f"{t} {n}" for t, n in sorted(logged.items())) or "nothing drawable"
     print(f"nnod-bag2rerun: {sum(logged.values())} messages to {a.out} ({per})")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

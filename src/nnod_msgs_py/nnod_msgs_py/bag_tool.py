@@ -27,9 +27,10 @@ from pathlib import Path
 from typing import Sequence
 
 import yaml
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-from .bag import (BagError, BagReader, BagTruncatedWarning, _qos_dict, qos_yaml, rosbag2_metadata,
-                  type_hash)
+from .bag import BagReader, BagTruncatedWarning, reported_truncation, rosbag2_metadata
+from .ros_types import BagError, qos_dict, qos_yaml, type_hash
 from .topics import DEFAULT_QOS, find_topic
 
 
@@ -59,10 +60,6 @@ def _read_all(src: Path):
 def repair(src: Path | str, dst: Path | str | None = None, compression: str = "zstd") -> RepairReport:
     """Rewrite bag ``src`` as a complete bag at ``dst`` (None: in place). Raises BagError for a
     file that is not a readable bag or that holds no messages."""
-    from mcap.writer import CompressionType, Writer
-
-    from .bag import LIBRARY_IDENTIFIER
-
     src = Path(src)
     dst = src if dst is None else Path(dst)
     schemas, channels, messages, metadata, truncated, _ = _read_all(src)
@@ -96,7 +93,7 @@ def repair(src: Path | str, dst: Path | str | None = None, compression: str = "z
                 try:
                     qos = yaml.safe_load(meta["offered_qos_profiles"]) or []
                 except yaml.YAMLError:
-                    qos = [_qos_dict(DEFAULT_QOS)]
+                    qos = [qos_dict(DEFAULT_QOS)]
                 topics.append((c.topic, ros_type, qos, meta.get("topic_type_hash"), count.get(cid, 0)))
             for m in messages:
                 w.add_message(chan_ids[m.channel_id], m.log_time, m.data, m.publish_time, sequence=m.sequence)
@@ -133,7 +130,7 @@ def info(path: Path | str) -> dict:
             "end_ns": max(m.log_time for m in messages), "complete": not truncated}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nnod-bag", description="Bag maintenance: repair a bag cut by a "
                                 "crash (like ros2 bag reindex), or show what a bag holds.")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -143,30 +140,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     r.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     i = sub.add_parser("info", help="topics, message counts and time span of a bag")
     i.add_argument("bag", metavar="BAG.mcap")
-    a = p.parse_args(argv)
+    return p
+
+
+def print_repair(a: argparse.Namespace) -> None:
+    """nnod-bag repair: repair a.bag (to a.out) and print one line of what it held."""
+    with reported_truncation("nnod-bag: "):
+        rep = repair(a.bag, a.out, a.compression)
+    span = (rep["end_ns"] - rep["start_ns"]) / 1e9
+    print(f"nnod-bag: repaired {a.bag} -> {a.out or a.bag}: {rep['messages']} messages on "
+          f"{rep['channels']} topics, {span:.3f} s ({'was truncated' if rep['truncated'] else 'was complete'})")
+
+
+def print_info(a: argparse.Namespace) -> None:
+    """nnod-bag info: a.bag's span, completeness and topics (its truncation is in the line)."""
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always", BagTruncatedWarning)
+        d = info(a.bag)
+    print(f"{a.bag}: {d['messages']} messages, {(d['end_ns'] - d['start_ns']) / 1e9:.3f} s "
+          f"from {d['start_ns'] / 1e9:.3f} s, "
+          f"{'complete' if d['complete'] else 'truncated (run: nnod-bag repair ' + a.bag + ')'}")
+    for topic, (typ, n) in sorted(d["topics"].items()):
+        print(f"  {topic}  {typ}  {n}")
+
+
+def run(a: argparse.Namespace) -> int:
+    """The subcommand a.cmd; 1 with a message for a file that is not a readable bag."""
     try:
-        if a.cmd == "repair":
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", BagTruncatedWarning)
-                rep = repair(a.bag, a.out, a.compression)
-            for text in dict.fromkeys(str(w.message) for w in caught):
-                print(f"nnod-bag: {text}", file=sys.stderr)
-            span = (rep["end_ns"] - rep["start_ns"]) / 1e9
-            print(f"nnod-bag: repaired {a.bag} -> {a.out or a.bag}: {rep['messages']} messages on "
-                  f"{rep['channels']} topics, {span:.3f} s ({'was truncated' if rep['truncated'] else 'was complete'})")
-        else:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", BagTruncatedWarning)
-                d = info(a.bag)
-            print(f"{a.bag}: {d['messages']} messages, {(d['end_ns'] - d['start_ns']) / 1e9:.3f} s "
-                  f"from {d['start_ns'] / 1e9:.3f} s, "
-                  f"{'complete' if d['complete'] else 'truncated (run: nnod-bag repair ' + a.bag + ')'}")
-            for topic, (typ, n) in sorted(d["topics"].items()):
-                print(f"  {topic}  {typ}  {n}")
+        (print_repair if a.cmd == "repair" else print_info)(a)
     except (BagError, OSError) as exc:
         print(f"nnod-bag: error: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

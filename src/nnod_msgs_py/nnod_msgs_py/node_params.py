@@ -4,7 +4,8 @@ Parameters live in one YAML file per node (`/**: ros__parameters:`); a node decl
 of it (`yaml_defaults` + `declare_params`, types checked against the defaults), rclpy.init gets
 that file as its first, lowest-priority params file (`ros_args_with_defaults`), and a node's
 own command-line options become `-p name:=value` overrides (`split_cli`, `overrides_from`,
-`with_overrides`); `run_ros_node` starts rclpy, runs a node and ends rclpy. Tools that stop
+`with_overrides`); tools without a parameter file split their argv with `split_ros_args` (and
+read `use_sim_time:=false` with `wants_wall_time`); `run_ros_node` starts rclpy, runs a node and ends rclpy. Tools that stop
 on SIGINT / SIGTERM themselves start and end rclpy with `init_ros_stoppable` / `close_ros`.
 ROS is imported only in the functions that start or end it: the rest serves tests and tools
 without rclpy.
@@ -12,9 +13,11 @@ without rclpy.
 from __future__ import annotations
 
 import argparse
+import re
 import signal
 import sys
 from pathlib import Path
+from typing import Sequence
 
 import yaml
 
@@ -103,6 +106,27 @@ def split_cli(parser: argparse.ArgumentParser, argv: list[str] | None):
         ours, ros = argv, []
     ns, unknown = parser.parse_known_args(ours)
     return ns, unknown + ros
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(own arguments, ROS arguments): ``--ros-args ... [--]`` blocks go to ROS, as
+    ``rclpy.utilities.remove_ros_args`` does, without importing rclpy (fast ``--help``)."""
+    own, ros, in_ros = [], [], False
+    for arg in argv:
+        if arg == "--ros-args":
+            in_ros = True
+            ros.append(arg)
+        elif in_ros and arg == "--":
+            in_ros = False
+            ros.append(arg)
+        else:
+            (ros if in_ros else own).append(arg)
+    return own, ros
+
+
+def wants_wall_time(ros_args: Sequence[str]) -> bool:
+    """True if the ROS arguments set ``use_sim_time:=false``."""
+    return any(re.fullmatch(r"use_sim_time:=(false|False|FALSE|0)", a) for a in ros_args)
 
 
 def overrides_from(ns: argparse.Namespace, names: dict[str, str]) -> list[str]:

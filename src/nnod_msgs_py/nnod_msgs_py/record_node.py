@@ -29,18 +29,16 @@ summary and indexes, print one line of message counts per topic and exit 0.
 """
 from __future__ import annotations
 
-import dataclasses
-
 import argparse
-import re
+import dataclasses
 import sys
 import time
 from pathlib import Path
 from typing import Iterable, Sequence
 
 from .bag import BagError, BagWriter, message_class
-from .node_params import close_ros, init_ros_stoppable
-from .topics import DEFAULT_QOS, QosSpec, find_topic
+from .node_params import close_ros, init_ros_stoppable, split_ros_args, wants_wall_time
+from .topics import DEFAULT_QOS, QosSpec, find_topic, qos_profile
 
 SCAN_S = 0.5        # graph scan period [s, wall]
 FLUSH_S = 0.25      # close the open chunk at least this often [s, wall]
@@ -49,27 +47,6 @@ CLOCK_WAIT_S = 1.0  # hold messages this long for a first /clock, then use wall 
 RESET_S = 1.0       # a stamp more than this far behind the last one is a sim reset [s]
 EXCLUDED = frozenset({"/rosout", "/parameter_events"})
 """Not recorded by ``--all`` (name them in ``--topics`` to record them)."""
-
-
-def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
-    """(own arguments, ROS arguments): ``--ros-args ... [--]`` blocks go to ROS, as
-    ``rclpy.utilities.remove_ros_args`` does, without importing rclpy (fast ``--help``)."""
-    own, ros, in_ros = [], [], False
-    for arg in argv:
-        if arg == "--ros-args":
-            in_ros = True
-            ros.append(arg)
-        elif in_ros and arg == "--":
-            in_ros = False
-            ros.append(arg)
-        else:
-            (ros if in_ros else own).append(arg)
-    return own, ros
-
-
-def wants_wall_time(ros_args: Sequence[str]) -> bool:
-    """True if the ROS arguments set ``use_sim_time:=false``."""
-    return any(re.fullmatch(r"use_sim_time:=(false|False|FALSE|0)", a) for a in ros_args)
 
 
 def is_hidden(topic: str) -> bool:
@@ -130,14 +107,6 @@ def adapted_qos(offered: Sequence[QosSpec]) -> QosSpec:
                    durability="transient_local" if transient else "volatile")
 
 
-def qos_profile_of(spec: QosSpec):
-    """rclpy ``QoSProfile`` of a QosSpec (``topics.qos_profile`` takes a registry entry)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy[spec.history.upper()], depth=spec.depth,
-                      reliability=ReliabilityPolicy[spec.reliability.upper()],
-                      durability=DurabilityPolicy[spec.durability.upper()])
-
-
 class Recorder:
     """Subscribes raw to the selected topics of ``node`` and writes what arrives to ``writer``.
 
@@ -164,7 +133,7 @@ class Recorder:
         self.counts: dict[str, int] = {}
         if sim_time:  # the node clock reads 0 both before the first /clock and at sim time 0
             from rosgraph_msgs.msg import Clock
-            node.create_subscription(Clock, "/clock", self._on_clock, qos_profile_of(DEFAULT_QOS))
+            node.create_subscription(Clock, "/clock", self._on_clock, qos_profile(DEFAULT_QOS))
 
     def _on_clock(self, msg) -> None:
         self._clock_ns = int(msg.clock.sec) * 10**9 + int(msg.clock.nanosec)
@@ -192,7 +161,7 @@ class Recorder:
                 sub_qos, recorded = qos, [qos]
             self._subs[topic] = self.node.create_subscription(
                 cls, topic, lambda data, t=topic, r=ros_type, q=recorded: self._on_message(t, r, q, data),
-                qos_profile_of(dataclasses.replace(sub_qos, depth=max(sub_qos.depth, SUB_DEPTH))
+                qos_profile(dataclasses.replace(sub_qos, depth=max(sub_qos.depth, SUB_DEPTH))
                                if sub_qos.history == "keep_last" else sub_qos), raw=True)
             self.counts.setdefault(topic, 0)
             self.node.get_logger().info(f"recording {topic} [{ros_type}] ({sub_qos.describe()})")

@@ -27,9 +27,8 @@ from typing import Sequence
 import yaml
 
 from .bag import BagError, BagReader, BagTruncatedWarning, message_class
-from .node_params import close_ros, init_ros_stoppable
-from .record_node import qos_profile_of, split_ros_args
-from .topics import DEFAULT_QOS, QosSpec, find_topic
+from .node_params import close_ros, init_ros_stoppable, split_ros_args
+from .topics import DEFAULT_QOS, QosSpec, find_topic, qos_profile
 
 CLOCK = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
@@ -93,9 +92,9 @@ class Player:
             except BagError as exc:
                 node.get_logger().warn(f"not replaying {topic}: {exc}")
                 continue
-            self.pubs[topic] = node.create_publisher(cls, topic, qos_profile_of(qos))
+            self.pubs[topic] = node.create_publisher(cls, topic, qos_profile(qos))
         if self.synth_clock:
-            self._clock_pub = node.create_publisher(message_class(CLOCK_TYPE), CLOCK, qos_profile_of(DEFAULT_QOS))
+            self._clock_pub = node.create_publisher(message_class(CLOCK_TYPE), CLOCK, qos_profile(DEFAULT_QOS))
         self.counts = {t: 0 for t in self.pubs}
         self._last_clock_ns = -1
 

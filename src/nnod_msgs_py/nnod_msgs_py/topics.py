@@ -183,11 +183,12 @@ def find_topic(name: str) -> tuple[str, TopicSpec, str | None] | None:
     return None
 
 
-def qos_profile(spec: TopicSpec | str):
-    """rclpy ``QoSProfile`` for a TopicSpec (or a registry key). Imports rclpy lazily."""
+def qos_profile(spec: TopicSpec | QosSpec | str):
+    """rclpy ``QoSProfile`` of a TopicSpec, a registry key or a QosSpec. Imports rclpy lazily
+    (the registry itself serves tools and tests without ROS)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    q = (_spec(spec) if isinstance(spec, str) else spec).qos
+    q = spec if isinstance(spec, QosSpec) else (_spec(spec) if isinstance(spec, str) else spec).qos
     return QoSProfile(
         history=HistoryPolicy[q.history.upper()],
         depth=q.depth,

@@ -23,9 +23,9 @@ import time
 from typing import Sequence
 
 from .bag import BagError, message_class
-from .node_params import close_ros, init_ros_stoppable
-from .record_node import SCAN_S, qos_profile_of, split_ros_args, wants_wall_time
-from .topics import TOPICS, find_topic
+from .node_params import close_ros, init_ros_stoppable, split_ros_args, wants_wall_time
+from .record_node import SCAN_S
+from .topics import TOPICS, find_topic, qos_profile
 
 DRAWN = frozenset(TOPICS) - {"clock", "odom"}
 """Registry keys the viewer subscribes to."""
@@ -58,7 +58,7 @@ class VizNode:
                 self._subs[topic] = None
                 continue
             self._subs[topic] = self.node.create_subscription(
-                cls, topic, lambda msg, t=topic: self._on_message(t, msg), qos_profile_of(spec.qos))
+                cls, topic, lambda msg, t=topic: self._on_message(t, msg), qos_profile(spec.qos))
             self.counts[topic] = 0
 
     def _on_message(self, topic: str, msg) -> None:
