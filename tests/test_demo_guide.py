@@ -2,10 +2,7 @@
 `make demo` runs) the launcher prints the bag and .rrd paths, how to replay the bag, and the
 one command that opens the rerun view (`rerun <path>.rrd`); both files exist and hold data.
 A short lockstep race of real processes over real DDS."""
-import os
 import subprocess
-import sys
-from pathlib import Path
 
 from rosutil import ros_env, script
 

@@ -1,7 +1,6 @@
 """Evaluation harness: metric definitions, a tiny batched evaluation end to end, the
 indecision study."""
 import json
-import sys
 
 import numpy as np
 import pytest

@@ -36,7 +36,6 @@ def track():
 
 def _states(track, n, s0=400.0):
     """n plausible joint states (RaceState) 2 m apart, ego 15 m behind the rival."""
-    from race_sim import track as trk
     from race_sim.runner import grid_start
 
     out = []

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from race_sim import default_track
 from race_sim import track as T
-from race_sim.reference import KAPPA_MAX, RACE_MARGIN, path_geometry
+from race_sim.reference import RACE_MARGIN
 from race_sim.track import (Track, TrackError, edges, known_tracks, load_track,
                             speed_profile)
 

@@ -36,6 +36,10 @@ import time
 from pathlib import Path
 from typing import Iterable, Sequence
 
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
 from .bag import BagError, BagWriter, message_class
 from .node_params import close_ros, init_ros_stoppable, split_ros_args, wants_wall_time
 from .topics import DEFAULT_QOS, QosSpec, find_topic, qos_profile
@@ -243,7 +247,11 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     own, ros = split_ros_args(sys.argv[1:] if argv is None else argv)
-    args = parse_args(own)
+    return record(parse_args(own), ros)
+
+
+def record(args: argparse.Namespace, ros: list[str]) -> int:
+    """Record until SIGINT / SIGTERM; 2 for contradicting options, 1 if the bag cannot be made."""
     if args.topics and args.all:
         print("nnod-record: error: --topics and --all exclude each other", file=sys.stderr)
         return 2
@@ -254,10 +262,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (BagError, OSError) as exc:
         print(f"nnod-record: error: {exc}", file=sys.stderr)
         return 1
-
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
 
     stop = init_ros_stoppable("nnod-record", ros)
     sim_time = not (args.wall_time or wants_wall_time(ros))

@@ -24,10 +24,13 @@ import time
 import warnings
 from typing import Sequence
 
+import rclpy
 import yaml
+from rosgraph_msgs.msg import Clock
 
-from .bag import BagError, BagReader, BagTruncatedWarning, message_class
+from .bag import BagError, BagReader, BagTruncatedWarning, message_class, reported_truncation
 from .node_params import close_ros, init_ros_stoppable, split_ros_args
+from .msg_fields import stamp_from_ns
 from .topics import DEFAULT_QOS, QosSpec, find_topic, qos_profile
 
 CLOCK = "/clock"
@@ -110,9 +113,6 @@ class Player:
 
     def play(self, rate: float = 1.0, start_s: float = 0.0, stop=lambda: False) -> None:
         """One pass over the bag: messages from ``start_s`` [s] after the bag's first log time."""
-        from rosgraph_msgs.msg import Clock
-
-        from .wrappers import stamp_from_ns
         t_bag0 = t_wall0 = None
         for m in self.reader.messages(raw=True):
             if stop():
@@ -165,19 +165,18 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     own, ros = split_ros_args(sys.argv[1:] if argv is None else argv)
-    args = parse_args(own)
+    return replay(parse_args(own), ros)
+
+
+def replay(args: argparse.Namespace, ros: list[str]) -> int:
+    """Play args.bag (once, or looped until SIGINT / SIGTERM); 1 with a message on a bad bag."""
     try:
         reader = BagReader(args.bag)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", BagTruncatedWarning)
+        with reported_truncation("nnod-replay: warning: "):
             channels = bag_channels(reader)
-        for text in dict.fromkeys(str(w.message) for w in caught):
-            print(f"nnod-replay: warning: {text}", file=sys.stderr)
     except BagError as exc:
         print(f"nnod-replay: error: {exc}", file=sys.stderr)
         return 1
-
-    import rclpy
 
     stopped = init_ros_stoppable("nnod-replay", ros)
     node = rclpy.create_node("nnod_replay")

@@ -29,6 +29,7 @@ event log on the right; the time panel on ``sim_time``.
 from __future__ import annotations
 
 import json
+import os
 from typing import Any, Sequence
 
 import numpy as np
@@ -233,7 +234,6 @@ class RaceViz:
 def log_track_spec(viz: RaceViz, spec: str) -> None:
     """Load the track ``spec`` (``race_sim.track.load_track``) and log its edges. Imports
     race_sim (and JAX, forced onto the CPU unless JAX_PLATFORMS is set) only when called."""
-    import os
-    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")  # before JAX is first imported, hence lazy:
     from race_sim.track import edges, load_track
     viz.log_track(*edges(load_track(spec)))

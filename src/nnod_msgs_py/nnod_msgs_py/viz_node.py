@@ -22,10 +22,16 @@ import sys
 import time
 from typing import Sequence
 
+import rclpy
+import rerun as rr
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
 from .bag import BagError, message_class
 from .node_params import close_ros, init_ros_stoppable, split_ros_args, wants_wall_time
 from .record_node import SCAN_S
 from .topics import TOPICS, find_topic, qos_profile
+from .viz import RaceViz, default_blueprint, log_track_spec, make_recording
 
 DRAWN = frozenset(TOPICS) - {"clock", "odom"}
 """Registry keys the viewer subscribes to."""
@@ -98,12 +104,12 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> int:
     own, ros = split_ros_args(sys.argv[1:] if argv is None else argv)
-    args = parse_args(own)
+    return view(parse_args(own), ros)
 
-    import rerun as rr
 
-    from .viz import RaceViz, default_blueprint, log_track_spec, make_recording
-
+def open_recording(args: argparse.Namespace):
+    """The rerun recording with its sinks (--save file, --serve gRPC server) and a RaceViz on
+    it, the track of --track drawn. Raises ValueError (TrackError) for an unknown track."""
     rec = make_recording()
     sinks = []
     if args.save:
@@ -118,15 +124,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.track:
         try:
             log_track_spec(viz, args.track)
-        except ValueError as exc:  # TrackError
-            print(f"nnod-viz: error: {exc}", file=sys.stderr)
+        except ValueError:
             rec.disconnect()
-            return 1
+            raise
+    return rec, viz
 
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
 
+def view(args: argparse.Namespace, ros: list[str]) -> int:
+    """Log the live topics until SIGINT / SIGTERM; 1 with a message for an unknown track."""
+    try:
+        rec, viz = open_recording(args)
+    except ValueError as exc:  # TrackError
+        print(f"nnod-viz: error: {exc}", file=sys.stderr)
+        return 1
     stop = init_ros_stoppable("nnod-viz", ros)
     node = rclpy.create_node("nnod_viz", parameter_overrides=[
         Parameter("use_sim_time", Parameter.Type.BOOL, not wants_wall_time(ros))])

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from . import track as trk
-from .bookkeeping import lap_fraction, rising  # noqa: F401 - re-exported: race_sim.race's bookkeeping API
+from .bookkeeping import lap_fraction, rising  # noqa: F401 - re-exported (race_sim.race's bookkeeping API)
 from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap, step
 
 BRAKE = -6.0  # m/s^2 of the minimal-risk manoeuvre
