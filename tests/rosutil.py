@@ -7,6 +7,7 @@ and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; so does the listener (same process 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -102,6 +103,35 @@ def run(cmd: list[str], timeout: float, log_dir: Path, name: str, env: dict | No
         return rc, p.output()
 
 
+def stamp_ns(msg) -> int:
+    """The header stamp of a message, in integer nanoseconds."""
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def kill_launcher_child(race: NodeProcess, child: str, timeout: float, tail: int) -> tuple[dict, int]:
+    """SIGKILL the child `child` of a running nnod-race and wait for the launcher to exit.
+    Returns ({child name: pid} from the launcher's "started NAME (pid N)" lines, which must
+    include the sim and both planners; the launcher's exit code). Fails with the last `tail`
+    characters of its output if it is still running after `timeout` s."""
+    pids = {n: int(p) for n, p in re.findall(r"started (\S+) \(pid (\d+)\)", race.output())}
+    assert {"nnod_sim", "ego_planner", "rival_planner"} <= set(pids)
+    os.kill(pids[child], signal.SIGKILL)
+    try:
+        return pids, race.wait(timeout)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(race.output()[-tail:])
+
+
+def assert_exited(pids: dict) -> None:
+    """Every process of {name: pid} has exited."""
+    for name, pid in pids.items():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        raise AssertionError(f"{name} (pid {pid}) is still running")
+
+
 class Listener:
     """An rclpy node in this process (own context, spun in a thread) that stores messages.
 
@@ -140,6 +170,14 @@ class Listener:
     def get(self, topic) -> list:
         with self._lock:
             return [m for _, m in self.msgs[topic]]
+
+    def sim_diagnostics(self) -> dict:
+        """{key: value} of the newest "nnod_sim" status on /diagnostics ({} before one)."""
+        for m in reversed(self.get("/diagnostics")):
+            for s in m.status:
+                if s.name == "nnod_sim":
+                    return {k.key: k.value for k in s.values}
+        return {}
 
     def publisher(self, topic, typ, qos=10):
         return self.node.create_publisher(typ, topic, qos)

@@ -42,13 +42,6 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
         pub = lis.publisher("/ego/control", JointState, qos_profile("control"))
         lis.wait_for(lambda: pub.get_subscription_count() >= 1, 20, "the sim to subscribe", alive=(sim,))
 
-        def sim_diag():
-            for m in reversed(lis.get("/diagnostics")):
-                for s in m.status:
-                    if s.name == "nnod_sim":
-                        return {k.key: k.value for k in s.values}
-            return {}
-
         def marker():
             time.sleep(0.5)
             m = JointState(name=["accel", "steer"], position=[-1.0, 0.0])
@@ -76,7 +69,7 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
         marker()  # a loss is seen at the next message that arrives: one more, after a pause
 
         def done():
-            d = sim_diag()
+            d = lis.sim_diagnostics()
             got = int(d.get("controls.ego.received", 0)) + int(d.get("controls.ego.lost", 0))
             return d if got >= N_SENT + 1 else None
 
@@ -104,7 +97,7 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
         total = N_SENT + 1 + N_BURST + 1
 
         def done2():
-            d = sim_diag()
+            d = lis.sim_diagnostics()
             got = int(d.get("controls.ego.received", 0)) + int(d.get("controls.ego.lost", 0))
             return d if got >= total else None
 

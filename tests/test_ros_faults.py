@@ -16,13 +16,9 @@ import signal
 import pytest
 import yaml
 
-from rosutil import Listener, NodeProcess, script
+from rosutil import Listener, NodeProcess, assert_exited, kill_launcher_child, script, stamp_ns
 
 STARTUP_S = 200.0  # cold JAX caches: the planners compile for up to a minute each on 2 cores
-
-
-def _stamp(m) -> int:
-    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +63,7 @@ def test_faults(tmp_path, track):
 
         def latest():
             st = lis.get("/race/state")
-            return _stamp(st[-1]) if st else -1
+            return stamp_ns(st[-1]) if st else -1
 
         def events(type_):
             out = []
@@ -76,13 +72,6 @@ def test_faults(tmp_path, track):
                 if e.type == type_:
                     out.append(e)
             return out
-
-        def sim_diag():
-            for m in reversed(lis.get("/diagnostics")):
-                for s in m.status:
-                    if s.name == "nnod_sim":
-                        return {k.key: k.value for k in s.values}
-            return {}
 
         lis.wait_for(lambda: latest() >= 10**9, STARTUP_S + 30, "the race to run for 1 s", alive=procs)
 
@@ -102,9 +91,9 @@ def test_faults(tmp_path, track):
         future.header.stamp = stamp_from_ns(now + 100 * 10**9)
         pub.publish(future)
         n_bad = len(bad) + 1
-        lis.wait_for(lambda: int(sim_diag().get("rejected_controls/ego", 0)) >= n_bad, 30,
+        lis.wait_for(lambda: int(lis.sim_diagnostics().get("rejected_controls/ego", 0)) >= n_bad, 30,
                      f"{n_bad} rejected controls in the sim's diagnostics", alive=procs)
-        assert int(sim_diag()["rejected_controls/rival"]) == 0
+        assert int(lis.sim_diagnostics()["rejected_controls/rival"]) == 0
         assert all(p.alive for p in procs)
         assert "rejected control" in sim.output()
         assert not events("stale_control"), "a live planner's car went stale"
@@ -145,13 +134,13 @@ def test_faults(tmp_path, track):
         broken.header.stamp = stamp_from_ns(t_nan + 10**8)
         for t, msg in ((t_nan, m), (t_nan + 10**8, broken)):  # one by one: a planner solves the newest
             spub.publish(msg)
-            ans = lis.wait_for(lambda: [c for c in lis.get("/rival/control") if _stamp(c) == t], 20,
+            ans = lis.wait_for(lambda: [c for c in lis.get("/rival/control") if stamp_ns(c) == t], 20,
                                f"the rival's answer to the state at {t / 1e9} s", alive=(rival,))
             a, delta = ans[0].position
             assert math.isfinite(a) and math.isfinite(delta) and a < 0 and abs(delta) <= 0.25
         diags = lis.wait_for(lambda: [PlannerDiagnostics.from_msg(m, agent="rival") for m in lis.get("/diagnostics")
                                       if any(s.name == "nnod_planner/rival" for s in m.status)
-                                      and _stamp(m) == t_nan], 10, "the rival's diagnostics")
+                                      and stamp_ns(m) == t_nan], 10, "the rival's diagnostics")
         assert diags[0].fallback_used
         fb = lis.wait_for(lambda: [e for e in events("planner_fallback") if e.cars == ("rival",)], 10,
                           "a planner_fallback event")
@@ -162,10 +151,6 @@ def test_faults(tmp_path, track):
 def test_launcher_ends_the_race_when_a_child_dies(tmp_path):
     """nnod-race --on-node-death stop: a planner that dies mid-race is named, the rest is shut
     down, exit code 1, and no child process is left running."""
-    import os
-    import re
-    import subprocess
-
     from sensor_msgs.msg import JointState
 
     from nnod_msgs_py.topics import qos_profile
@@ -174,21 +159,10 @@ def test_launcher_ends_the_race_when_a_child_dies(tmp_path):
             NodeProcess("nnod-race", [script("nnod-race"), "--duration", "0", "--seed", "1",
                                       "--on-node-death", "stop",
                                       "--log-dir", str(tmp_path / "logs")], tmp_path) as race:
-        lis.wait_for(lambda: any(_stamp(m) >= 5 * 10**8 for m in lis.get("/race/state")), STARTUP_S + 30,
+        lis.wait_for(lambda: any(stamp_ns(m) >= 5 * 10**8 for m in lis.get("/race/state")), STARTUP_S + 30,
                      "the race to run", alive=(race,))
-        pids = {n: int(p) for n, p in re.findall(r"started (\S+) \(pid (\d+)\)", race.output())}
-        assert {"nnod_sim", "ego_planner", "rival_planner"} <= set(pids)
-        os.kill(pids["rival_planner"], signal.SIGKILL)
-        try:
-            rc = race.wait(60)
-        except subprocess.TimeoutExpired:
-            raise AssertionError(race.output()[-3000:])
+        pids, rc = kill_launcher_child(race, "rival_planner", 60, 3000)
         out = race.output()
     assert rc == 1, out[-3000:]
     assert "child rival_planner died" in out
-    for name, pid in pids.items():
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            continue
-        raise AssertionError(f"{name} (pid {pid}) is still running")
+    assert_exited(pids)

@@ -6,18 +6,10 @@ real DDS (this test run's ROS_DOMAIN_ID)."""
 from __future__ import annotations
 
 import json
-import os
-import re
-import signal
-import subprocess
 
-from rosutil import Listener, NodeProcess, script
+from rosutil import Listener, NodeProcess, assert_exited, kill_launcher_child, script, stamp_ns
 
 STARTUP_S = 200.0
-
-
-def _stamp(m) -> int:
-    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
 def test_dead_ego_planner_brakes_to_a_safe_stop(tmp_path):
@@ -35,18 +27,12 @@ def test_dead_ego_planner_brakes_to_a_safe_stop(tmp_path):
             NodeProcess("nnod-race", [script("nnod-race"), "--duration", "0", "--seed", "1",
                                       "--timeout", "600", "--stop-timeout", "60",
                                       "--log-dir", str(tmp_path / "logs")], tmp_path) as race:
-        lis.wait_for(lambda: any(_stamp(m) >= 2 * 10**9 for m in lis.get("/race/state")), STARTUP_S + 60,
+        lis.wait_for(lambda: any(stamp_ns(m) >= 2 * 10**9 for m in lis.get("/race/state")), STARTUP_S + 60,
                      "the race to run for 2 s", alive=(race,))
-        pids = {n: int(p) for n, p in re.findall(r"started (\S+) \(pid (\d+)\)", race.output())}
-        assert {"nnod_sim", "ego_planner", "rival_planner"} <= set(pids)
         states = lambda: [RaceState.from_msg(m) for m in lis.get("/race/state")]
         at_kill = states()[-1]
         assert at_kill.x[0, 3] > 3.0, "the ego should be driving when its planner dies"
-        os.kill(pids["ego_planner"], signal.SIGKILL)
-        try:
-            rc = race.wait(180)
-        except subprocess.TimeoutExpired:
-            raise AssertionError(race.output()[-4000:])
+        pids, rc = kill_launcher_child(race, "ego_planner", 180, 4000)
         out = race.output()
         seen = states()
         events = [RaceEvent.from_msg(m) for m in lis.get("/race/events")]
@@ -70,9 +56,4 @@ def test_dead_ego_planner_brakes_to_a_safe_stop(tmp_path):
     assert not [e for e in events if e.type in ("collision", "off_track") and "ego" in e.cars]
     assert [e for e in events if e.type == "stale_control" and e.cars == ("ego",)]
     assert [e for e in events if e.type == "node_died" and e.detail.get("node") == "ego_planner"]
-    for name, pid in pids.items():
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            continue
-        raise AssertionError(f"{name} (pid {pid}) is still running")
+    assert_exited(pids)

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from rosutil import BIN, Listener, ros_env, run, script
+from rosutil import BIN, Listener, ros_env, run, script, stamp_ns
 
 def _states(listener: Listener) -> dict[int, tuple]:
     """{stamp_ns: (names, positions)} of every /race/state seen; re-sent states must match."""
@@ -71,7 +71,7 @@ def test_lockstep_race_is_deterministic(tmp_path):
         for i in range(2):
             by_stamp = {}
             for m in BagReader(tmp_path / f"race{i}.mcap").messages(topics="/race/state"):
-                by_stamp[_stamp_of(m.msg)] = np.asarray(m.msg.position).tobytes()
+                by_stamp[stamp_ns(m.msg)] = np.asarray(m.msg.position).tobytes()
             bags.append(by_stamp)
         assert sorted(bags[0]) == sorted(bags[1]) == [k * 10**8 for k in range(201)], [len(b) for b in bags]
         assert all(bags[0][k] == bags[1][k] == st0[k][1] for k in bags[0])
@@ -117,10 +117,6 @@ def _check_bag_with_rosbags(path):
         assert abs(len(st) - 201) <= 1, (topic, len(st))
     for car in ("ego", "rival"):
         assert abs(len(log_times[f"/{car}/plan"]) - 201) <= 1, len(log_times[f"/{car}/plan"])
-
-
-def _stamp_of(m) -> int:
-    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
 @pytest.mark.parametrize("name", ["nnod-sim", "nnod-planner", "nnod-race"])

@@ -17,10 +17,6 @@ import yaml
 from rosutil import Listener, NodeProcess, script
 
 
-def _stamp(m) -> int:
-    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-
-
 def test_respawn_and_reset(tmp_path):
     import jax.numpy as jnp
     from sensor_msgs.msg import JointState

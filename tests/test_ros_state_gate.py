@@ -17,14 +17,10 @@ import math
 import numpy as np
 import pytest
 
-from rosutil import Listener, NodeProcess, script
+from rosutil import Listener, NodeProcess, script, stamp_ns
 
 STARTUP_S = 200.0
 CARS = ("ego", "rival")
-
-
-def _stamp(m) -> int:
-    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
 @pytest.fixture(scope="module")
@@ -116,15 +112,15 @@ def test_bad_states_are_rejected_counted_logged_and_forgotten(tmp_path, track):
 
         def answer(msg):
             """Publish one state and wait for the control stamped with it."""
-            t = _stamp(msg)
+            t = stamp_ns(msg)
             pub.publish(msg)
-            got = lis.wait_for(lambda: [c for c in lis.get("/ego/control") if _stamp(c) == t], 30,
+            got = lis.wait_for(lambda: [c for c in lis.get("/ego/control") if stamp_ns(c) == t], 30,
                                f"the answer to the state at {t / 1e9} s", alive=(ego,))
             return np.array(got[0].position)
 
         def diag(t):
             return lis.wait_for(lambda: [PlannerDiagnostics.from_msg(m, agent="ego") for m in lis.get("/diagnostics")
-                                         if _stamp(m) == t], 10, f"diagnostics at {t / 1e9} s")[0]
+                                         if stamp_ns(m) == t], 10, f"diagnostics at {t / 1e9} s")[0]
 
         qs = _states(track, 8)
         warm, valid = qs[:3], qs[3:]
