@@ -71,6 +71,48 @@ def test_control_verdicts_and_lost_messages():
     assert ls.lost_between(7, 3) is None and ls.lost_between(7, 7 + ls.LOST_GAP_MAX + 1) is None
 
 
+def test_the_control_ledger_accounts_for_every_message():
+    led = ls.ControlLedger(2)
+    for seq in (1, 2, 5):  # 3 and 4 never arrived
+        led.received(0, seq)
+    assert led.counts[0] == {"received": 3, "lost": 2}
+    led.received(1, None)  # no sequence number: nothing to count as lost
+    assert led.counts[1] == {"received": 1}
+    assert led.reject(0, "bad_layout") == 1  # logged: the first of its kind this episode
+    assert led.reject(0, "bad_layout") is None
+    for _ in range(97):
+        led.reject(0, "bad_layout")
+    assert led.reject(0, "bad_layout") == 100  # and every 100th
+    assert led.rejected == [100, 0] and led.counts[0]["rejected.bad_layout"] == 100
+    led.new_episode()
+    assert led.reject(0, "bad_layout") == 101  # a new episode logs it again
+    assert led.accept(1, None, 0) == ("new", False)
+    assert led.accept(1, 0, 0) == ("repeated", False)
+    assert led.accept(1, 0, 100) == ("superseded", False)  # tick never used the one stamped 0
+    assert led.accept(1, 100, 50) == ("out_of_order", True)
+    assert led.accept(1, 100, 60) == ("out_of_order", False)  # logged once per episode
+    led.used(1)
+    assert led.accept(1, 100, 200) == ("new", False)
+    assert led.counts[1] == {"received": 1, "accepted": 4, "repeated": 1, "superseded": 1,
+                             "dropped": 2, "dropped.out_of_order": 2}
+
+
+def test_diagnostic_values_and_parameter_checks():
+    kv = dict(ls.diagnostic_values(30, 3.0, 1.5, ("ego", "rival"), [2, 0], [{"received": 5, "rejected": 2},
+                                   {"received": 3}], 1, [False, True], True))
+    assert kv["controls.received"] == 8 and kv["controls.ego.rejected"] == 2 and kv["controls.rival.rejected"] == 0
+    assert kv["rejected_controls"] == 2 and kv["rejected_controls/ego"] == 2 and kv["stale_cars"] == "rival"
+    assert kv["real_time_factor"] == "2.000" and kv["mode"] == "lockstep" and kv["sim_time_s"] == "3.000"
+    assert dict(ls.diagnostic_values(0, 0.0, 0.0, ("ego",), [0], [{}], 0, [False], False))["real_time_factor"] == "nan"
+    ok = {"sim_hz": 20, "cars": ["ego", "rival"], "duration": 0.0, "control_timeout": 0.5, "startup_timeout": 1.0,
+          "lockstep_timeout": 5.0, "republish_period": 0.5}
+    ls.check_params(ok)
+    for bad in ({"sim_hz": 15}, {"cars": ["ego", "ego"]}, {"cars": []}, {"lockstep_timeout": float("inf")},
+                {"duration": -1.0}):
+        with pytest.raises(ValueError):
+            ls.check_params({**ok, **bad})
+
+
 # ------------------------------------------------------------------ bookkeeping: events, laps
 
 def _state(progress, s=(1.0, 2.0, 3.0), overtakes=(0, 0, 0)):
@@ -132,6 +174,20 @@ def test_respawn_events_clear_the_moved_cars_edges():
     assert out == [("respawn", ["r2"], {"reason": "passed", "position": 130.0, "gap": 30.0})]
     assert t.collision == (True, True, False) and t.off_track == (False, True, False)
     assert bk.after_respawn(t, CARS, np.zeros(3, bool), 1.0, 1.0) == (t, [])
+
+
+def test_the_race_summary():
+    outcome = SimpleNamespace(safe=np.bool_(True), overtook=np.bool_(False), leading_distance=np.float64(-3.5),
+                              collided=np.bool_(False), off_track=np.bool_(False), overtakes=np.int32(1))
+    t = bk.new_tally(2, 0)._replace(laps=(1, 0), lap_done_ns=61 * 10**9)
+    s = bk.race_summary(outcome, t, np.array([2700.0, 2650.0]), ("ego", "rival"), "default", 3, True, 700, 70.0,
+                        35.0, [0, 4], 1)
+    assert s == dict(cars=["ego", "rival"], track="default", seed=3, mode="lockstep", sim_time_s=70.0, ticks=700,
+                     wall_s=35.0, real_time_factor=2.0, safe=True, overtook=False, leading_distance_m=-3.5,
+                     collided=False, off_track=False, overtakes=1, lap_time_s=61.0, laps=[1, 0],
+                     progress_m=[2700.0, 2650.0], rejected_controls={"ego": 0, "rival": 4}, stale_events=1)
+    assert bk.race_summary(outcome, t, [0.0, 0.0], ("ego", "rival"), "x", 0, False, 0, 0.0, 0.0, [0, 0],
+                           0)["real_time_factor"] is None
 
 
 # ------------------------------------------------------------------ the shared step and the sim core

@@ -91,3 +91,20 @@ def after_respawn(tally: Tally, names: Sequence[str], moved, position: float, ga
 def lap_time_s(tally: Tally) -> float | None:
     """The ego's first lap time (s since the episode start), None before it has driven one."""
     return None if tally.lap_done_ns is None else (tally.lap_done_ns - tally.t0_ns) / 1e9
+
+
+def race_summary(outcome, tally: Tally, progress, cars: Sequence[str], track: str, seed: int, lockstep: bool,
+                 ticks: int, sim_s: float, wall_s: float, rejected: Sequence[int], stale_events: int) -> dict:
+    """The sim's end-of-race summary (JSON-able): the race (cars, track, seed, mode, sim and
+    wall time, ticks, real-time factor), the paper's outcomes (`outcome`: a race.RaceOutcome,
+    numpy), the ego's lap time, laps and progress (m) per car, rejected controls per car and
+    stale-control events."""
+    o = outcome
+    return dict(
+        cars=list(cars), track=track, seed=seed, mode="lockstep" if lockstep else "real_time", sim_time_s=sim_s,
+        ticks=ticks, wall_s=round(wall_s, 3), real_time_factor=round(sim_s / wall_s, 3) if wall_s > 0 else None,
+        safe=bool(o.safe), overtook=bool(o.overtook), leading_distance_m=float(o.leading_distance),
+        collided=bool(o.collided), off_track=bool(o.off_track), overtakes=int(o.overtakes),
+        lap_time_s=lap_time_s(tally), laps=list(tally.laps), progress_m=[float(x) for x in progress],
+        rejected_controls=dict(zip(cars, rejected)), stale_events=stale_events,
+    )

@@ -8,17 +8,39 @@ grid (every sim_hz / CONTROL_HZ sim ticks). The sim node asks these functions wh
             that tick, or lockstep_timeout passed (then stop waiting for the silent ones:
             `lockstep_gate`);
   real time one tick per period wall s, never catching up more than 1 s (`pace`);
-and which control each car drives with (`stale_reason`: none, or why it brakes), and what a
-control message that passed the checks is to the accounting (`control_verdict`, `lost_between`).
+which control each car drives with (`stale_reason`: none, or why it brakes), and what a
+control message that passed the checks is to the accounting (`control_verdict`, `lost_between`),
+`ControlLedger` keeps that accounting, and `diagnostic_values` is what the sim reports of it on
+/diagnostics. `check_params` checks the
+sim's parameters (race_sim/config/sim.yaml) first.
 """
 from __future__ import annotations
 
+import math
 from typing import Sequence
+
+from nnod_msgs_py.topics import topic_name
 
 from .timing import CONTROL_HZ
 
 LOST_GAP_MAX = 10**6  # a larger jump in publication sequence numbers is another publisher
 CATCH_UP_S = 1.0  # real time: further behind than this, the schedule restarts from now
+
+
+def check_params(p: dict) -> None:
+    """Raise ValueError for sim parameters (flattened sim.yaml) the schedule cannot run with:
+    sim_hz not a positive multiple of CONTROL_HZ, car names not unique or not valid topic
+    tokens, a negative or non-finite duration or timeout."""
+    if int(p["sim_hz"]) <= 0 or int(p["sim_hz"]) % CONTROL_HZ:
+        raise ValueError(f"sim_hz must be a positive multiple of {CONTROL_HZ}, got {p['sim_hz']}")
+    cars = list(p["cars"])
+    if not cars or len(set(cars)) != len(cars):
+        raise ValueError(f"cars must be unique names, got {cars}")
+    for c in cars:
+        topic_name("control", c)  # raises ValueError for a bad or reserved name
+    for k in ("duration", "control_timeout", "startup_timeout", "lockstep_timeout", "republish_period"):
+        if not (float(p[k]) >= 0 and math.isfinite(float(p[k]))):
+            raise ValueError(f"{k} must be finite and >= 0, got {p[k]}")
 
 
 def stamp_ns(k: int, sim_hz: int) -> int:
@@ -113,3 +135,85 @@ def control_verdict(held_stamp_ns: int | None, held_applied: bool, stamp_ns: int
     if stamp_ns == held_stamp_ns:
         return "repeated"
     return "new" if held_applied else "superseded"
+
+
+class ControlLedger:
+    """The control accounting of every car, fed every control message (what each count means:
+    nnod-sim's docstring): counts per car ({key: n}), rejections per car, whether the held
+    control was used by a tick, the publishers' last sequence numbers, and which reasons were
+    logged this episode (each is logged the first time, a rejection also every 100th)."""
+
+    def __init__(self, n_cars: int):
+        self.counts = [dict() for _ in range(n_cars)]
+        self.rejected = [0] * n_cars
+        self.applied = [True] * n_cars
+        self.last_seq: list = [None] * n_cars
+        self.logged: set = set()  # (car index, reason) logged this episode
+
+    def count(self, i: int, key: str, n: int = 1) -> None:
+        self.counts[i][key] = self.counts[i].get(key, 0) + n
+
+    def new_episode(self) -> None:
+        """A reset: every reason is logged again."""
+        self.logged = set()
+
+    def received(self, i: int, seq) -> None:
+        """A message arrived from car i's publisher with sequence number seq (None: unknown):
+        counted, and the messages lost since the last one."""
+        self.count(i, "received")
+        if isinstance(seq, int):
+            lost = lost_between(self.last_seq[i], seq)
+            if lost is not None:
+                self.count(i, "lost", lost)
+            self.last_seq[i] = seq  # a step back: another publisher or a restart (not counted)
+
+    def reject(self, i: int, reason: str) -> int | None:
+        """Count a rejected control (reason: bad_layout, non_finite, future_stamp, unreadable);
+        returns how many of this kind car i sent when it is to be logged, else None."""
+        self.rejected[i] += 1
+        self.count(i, "rejected")
+        self.count(i, f"rejected.{reason}")
+        r = self.counts[i][f"rejected.{reason}"]
+        if (i, reason) not in self.logged or r % 100 == 0:
+            self.logged.add((i, reason))
+            return r
+        return None
+
+    def accept(self, i: int, held_stamp_ns: int | None, stamp_ns: int) -> tuple[str, bool]:
+        """A valid control of car i stamped stamp_ns, the held one stamped held_stamp_ns:
+        (`control_verdict`, whether to log it); all but out_of_order replace the held one."""
+        verdict = control_verdict(held_stamp_ns, self.applied[i], stamp_ns)
+        if verdict == "out_of_order":
+            self.count(i, "dropped")
+            self.count(i, "dropped.out_of_order")
+            log = (i, "out_of_order") not in self.logged
+            self.logged.add((i, "out_of_order"))
+            return verdict, log
+        self.count(i, "accepted")
+        if verdict != "new":
+            self.count(i, verdict)
+        self.applied[i] = self.applied[i] and verdict == "repeated"
+        return verdict, False
+
+    def used(self, i: int) -> None:
+        """A tick drove car i with its held control."""
+        self.applied[i] = True
+
+
+def diagnostic_values(ticks: int, sim_s: float, wall_s: float, cars: Sequence[str], rejected: Sequence[int],
+                      counts: Sequence[dict], stale_events: int, stale: Sequence[bool],
+                      lockstep: bool) -> list[tuple[str, object]]:
+    """The key-values of the sim's /diagnostics status after `ticks` ticks (sim_s sim s,
+    wall_s wall s since the start; 0: not started): ticks, sim time, rejected controls in all
+    and per car, the control accounting (counts per car: {key: n}) in total
+    (``controls.<key>``) and per car (``controls.<car>.<key>``), stale events, the cars
+    braking on stale controls, the real-time factor and the mode."""
+    kv = [("ticks", ticks), ("sim_time_s", f"{sim_s:.3f}"), ("rejected_controls", sum(rejected))]
+    kv += [(f"rejected_controls/{c}", r) for c, r in zip(cars, rejected)]
+    keys = sorted({k for c in counts for k in c})
+    kv += [(f"controls.{k}", sum(c.get(k, 0) for c in counts)) for k in keys]
+    kv += [(f"controls.{car}.{k}", c.get(k, 0)) for car, c in zip(cars, counts) for k in keys]
+    kv += [("stale_events", stale_events), ("stale_cars", ",".join(c for c, s in zip(cars, stale) if s)),
+           ("real_time_factor", f"{sim_s / wall_s:.3f}" if wall_s > 0 else "nan"),
+           ("mode", "lockstep" if lockstep else "real_time")]
+    return kv

@@ -55,7 +55,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -102,7 +101,7 @@ class SimNode:
             n.get_logger().warn("use_sim_time ignored: the sim owns /clock")
             n.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
         self.p = p
-        self._validate(p)
+        ls.check_params(p)
 
         configure_jax(bool(p["float32"]))
         import jax  # after configure_jax: the precision is set before any JAX array is made
@@ -130,36 +129,19 @@ class SimNode:
         self.core.respawn(self.track, st, 1e9, 0.0, -1.0)[0].q.block_until_ready()
         n.get_logger().info(f"core compiled in {time.perf_counter() - t0:.2f} s")
 
+        self.k = 0  # tick count; stamp = k * 1e9 // sim_hz
+        self.ledger = ls.ControlLedger(N)  # control accounting (module docstring)
         self._setup_ros()
         self._reset_race(initial=True)
-        self.k = 0  # tick count; stamp = k * 1e9 // sim_hz
         self.ctrl = [None] * N  # latest valid Control per car
         self.active = [True] * N  # lockstep: waited for
         self.stale = [False] * N
-        self.rejected = [0] * N
-        self.counts = [dict() for _ in range(N)]  # control accounting per car (module docstring)
-        self.applied = [True] * N  # the held control was used by a tick
-        self.last_seq = [None] * N  # publication sequence number of the last control
-        self.logged: set = set()  # (car, reason) logged this episode
         self.n_controls = 0
         self.stale_events = 0
         self.finished = False
         self.wall_start = None
 
     # -- setup
-    @staticmethod
-    def _validate(p):
-        if int(p["sim_hz"]) <= 0 or int(p["sim_hz"]) % CONTROL_HZ:
-            raise ValueError(f"sim_hz must be a positive multiple of {CONTROL_HZ}, got {p['sim_hz']}")
-        cars = list(p["cars"])
-        if not cars or len(set(cars)) != len(cars):
-            raise ValueError(f"cars must be unique names, got {cars}")
-        for c in cars:
-            topic_name("control", c)  # raises ValueError for a bad or reserved name
-        for k in ("duration", "control_timeout", "startup_timeout", "lockstep_timeout", "republish_period"):
-            if not (float(p[k]) >= 0 and math.isfinite(float(p[k]))):
-                raise ValueError(f"{k} must be finite and >= 0, got {p[k]}")
-
     def _setup_ros(self):
         n = self.node
         self.pub_clock = n.create_publisher(Clock, topic_name("clock"), qos_profile("clock"))
@@ -182,8 +164,8 @@ class SimNode:
         self.first = self.state
         self.respawned = [not initial] * N
         self.e = np.asarray(self.core.lateral(self.track, self.state.q))
-        self.tally = bk.new_tally(N, self.stamp_ns(getattr(self, "k", 0)))
-        self.logged = set()  # a new episode: every reason is logged again
+        self.tally = bk.new_tally(N, self.stamp_ns())
+        self.ledger.new_episode()
 
     # -- time
     def stamp_ns(self, k=None) -> int:
@@ -193,19 +175,11 @@ class SimNode:
         return (self.k if k is None else k) % self.sub_steps == 0
 
     # -- callbacks
-    def _count(self, i, key, n=1):
-        self.counts[i][key] = self.counts[i].get(key, 0) + n
-
     def _on_control(self, i, msg, info):
         car = self.cars[i]
         self.n_controls += 1
-        self._count(i, "received")
         seq = (info or {}).get("publication_sequence_number") if isinstance(info, dict) else None
-        if isinstance(seq, int):
-            lost = ls.lost_between(self.last_seq[i], seq)
-            if lost is not None:
-                self._count(i, "lost", lost)
-            self.last_seq[i] = seq  # a step back: another publisher or a restart (not counted)
+        self.ledger.received(i, seq)
         try:
             c = Control.from_msg(msg, topic=f"/{car}/control")
             if c.stamp_ns > self.stamp_ns():
@@ -218,29 +192,18 @@ class SimNode:
         except Exception as exc:  # noqa: BLE001 - anything odd: never crash
             reason, err = "unreadable", exc
         if reason is not None:
-            self.rejected[i] += 1
-            self._count(i, "rejected")
-            self._count(i, f"rejected.{reason}")
-            r = self.counts[i][f"rejected.{reason}"]
-            if (car, reason) not in self.logged or r % 100 == 0:
-                self.logged.add((car, reason))
+            r = self.ledger.reject(i, reason)
+            if r is not None:
                 self.node.get_logger().warn(f"rejected control from {car} ({reason}, #{r} of this kind, "
-                                            f"{self.rejected[i]} in all): {err}")
+                                            f"{self.ledger.rejected[i]} in all): {err}")
             return
         held = self.ctrl[i]
-        verdict = ls.control_verdict(None if held is None else held.stamp_ns, self.applied[i], c.stamp_ns)
+        verdict, log = self.ledger.accept(i, None if held is None else held.stamp_ns, c.stamp_ns)
         if verdict == "out_of_order":
-            self._count(i, "dropped")
-            self._count(i, "dropped.out_of_order")
-            if (car, "out_of_order") not in self.logged:
-                self.logged.add((car, "out_of_order"))
+            if log:
                 self.node.get_logger().warn(f"dropped control from {car} (out_of_order): stamp {c.stamp_ns} ns "
                                             f"is older than the held {held.stamp_ns} ns")
             return  # keep the newer one
-        self._count(i, "accepted")
-        if verdict != "new":
-            self._count(i, verdict)
-        self.applied[i] = self.applied[i] and verdict == "repeated"
         self.ctrl[i] = c
         if c.stamp_ns == self.grid_stamp() and not self.active[i]:
             self.active[i] = True
@@ -281,16 +244,9 @@ class SimNode:
 
     def publish_diagnostics(self):
         wall = time.monotonic() - self.wall_start if self.wall_start else 0.0
-        sim = self.stamp_ns() / 1e9
-        kv = [("ticks", self.k), ("sim_time_s", f"{sim:.3f}"), ("rejected_controls", sum(self.rejected))]
-        kv += [(f"rejected_controls/{c}", r) for c, r in zip(self.cars, self.rejected)]
-        keys = sorted({k for c in self.counts for k in c})
-        kv += [(f"controls.{k}", sum(c.get(k, 0) for c in self.counts)) for k in keys]
-        kv += [(f"controls.{car}.{k}", c.get(k, 0)) for car, c in zip(self.cars, self.counts) for k in keys]
-        kv += [("stale_events", self.stale_events), ("stale_cars", ",".join(c for c, s in zip(self.cars, self.stale) if s)),
-               ("real_time_factor", f"{sim / wall:.3f}" if wall > 0 else "nan"),
-               ("mode", "lockstep" if self.p["lockstep"] else "real_time")]
-        ok = not any(self.rejected) and not any(self.stale)
+        kv = ls.diagnostic_values(self.k, self.stamp_ns() / 1e9, wall, self.cars, self.ledger.rejected,
+                                  self.ledger.counts, self.stale_events, self.stale, bool(self.p["lockstep"]))
+        ok = not any(self.ledger.rejected) and not any(self.stale)
         st = DiagnosticStatus(level=DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, name=NODE_NAME,
                               message="ok" if ok else "rejected or stale controls", hardware_id="sim",
                               values=[KeyValue(key=k, value=str(v)) for k, v in kv])
@@ -310,7 +266,7 @@ class SimNode:
                                      bool(self.p["lockstep"]), timeout_ns)
             if reason is None:
                 u[i] = (c.a, c.delta)
-                self.applied[i] = True
+                self.ledger.used(i)
             else:
                 brake[i] = True
                 if not self.stale[i]:
@@ -359,19 +315,11 @@ class SimNode:
 
     # -- summary
     def summary(self) -> dict:
-        o = self.jax.device_get(self.core.outcome(self.first, self.state))
         wall = time.monotonic() - self.wall_start if self.wall_start else 0.0
-        sim_s = self.stamp_ns() / 1e9
-        return dict(
-            cars=list(self.cars), track=str(self.p["track"]), seed=int(self.p["seed"]),
-            mode="lockstep" if self.p["lockstep"] else "real_time", sim_time_s=sim_s,
-            ticks=self.k, wall_s=round(wall, 3), real_time_factor=round(sim_s / wall, 3) if wall > 0 else None,
-            safe=bool(o.safe), overtook=bool(o.overtook), leading_distance_m=float(o.leading_distance),
-            collided=bool(o.collided), off_track=bool(o.off_track), overtakes=int(o.overtakes),
-            lap_time_s=bk.lap_time_s(self.tally), laps=list(self.tally.laps),
-            progress_m=[float(x) for x in self.state.progress],
-            rejected_controls=dict(zip(self.cars, self.rejected)), stale_events=self.stale_events,
-        )
+        return bk.race_summary(self.jax.device_get(self.core.outcome(self.first, self.state)), self.tally,
+                               self.state.progress, self.cars, str(self.p["track"]), int(self.p["seed"]),
+                               bool(self.p["lockstep"]), self.k, self.stamp_ns() / 1e9, wall,
+                               self.ledger.rejected, self.stale_events)
 
     def write_summary(self, interrupted=False) -> dict:
         """Print the summary (one SUMMARY line) and write summary_file if set."""
