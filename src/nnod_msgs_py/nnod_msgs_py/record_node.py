@@ -39,6 +39,7 @@ from typing import Iterable, Sequence
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 
 from .bag import BagError, BagWriter, message_class
 from .node_params import close_ros, init_ros_stoppable, split_ros_args, wants_wall_time
@@ -136,7 +137,6 @@ class Recorder:
         self._dirty = False
         self.counts: dict[str, int] = {}
         if sim_time:  # the node clock reads 0 both before the first /clock and at sim time 0
-            from rosgraph_msgs.msg import Clock
             node.create_subscription(Clock, "/clock", self._on_clock, qos_profile(DEFAULT_QOS))
 
     def _on_clock(self, msg) -> None:

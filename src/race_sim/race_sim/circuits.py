@@ -18,6 +18,7 @@ of a seed uses numpy's `default_rng([seed, k])`, so a seed always gives the same
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from . import default_track as dtk
 
@@ -57,8 +58,6 @@ def _draw_layout(rng: np.random.Generator):
 
 
 def _self_clear(xy: np.ndarray, ds: float, clearance: float) -> bool:
-    from scipy.spatial import cKDTree
-
     sub = xy[:: max(1, int(round(2.0 / ds)))]
     m = len(sub)
     for i, j in cKDTree(sub).query_pairs(clearance):

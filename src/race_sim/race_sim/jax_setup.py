@@ -23,7 +23,7 @@ def cache_dir() -> pathlib.Path:
 
 
 def configure(float64: bool = True) -> None:
-    import jax
+    import jax  # here, not at the top: split_host must run before JAX is first imported
 
     jax.config.update("jax_enable_x64", float64)
     d = cache_dir()

@@ -28,6 +28,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from scipy.sparse import diags, eye
+from scipy.sparse.linalg import spsolve
 
 __all__ = ["SpeedLimits", "racing_line", "path_geometry", "speed_profile", "lap_time",
            "RACE_MARGIN", "KAPPA_MAX"]
@@ -104,9 +106,6 @@ def racing_line(kappa: np.ndarray, ds: float, w_left, w_right, *, margin: float 
     (module docstring). A primal-dual active-set method; the last iterate is clipped to the
     bounds if the active set has not settled within max_iter.
     """
-    from scipy.sparse import diags, eye
-    from scipy.sparse.linalg import spsolve
-
     kappa = np.asarray(kappa, float)
     m = len(kappa)
     hi = np.broadcast_to(np.asarray(w_left, float) - margin, (m,)).copy()
