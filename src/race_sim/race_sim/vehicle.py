@@ -19,9 +19,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-STATE_FIELDS = ("x", "y", "psi", "v")
-CONTROL_FIELDS = ("a", "delta")
-
 
 class VehicleParams(NamedTuple):
     """Geometry and limits of one car (the racing parameters of KLGame, Lidard et al. 2024)."""
