@@ -108,11 +108,11 @@ def split_cli(parser: argparse.ArgumentParser, argv: list[str] | None):
     return ns, unknown + ros
 
 
-def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
-    """(own arguments, ROS arguments): ``--ros-args ... [--]`` blocks go to ROS, as
-    ``rclpy.utilities.remove_ros_args`` does, without importing rclpy (fast ``--help``)."""
+def split_ros_args(argv: Sequence[str] | None) -> tuple[list[str], list[str]]:
+    """(own arguments, ROS arguments) of argv (None: sys.argv[1:]): ``--ros-args ... [--]``
+    blocks go to ROS, as ``rclpy.utilities.remove_ros_args`` does, without rclpy."""
     own, ros, in_ros = [], [], False
-    for arg in argv:
+    for arg in (sys.argv[1:] if argv is None else argv):
         if arg == "--ros-args":
             in_ros = True
             ros.append(arg)

@@ -164,7 +164,7 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    own, ros = split_ros_args(sys.argv[1:] if argv is None else argv)
+    own, ros = split_ros_args(argv)
     return replay(parse_args(own), ros)
 
 
