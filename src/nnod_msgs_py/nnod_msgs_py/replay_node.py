@@ -24,12 +24,14 @@ import time
 import warnings
 from typing import Sequence
 
+import rclpy
 import yaml
+from rosgraph_msgs.msg import Clock
 
-from .bag import BagError, BagReader, BagTruncatedWarning, message_class
-from .node_params import close_ros, init_ros_stoppable
-from .record_node import qos_profile_of, split_ros_args
-from .topics import DEFAULT_QOS, QosSpec, find_topic
+from .bag import BagError, BagReader, BagTruncatedWarning, message_class, reported_truncation
+from .node_params import close_ros, init_ros_stoppable, split_ros_args
+from .msg_fields import stamp_from_ns
+from .topics import DEFAULT_QOS, QosSpec, find_topic, qos_profile
 
 CLOCK = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
@@ -93,9 +95,9 @@ class Player:
             except BagError as exc:
                 node.get_logger().warn(f"not replaying {topic}: {exc}")
                 continue
-            self.pubs[topic] = node.create_publisher(cls, topic, qos_profile_of(qos))
+            self.pubs[topic] = node.create_publisher(cls, topic, qos_profile(qos))
         if self.synth_clock:
-            self._clock_pub = node.create_publisher(message_class(CLOCK_TYPE), CLOCK, qos_profile_of(DEFAULT_QOS))
+            self._clock_pub = node.create_publisher(message_class(CLOCK_TYPE), CLOCK, qos_profile(DEFAULT_QOS))
         self.counts = {t: 0 for t in self.pubs}
         self._last_clock_ns = -1
 
@@ -111,9 +113,6 @@ class Player:
 
     def play(self, rate: float = 1.0, start_s: float = 0.0, stop=lambda: False) -> None:
         """One pass over the bag: messages from ``start_s`` [s] after the bag's first log time."""
-        from rosgraph_msgs.msg import Clock
-
-        from .wrappers import stamp_from_ns
         t_bag0 = t_wall0 = None
         for m in self.reader.messages(raw=True):
             if stop():
@@ -165,20 +164,19 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    own, ros = split_ros_args(sys.argv[1:] if argv is None else argv)
-    args = parse_args(own)
+    own, ros = split_ros_args(argv)
+    return replay(parse_args(own), ros)
+
+
+def replay(args: argparse.Namespace, ros: list[str]) -> int:
+    """Play args.bag (once, or looped until SIGINT / SIGTERM); 1 with a message on a bad bag."""
     try:
         reader = BagReader(args.bag)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", BagTruncatedWarning)
+        with reported_truncation("nnod-replay: warning: "):
             channels = bag_channels(reader)
-        for text in dict.fromkeys(str(w.message) for w in caught):
-            print(f"nnod-replay: warning: {text}", file=sys.stderr)
     except BagError as exc:
         print(f"nnod-replay: error: {exc}", file=sys.stderr)
         return 1
-
-    import rclpy
 
     stopped = init_ros_stoppable("nnod-replay", ros)
     node = rclpy.create_node("nnod_replay")
