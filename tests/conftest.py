@@ -44,7 +44,7 @@ ROS_FILES = {"test_ros_race.py", "test_ros_faults.py", "test_ros_respawn_reset.p
              "test_viz.py", "test_ros_state_gate.py", "test_ros_launcher_brake.py",
              "test_ros_control_accounting.py", "test_demo_guide.py", "test_colcon.py"}  # start nodes as processes over DDS
 SLOW_FILES = {"test_learning.py", "test_evaluation.py", "test_figures.py", "test_indecision_game.py",
-              "test_laps.py", "test_tools_behave.py", "test_bag_repair.py"}
+              "test_laps.py", "test_tools_behave.py", "test_bag_repair.py", "test_opinion_learning.py"}
 SLOW_TESTS = {"test_faster_ego_passes_slower_rival_safely_in_a_20s_race"}  # test_racing_game.py
 
 

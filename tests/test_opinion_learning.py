@@ -125,3 +125,48 @@ def test_mcnemar_exact():
     assert (r["b01"], r["b10"]) == (8, 0) and abs(r["p"] - 2 / 256) < 1e-12
     assert mcnemar(a, a)["p"] == 1.0
     assert abs(mcnemar(np.array([1, 0, 1, 0], bool), np.array([0, 1, 0, 1], bool))["p"] - 1.0) < 1e-12
+
+
+def test_expert_beats_the_fixed_weight_game_on_overtakes(track):
+    """The demonstrator must be worth imitating: on 10 seeded scenarios (seed 11, neither the
+    data, the evaluation nor the expert's tuning races) of 20 s it overtakes more often than the
+    fixed-weight game, at an equal or better safe rate."""
+    from nnod_planner.evaluation.eval import draw_trials, ego_weights
+    from nnod_planner.learning.expert import expert_policy
+
+    game = RacingGame(n_cars=2)
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
+    q0s, thetas, _ = draw_trials(11, 10, track, "id")
+    rival = game_policy(game, 1, None, cost)
+    egos = {"game": (game_policy(game, 0, ego_weights(2), cost), False), "expert": (expert_policy(game, cost), True)}
+    out = {}
+    for name, (ego, privileged) in egos.items():
+        run = jax.jit(jax.vmap(lambda q, th: run_race(track, q, (ego, rival), 200,
+                                                       params=(th if privileged else None, th)).outcome))
+        o = jax.tree_util.tree_map(np.asarray, run(q0s, thetas))
+        out[name] = (int(o.safe.sum()), int(o.overtook.sum()))
+    assert out["expert"][1] > out["game"][1] and out["expert"][0] >= out["game"][0], out
+
+
+def test_dagger_labels_are_the_experts_controls_on_the_policys_states(track):
+    from nnod_planner.learning.dagger import shadow
+    from nnod_planner.learning.expert import expert_policy
+
+    game = RacingGame(n_cars=2, horizon=6, max_iter=3)
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
+    pred = make_predictor("e2e_bc", 2, (8,))
+    p = jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), pred.init(jax.random.PRNGKey(1)))
+    bc = model_policy(pred, p, game, 0, cost)
+    ex = expert_policy(game, cost)
+    q0 = grid_start(track, 100.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([14.0, 13.0]))
+    th = jnp.asarray(np.array([[0, 0, 1.0, 0], [10.0, 0.5, 0, 0]]))
+    rival = game_policy(game, 1, None, cost)
+    res = run_race(track, q0, (shadow(bc, ex), rival), 5, params=((None, th), th))
+    solo = run_race(track, q0, (bc, rival), 5, params=(None, th))
+    np.testing.assert_array_equal(np.asarray(res.q), np.asarray(solo.q))  # the policy drives
+    # the label at tick k is what the expert does at the policy's state k (its memory carried)
+    mem = ex.init(th, q0, track)
+    for k in range(5):
+        st = jax.tree_util.tree_map(lambda a: a[k], res.states)
+        u, mem, _ = ex.act(th, mem, st, track)
+        np.testing.assert_allclose(np.asarray(res.info[0][k]), np.asarray(u), atol=1e-6)

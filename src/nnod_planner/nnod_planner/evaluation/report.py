@@ -25,8 +25,8 @@ PAPER = {
 }
 PAPER_ENDURANCE = {"neural_nod": (101.4, 9, 0), "mlp_ig": (114.2, 7, 2), "e2e_bc": (110.1, 9, 3)}
 NAMES = {"neural_nod": "Neural NOD", "mlp_ig": "MLP-IG", "e2e_bc": "E2E-BC", "game": "fixed-weight game (ours only)",
-         "nod_prior": "untrained NOD prior (ours only)", "neural_nod_unguarded": "Neural NOD without the guard (ours only)"}
-ORDER = ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded", "nod_prior", "game")
+         "nod_prior": "untrained Neural NOD prior (ours only)", "expert": "expert, knows the rival (ours only)", "neural_nod_unguarded": "Neural NOD without the guard (ours only)"}
+ORDER = ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded", "nod_prior", "game", "expert")
 
 
 def _pct(x, ci=None) -> str:
@@ -37,11 +37,16 @@ def _pct(x, ci=None) -> str:
 def eval_table(results: pathlib.Path, setting: str) -> str:
     path = results / f"eval_{setting}_100.json"
     head = ("| method | paper SR | paper OR | paper AELD (m) | ours SR [95 % CI] | ours OR [95 % CI] | "
-            "ours AELD (m, mean +- std) | collisions / off-tracks |\n|---|---|---|---|---|---|---|---|")
+            "ours AELD (m, mean +- std) | collisions / off-tracks | McNemar p vs Neural NOD (SR / OR) |"
+            "\n|---|---|---|---|---|---|---|---|---|")
     if not path.is_file():
-        return head + f"\n| (not run: {path} missing) | | | | | | | |"
-    methods = json.loads(path.read_text())["methods"]
-    rows = [head]
+        return head + f"\n| (not run: {path} missing) | | | | | | | | |"
+    doc = json.loads(path.read_text())
+    methods, cfg = doc["methods"], doc.get("config", {})
+    mc = doc.get("mcnemar_vs_neural_nod", {})
+    rows = [f"Protocol: {cfg.get('trials', '?')} paired trials (every method the same starts and rivals), seed "
+            f"{cfg.get('seed', '?')}, races of {cfg.get('duration', '?')} s, track {cfg.get('track', '?')}; "
+            f"Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
     for m in [m for m in ORDER if m in methods or m in PAPER[setting]]:
         p = PAPER[setting].get(m)
         ps = ("-", "-", "-") if p is None else (f"{p[0]} %", f"{p[1]} %", "-" if p[2] is None else f"{p[2]}")
@@ -51,7 +56,9 @@ def eval_table(results: pathlib.Path, setting: str) -> str:
                     f"{r['AELD_mean']:.1f} +- {r['AELD_std']:.1f}", f"{r['n_collided']} / {r['n_off_track']}")
         else:
             ours = ("not run", "", "", "")
-        rows.append(f"| {NAMES.get(m, m)} | {' | '.join(ps)} | {' | '.join(ours)} |")
+        t = mc.get(m)
+        mcn = "-" if t is None else f"{t['SR']['p']:.2g} / {t['OR']['p']:.2g}"
+        rows.append(f"| {NAMES.get(m, m)} | {' | '.join(ps)} | {' | '.join(ours)} | {mcn} |")
     return "\n".join(rows)
 
 

@@ -565,6 +565,14 @@ def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = 
     return Windows(np.stack(xs), np.stack(mxs), np.stack(us), np.stack(mus), np.asarray(ep), np.asarray(st), skipped)
 
 
+def concat_windows(a: Windows, b: Windows) -> Windows:
+    """The windows of a then b (b's episode indices shifted past a's)."""
+    off = int(a.episode.max()) + 1 if len(a) else 0
+    cat = lambda f: np.concatenate([getattr(a, f), getattr(b, f)])
+    return Windows(cat("x"), cat("mask_x"), cat("u"), cat("mask_u"), np.concatenate([a.episode, b.episode + off]),
+                   cat("start"), a.skipped + b.skipped)
+
+
 def pad_windows(w: Windows, horizon: int) -> Windows:
     """Windows of W steps extended to `horizon` >= W steps with unobserved (masked) entries:
     the inverse game then plays the planners' horizon and is compared with the first W steps."""

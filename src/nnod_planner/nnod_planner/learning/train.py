@@ -71,10 +71,13 @@ class TrainConfig(NamedTuple):
     patience: int = 5
     max_iter: int = 15  # forward ILQ iterations per solve (the planners' budget: train what is deployed)
     restarts: int = 1  # forward solves from the previous solution (inverse_game.forward_solve)
-    warm_start: bool = True  # start each window's forward solve from its equilibrium of the last epoch
+    warm_start: bool = False  # start each window's forward solve from its equilibrium of the last epoch (it drifts: off)
     tol: float = 5e-3  # the planners' convergence tolerance
     carry: int = 10  # neural_nod: ticks of carried opinions backpropagated into each window
     weight_decay: float = 0.0  # AdamW decoupled weight decay (regularisation)
+    dagger_rounds: int = 0  # e2e_bc: DAgger rounds after the base epochs (dagger.py)
+    dagger_races: int = 20  # races per DAgger round
+    dagger_epochs: int = 10  # epochs per DAgger round
     select_races: int = 20  # closed-loop validation races of checkpoint selection (0: by loss only)
     select_duration: float = 20.0  # s
     sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
@@ -346,6 +349,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     from .inverse_game import Sigma, game_for
     from .learned_policy import opinion_unroll
     from .networks import Norm, make_predictor, prior_params
+    from .dagger import dagger_episodes
     from .select import VAL_SEED, closed_loop_table, select
     from .select import summary as selection_summary
 
@@ -438,15 +442,34 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     t_start = time.perf_counter()
     if not state["history"]:  # the untrained model's validation loss, for reference
         state["history"].append(dict(epoch=0, train=None, val=evaluate(params, w_va), seconds=0.0))
-    for epoch in range(state["epoch"], cfg.epochs):
+    # DAgger (e2e_bc): after the base epochs, `dagger_rounds` rounds of `dagger_epochs` epochs,
+    # each on the windows so far plus the expert's relabelling of the states the current best
+    # policy visits (dagger.py); a round's episodes are kept in --out, so --resume continues.
+    rounds = cfg.dagger_rounds if cfg.model == "e2e_bc" else 0
+    total = cfg.epochs + rounds * cfg.dagger_epochs
+    round_of = lambda ep: 0 if ep < cfg.epochs else 1 + (ep - cfg.epochs) // max(cfg.dagger_epochs, 1)
+    have_rounds = 0
+    epoch = state["epoch"]
+    while epoch < total:
+        r = round_of(epoch)
+        while have_rounds < r:  # this round's relabelled episodes join the training windows
+            have_rounds += 1
+            eps = dagger_episodes(out, have_rounds, pred, best, ccfg, cfg, manifest["seed"])
+            w_tr = D.concat_windows(w_tr, D.make_windows(eps, cfg.window, cfg.stride))
         if state["bad_epochs"] >= cfg.patience:
-            break
+            if r >= rounds:
+                break
+            epoch = state["epoch"] = cfg.epochs + r * cfg.dagger_epochs  # early stop of this phase: next round
+            state["bad_epochs"] = 0
+            continue
+        if epoch == cfg.epochs + (r - 1) * cfg.dagger_epochs and r > 0:
+            state["bad_epochs"] = 0
         t0 = time.perf_counter()
         order = np.random.default_rng([cfg.seed, epoch]).permutation(len(w_tr))
         Z = np.asarray(unroll(params)) if carry else None
         n_b = max(1, len(order) // B)
         losses = []
-        bar = tqdm(range(n_b), desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}", unit="batch",
+        bar = tqdm(range(n_b), desc=f"{cfg.model} epoch {epoch + 1}/{total}", unit="batch",
                    disable=not progress, leave=False)
         for i in bar:
             idx = order[i * B:(i + 1) * B]
@@ -460,7 +483,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
             bar.set_postfix(loss=f"{losses[-1]:.4g}")
         bar.close()
         val = evaluate(params, w_va)
-        rec = dict(epoch=epoch + 1, train=float(np.mean(losses)), val=val, seconds=time.perf_counter() - t0)
+        rec = dict(epoch=epoch + 1, train=float(np.mean(losses)), val=val, seconds=time.perf_counter() - t0,
+                   dagger_round=r, train_windows=len(w_tr))
         state["history"].append(rec)
         if np.isfinite(val) and val < state["best_val"]:
             state.update(best_val=val, best_epoch=epoch + 1, bad_epochs=0)
@@ -469,7 +493,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
                             dict(sidecar_base, summary=dict(best_val=val, best_epoch=epoch + 1)))
         else:
             state["bad_epochs"] += 1
-        state["epoch"] = epoch + 1
+        state["epoch"] = epoch = epoch + 1
         blob = serialization.to_bytes({"params": jax.device_get(params), "opt_state": jax.device_get(opt_state),
                                        "best": best})
         _atomic_write(out / "state.msgpack", blob)
@@ -542,6 +566,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--carry", type=int, default=d.carry,
                     help="neural_nod: ticks of carried opinions backpropagated into each window")
     ap.add_argument("--weight-decay", type=float, default=d.weight_decay, help="AdamW weight decay")
+    ap.add_argument("--dagger-rounds", type=int, default=d.dagger_rounds,
+                    help="e2e_bc: DAgger rounds (the expert relabels the states the policy visits)")
+    ap.add_argument("--dagger-races", type=int, default=d.dagger_races, help="races per DAgger round")
+    ap.add_argument("--dagger-epochs", type=int, default=d.dagger_epochs, help="epochs per DAgger round")
     ap.add_argument("--select-races", type=int, default=d.select_races,
                     help="closed-loop validation races of checkpoint selection (learning/select.py; 0: by loss)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
@@ -560,6 +588,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
                       weight_decay=a.weight_decay, select_races=a.select_races,
+                      dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
