@@ -57,7 +57,7 @@ def _real_windows(pred_kind, hidden, track, data, batch, window, horizon, seed, 
 
     _, episodes = D.load_dataset(data)
     w = D.make_windows(episodes, window, window)
-    stats = D.normalisation_stats(w, track, 2)
+    stats = D.normalisation_stats(w, track, 2, pred_kind)
     pred = make_predictor(pred_kind, 2, hidden, Norm(np.asarray(stats["feature_mean"]), np.asarray(stats["feature_std"])))
     rng = np.random.default_rng(seed)
     idx = []

@@ -1,6 +1,6 @@
 """DAgger for E2E-BC: the expert relabels the states the cloned policy visits.
 
-Round r races the current policy (the best parameters so far) as the ego in `dagger_races`
+Round r races the current policy (the parameters at the round's start) as the ego in `dagger_races`
 scenarios of the dataset's own draw (`scenario.draw_scenario` with keys fold_in(PRNGKey(seed),
 DAGGER_OFFSET + 1000 r + i): races the dataset never used) against the dataset's rival, with
 the expert (`expert.expert_policy`, knowing the rival) shadowing it: at every visited state the

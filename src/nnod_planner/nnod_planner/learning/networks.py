@@ -9,24 +9,25 @@ track and to the ego, so a model does not depend on where on the lap a race happ
   track at the ego:  kappa(s_0) (1/m), w_left(s_0), w_right(s_0) (m)
   per car i:         e_i (m, lateral offset, left +), psi_i - heading(s_i) (rad, wrapped), v_i (m/s)
   per rival j >= 1:  wrap(s_j - s_0) (m, arc-length gap), e_j - e_0 (m), v_j - v_0 (m/s)
-Networks see them standardised, (f - mean) / std with the training set's statistics
-(`data.normalisation_stats`, stored in each checkpoint's sidecar).
+E2E-BC also sees the road ahead (`lookahead`: per car the curvature 5, 10, 20, 30 m ahead, the
+offset from the racing line and the feasible speed v_ref; F = 24 for two cars): without a plan
+it cannot anticipate a corner. Networks see the features standardised, (f - mean) / std with
+the training set's statistics (`data.normalisation_stats`, stored in each checkpoint's sidecar).
 
 Models (paper, "Neural Synthesis of NOD"; baselines of the experiments):
   NeuralNOD  h_eta(x_t) -> every NOD parameter eta_t (d, b, alpha, gamma, beta, delta, lam; all
-             agents, `nod.constrain` makes them valid) and h_z0(x_0) -> z_0 [N, K].
-  MLPIG      x_t -> theta_t [N, K] (per-step cost weights of the fixed-weight game).
+             agents, `nod.constrain` makes them valid) and h_z0(x_0) -> z_0 [N, K] (opinions;
+             the game's weights are `costs.opinion_weights` of them).
+  MLPIG      x_t -> theta_t [N, K] = opinion_weights(z_p + network output) (bounded weights).
   E2EBC      x_t -> u_t [N, 2], tanh-bounded to the actuator box (a in [a_min, a_max],
              delta in [-delta_max, delta_max]).
 Each MLP has `hidden` layers (default 5 x 256, ReLU) and a linear output layer initialised
-small, so that an untrained model starts at its prior: z_0 and theta at `prior_weights`
-(ego inside 1, rival block 15), NOD parameters at the NOD prior (d = alpha = lam = 1, beta = 0.01, gamma = delta = 0:
-`NOD_RAW_OFFSET`),
-controls at the middle of the box. The NOD bias is b = d * prior_weights + (network term), so
-the untrained NOD holds the prior weights (its neutral point is at the prior instead of at 0,
-where d > 0 would let every weight decay within about 1/d s of the plan). Outputs that weight options are scaled per slot
-(`option_scale`: rival block x10, others x1) so one network output unit covers each weight's
-natural range. Parameters are float32; inputs may be float64 (computation promotes).
+small, so that an untrained model starts near its prior (`prior_params`: exactly at it): the
+fixed-weight game's weights (`prior_weights`: ego overtake 2, inside 1; rival block 15) as the
+opinions z_p (`prior_opinions`), an equilibrium of the prior NOD (d = alpha = 1, lam =
+PRIOR_LAM = 1.5, beta = 0.01, gamma = delta = 0: `NOD_RAW_OFFSET`; b = d z_p - lam S(z_p) +
+network term), controls at the middle of the box. Parameters are float32; inputs may be
+float64 (computation promotes).
 
 `Predictor` bundles a model with its normalisation as pure functions of (params, track, q),
 used by the losses in training and by a planner at run time.
@@ -52,26 +53,44 @@ MODEL_KINDS = ("neural_nod", "mlp_ig", "e2e_bc")
 DEFAULT_HIDDEN = (256,) * 5
 
 
-def n_features(n_cars: int) -> int:
-    return 3 + 3 * n_cars + 3 * (n_cars - 1)
+LOOKAHEAD = (5.0, 10.0, 20.0, 30.0)  # m ahead of each car at which E2E-BC sees the curvature
 
 
-def features(track: trk.Track, q: jax.Array) -> jax.Array:
-    """Relative features of joint states q [..., N, 4] -> [..., F] (module docstring)."""
+def lookahead(kind: str) -> bool:
+    """E2E-BC maps states to controls directly, so it also sees the road ahead (the game models'
+    plans look ahead themselves)."""
+    return kind == "e2e_bc"
+
+
+def n_features(n_cars: int, ahead: bool = False) -> int:
+    return 3 + 3 * n_cars + 3 * (n_cars - 1) + (len(LOOKAHEAD) + 2) * n_cars * ahead
+
+
+def features(track: trk.Track, q: jax.Array, ahead: bool = False) -> jax.Array:
+    """Relative features of joint states q [..., N, 4] -> [..., F] (module docstring); with
+    `ahead` also per car the curvature LOOKAHEAD m ahead (1/m), the offset from the racing line
+    and the feasible speed v_ref (m/s) at the car."""
     s, e, dpsi = trk.frenet_pose(track, q[..., :2], q[..., 2])  # [..., N]
     tp = trk.lookup(track, s[..., 0])
     v = q[..., 3]
     ds = trk.wrap_ds(track, s[..., 1:] - s[..., :1])
     parts = [jnp.stack([tp.kappa, tp.w_left, tp.w_right], -1), e, dpsi, v,
              ds, e[..., 1:] - e[..., :1], v[..., 1:] - v[..., :1]]
+    if ahead:
+        at = trk.lookup(track, s)
+        parts += [trk.lookup(track, jnp.mod(s + d, track.length)).kappa for d in LOOKAHEAD]
+        parts += [e - at.e_race, at.v_ref]
     return jnp.concatenate(parts, -1)
 
 
-def std_floor(n_cars: int) -> np.ndarray:
+def std_floor(n_cars: int, ahead: bool = False) -> np.ndarray:
     """Smallest standard deviation used to standardise each feature [F] (a feature that barely
     varies in a small dataset, e.g. the width of a constant-width track, is not blown up)."""
-    return np.concatenate([[5e-3, 0.5, 0.5], np.full(n_cars, 0.2), np.full(n_cars, 0.02), np.full(n_cars, 0.5),
-                           np.full(n_cars - 1, 1.0), np.full(n_cars - 1, 0.2), np.full(n_cars - 1, 0.5)])
+    base = [[5e-3, 0.5, 0.5], np.full(n_cars, 0.2), np.full(n_cars, 0.02), np.full(n_cars, 0.5),
+            np.full(n_cars - 1, 1.0), np.full(n_cars - 1, 0.2), np.full(n_cars - 1, 0.5)]
+    if ahead:
+        base += [np.full(n_cars, 5e-3)] * len(LOOKAHEAD) + [np.full(n_cars, 0.2), np.full(n_cars, 0.5)]
+    return np.concatenate(base)
 
 
 def prior_weights(n_cars: int, block: float = 15.0) -> np.ndarray:
@@ -221,6 +240,11 @@ class Norm(NamedTuple):
         F = n_features(n_cars)
         return Norm(np.zeros(F), np.ones(F))
 
+    @staticmethod
+    def identity_for(kind: str, n_cars: int) -> "Norm":
+        F = n_features(n_cars, lookahead(kind))
+        return Norm(np.zeros(F), np.ones(F))
+
 
 def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN) -> nn.Module:
     """The Flax module of a model kind (`MODEL_KINDS`)."""
@@ -252,14 +276,14 @@ class Predictor(NamedTuple):
         return self.module.n_cars
 
     def init(self, key, dtype=jnp.float32):
-        F = n_features(self.module.n_cars)
+        F = n_features(self.module.n_cars, lookahead(self.kind))
         f = jnp.zeros((F,), dtype)
         if self.kind == "neural_nod":
             return jax.jit(self.module.init)(key, f, f)["params"]
         return jax.jit(self.module.init)(key, f)["params"]
 
     def _f(self, track, q):
-        return self.norm.apply(features(track, q))
+        return self.norm.apply(features(track, q, lookahead(self.kind)))
 
     def z0(self, params, track, q0):
         return self.module.apply({"params": params}, self._f(track, q0), method=NeuralNOD.z0)
@@ -276,5 +300,5 @@ class Predictor(NamedTuple):
 
 def make_predictor(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN,
                    norm: Norm | None = None) -> Predictor:
-    norm = Norm.identity(n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
+    norm = Norm.identity_for(kind, n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
     return Predictor(kind, make_module(kind, n_cars, hidden), norm)

@@ -366,7 +366,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     if max_windows:
         w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
         w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
-    stats = D.normalisation_stats(w_tr, track, n_cars)
+    stats = D.normalisation_stats(w_tr, track, n_cars, cfg.model)
     horizon = max(cfg.horizon, cfg.window)
     if cfg.model != "e2e_bc":
         w_tr, w_va = D.pad_windows(w_tr, horizon), D.pad_windows(w_va, horizon)
@@ -443,8 +443,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     if not state["history"]:  # the untrained model's validation loss, for reference
         state["history"].append(dict(epoch=0, train=None, val=evaluate(params, w_va), seconds=0.0))
     # DAgger (e2e_bc): after the base epochs, `dagger_rounds` rounds of `dagger_epochs` epochs,
-    # each on the windows so far plus the expert's relabelling of the states the current best
-    # policy visits (dagger.py); a round's episodes are kept in --out, so --resume continues.
+    # each on the windows so far plus the expert's relabelling of the states the current policy
+    # visits (dagger.py); a round's episodes are kept in --out, so --resume continues.
     rounds = cfg.dagger_rounds if cfg.model == "e2e_bc" else 0
     total = cfg.epochs + rounds * cfg.dagger_epochs
     round_of = lambda ep: 0 if ep < cfg.epochs else 1 + (ep - cfg.epochs) // max(cfg.dagger_epochs, 1)
@@ -454,7 +454,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         r = round_of(epoch)
         while have_rounds < r:  # this round's relabelled episodes join the training windows
             have_rounds += 1
-            eps = dagger_episodes(out, have_rounds, pred, best, ccfg, cfg, manifest["seed"])
+            eps = dagger_episodes(out, have_rounds, pred, jax.device_get(params), ccfg, cfg, manifest["seed"])
             w_tr = D.concat_windows(w_tr, D.make_windows(eps, cfg.window, cfg.stride))
         if state["bad_epochs"] >= cfg.patience:
             if r >= rounds:
