@@ -124,7 +124,9 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType({
         "ego/overtake, rival/block), position = z."),
     "cost_weights": TopicSpec(
         "/{agent}/cost_weights", "sensor_msgs/msg/JointState", DEFAULT_QOS, "1 (cost weight)",
-        "Cost weights theta actually used by this agent's game, same layout as opinion."),
+        "Cost weights theta of those opinions in this agent's game, same layout as opinion: Neural NOD's "
+        "bounded, non-negative map `costs.opinion_weights` of the opinions; the opinions themselves for the "
+        "other game policies."),
     "nod_params": TopicSpec(
         "/{agent}/nod_params", "sensor_msgs/msg/JointState", DEFAULT_QOS, "1 (d, b, lam: 1/s)",
         "NOD parameters predicted by the network: name = labels such as d/ego/overtake, "

@@ -260,9 +260,11 @@ OUTCOME_KEYS = {"safe": "safe", "overtook": "overtook", "leading_distance": "lea
                 "collided": "collided", "off_track": "off_track", "overtakes": "overtakes"}
 
 
-def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, float32: bool, bc_rival: bool) -> dict:
+def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, float32: bool, bc_rival: bool,
+                     theta_r=None) -> dict:
     """The params YAML document of one --ros trial: the trial's start for the sim, the ego's
-    weights / checkpoint and every planner's cost (per-car speed scales) and horizon."""
+    weights / checkpoint, the rival's drawn weights theta_r [N, K] (its game) and every
+    planner's cost (per-car speed scales) and horizon."""
     import numpy as np
 
     common = {"horizon": int(horizon), "float32": bool(float32),
@@ -279,10 +281,12 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
            "/ego_planner": {"ros__parameters": ego}}
     if bc_rival:
         doc["/rival_planner"] = {"ros__parameters": {"checkpoint": str(_checkpoint("e2e_bc", ctx._replace(subdir="")))}}
+    elif theta_r is not None:
+        doc["/rival_planner"] = {"ros__parameters": {"weights": np.asarray(theta_r, float).reshape(-1).tolist()}}
     return doc
 
 
-def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_rival: bool, progress: bool = True,
+def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_rival: bool, thetas=None, progress: bool = True,
                  done: dict | None = None, on_batch=None, log=None):
     """Race every trial as a lockstep nnod-race (sim, two planners, separate processes over DDS)
     -> (outcome dict of numpy arrays [n], timing dict), as `evaluate` (done / on_batch / log
@@ -302,7 +306,8 @@ def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_riva
     with tempfile.TemporaryDirectory(prefix="nnod-eval-ros-") as work:
         for i in tqdm([i for i in range(len(q0s)) if i not in done], desc=f"{method} (ros)",
                       disable=not progress, unit="race"):
-            doc = ros_trial_params(method, ctx, q0s[i], cost, args.horizon, args.float32, bc_rival)
+            doc = ros_trial_params(method, ctx, q0s[i], cost, args.horizon, args.float32, bc_rival,
+                                   None if thetas is None else thetas[i])
             pfile = os.path.join(work, f"trial{i}.yaml")
             with open(pfile, "w") as f:
                 yaml.safe_dump(doc, f)
@@ -435,7 +440,7 @@ def main(argv=None) -> int:
         label = method_label(m, ctx)
         if args.ros:
             res, timing = ros_evaluate(m, ctx, np.asarray(q0s), np.asarray(blocks), cost, args,
-                                       args.setting == "bc_rival", progress=not args.no_progress,
+                                       args.setting == "bc_rival", np.asarray(thetas), progress=not args.no_progress,
                                        done=partial.batches.get(m), on_batch=functools.partial(partial.add, m),
                                        log=say)
         else:
