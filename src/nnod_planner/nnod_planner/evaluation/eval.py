@@ -164,9 +164,7 @@ def race_with_theta(track, q0, theta, policies: tuple, steps: int):
     from race_sim.runner import run_race
 
     res = run_race(track, q0, policies, steps, params=(theta, theta))
-    info = res.info[0]
-    fallback = info["fallback"] if isinstance(info, dict) else info.fallback  # the expert's info is a dict
-    return res.outcome, res.q[1:, 0, 3].mean(), jnp.sum(fallback)
+    return res.outcome, res.q[1:, 0, 3].mean(), jnp.sum(res.info[0].fallback)
 
 
 @functools.lru_cache(maxsize=None)

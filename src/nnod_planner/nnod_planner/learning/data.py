@@ -206,9 +206,9 @@ def _race(cfg: CollectConfig, track, q0, theta_r, delay, key):
     pre = lambda a: a[:-1]  # the state each tick's control answers
     _, e = jax.vmap(lambda q: trk.frenet(track, q[:, :2]))(pre(st.q))
     out = dict(q=pre(st.q), s=pre(st.s), e=e, progress=pre(st.progress), collided=pre(st.collided),
-               off_track=pre(st.off_track), u=res.u, theta=info["theta"], option=info["option"], J=info["J"],
-               fallback=jnp.stack([info["fallback"], res.info[1].fallback], -1),
-               iterations=jnp.stack([info["iterations"], res.info[1].iterations], -1))
+               off_track=pre(st.off_track), u=res.u, theta=info.theta, option=info.option, J=info.J,
+               fallback=jnp.stack([info.fallback, res.info[1].fallback], -1),
+               iterations=jnp.stack([info.iterations, res.info[1].iterations], -1))
     last = res.final
     _, e_last = trk.frenet(track, last.q[:, :2])
     final = dict(q=last.q, s=last.s, e=e_last, progress=last.progress, collided=last.collided,

@@ -56,6 +56,18 @@ class ExpertConfig(NamedTuple):
         return th.at[:, 0, :4].set(ego)
 
 
+class ExpertInfo(NamedTuple):
+    """What the expert reports each tick (its `act` info)."""
+
+    option: jax.Array  # [] int, index into ExpertConfig.options
+    theta: jax.Array  # [N, K] weights of the chosen game
+    J: jax.Array  # [C] smoothed scores
+    unsafe: jax.Array  # [C] bool
+    fallback: jax.Array  # [] bool, the minimal-risk control was applied
+    iterations: jax.Array  # [] int, ILQ iterations of the chosen solve
+    plan: jax.Array  # [N, T+1, 4]
+
+
 def plan_score(track, X, q_dim: int, cost: CostParams, cfg: ExpertConfig):
     """Score of one plan X [T+1, nx] (module docstring) -> (J [], unsafe [] bool)."""
     q = X[:, :q_dim].reshape(X.shape[0], -1, 4)
@@ -66,20 +78,18 @@ def plan_score(track, X, q_dim: int, cost: CostParams, cfg: ExpertConfig):
     c0 = jax.vmap(lambda x: _circles(x, cost))(q[:, 0])  # [T+1, 2, 2]
     d_safe = 2 * cost.prox_radius + cfg.safety_margin
     close = jnp.zeros((), bool)
-    lead = jnp.zeros((), X.dtype)
     for j in range(1, q.shape[1]):
         cj = jax.vmap(lambda x: _circles(x, cost))(q[:, j])
         d = jnp.sqrt(jnp.sum((c0[:, :, None] - cj[:, None]) ** 2, -1))
         close = close | jnp.any(d < d_safe)
-        lead = jnp.where(j == 1, trk.wrap_ds(track, s[-1, 0] - s[-1, j]), lead)
+    lead = trk.wrap_ds(track, s[-1, 0] - s[-1, 1])  # over rival 1, as the race is scored
     unsafe = off | close
     return -lead + cfg.unsafe_cost * unsafe, unsafe
 
 
 def expert_policy(game: RacingGame, cost: CostParams = CostParams(), cfg: ExpertConfig = ExpertConfig()) -> Policy:
     """The expert as a race_sim.runner.Policy of car 0; params = theta_r [N, K] (the rival's
-    true weights). memory (U [C, T, N, 2], option [] int, J [C]); info dict(option, theta
-    [N, K] of the chosen game, J [C], unsafe [C], fallback, iterations, plan [N, T+1, 4])."""
+    true weights). memory (U [C, T, N, 2], option [] int, J [C]); info an ExpertInfo."""
     game = game._replace(opinion="fixed")
     C = len(cfg.options)
     mask = option_mask(game.n_cars)
@@ -108,8 +118,7 @@ def expert_policy(game: RacingGame, cost: CostParams = CostParams(), cfg: Expert
         cold = game.initial_controls(track, qs)
         U_next = jnp.where(ok[:, None, None, None], jax.vmap(shift_controls)(sols.U), cold[None])
         qp, _ = game.unpack(sol.X)
-        info = dict(option=new, theta=thetas[new], J=J, unsafe=unsafe, fallback=fb, iterations=sol.iterations,
-                    plan=jnp.moveaxis(qp, 1, 0))
+        info = ExpertInfo(new, thetas[new], J, unsafe, fb, sol.iterations, jnp.moveaxis(qp, 1, 0))
         return u, (U_next, new, J), info
 
     return Policy(init, act)
