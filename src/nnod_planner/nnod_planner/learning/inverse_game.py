@@ -216,12 +216,14 @@ def carried_opinions(pred: Predictor, game: RacingGame, params, track, ctx: Opin
     mask = option_mask(pred.n_cars)
 
     def body(z, inp):
-        q, valid, first = inp
-        z = jnp.where(first, pred.z0(params, track, q), z)
+        q, valid = inp
         zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, game.dt, game.nod_method)
         return jnp.where(valid, zn, z), None
 
-    z, _ = jax.lax.scan(body, ctx.z_hist, (ctx.q_hist, ctx.valid, ctx.first))
+    # a context that reaches back to the race's tick 0 starts there from h_z0 (the ticks before
+    # it are not valid), one network evaluation instead of one per tick
+    start = jnp.where(jnp.any(ctx.first), pred.z0(params, track, ctx.q_hist[jnp.argmax(ctx.first)]), ctx.z_hist)
+    z, _ = jax.lax.scan(body, start, (ctx.q_hist, ctx.valid))
     return jnp.where(ctx.at_start, pred.z0(params, track, q_start), z)
 
 
