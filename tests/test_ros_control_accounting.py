@@ -48,6 +48,20 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
             m.header.stamp = stamp_from_ns(0)
             pub.publish(m)
 
+        # Handshake: the sim cannot count what DDS dropped before its reader matched this
+        # writer (it sees sequence numbers only from the first delivered message on), so valid
+        # controls go out until one is received; the settled counts are the baseline.
+        def received():
+            return int(lis.sim_diagnostics().get("controls.ego.received", 0))
+
+        deadline = time.monotonic() + 60
+        while not received():
+            assert time.monotonic() < deadline, "the sim never received a handshake control"
+            marker()
+        n0 = len(lis.get("/diagnostics"))
+        settled = lis.wait_for(lambda: _settled(lis, n0), 30, "the sim's counts to settle", alive=(sim,))
+        base = {k: int(v) for k, v in settled.items() if k.startswith("controls.")}
+
         kinds = {"bad_layout": 0, "non_finite": 0, "future_stamp": 0}
         t_start = time.monotonic()
         for k in range(N_SENT):
@@ -70,11 +84,15 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
 
         def done():
             d = lis.sim_diagnostics()
-            got = int(d.get("controls.ego.received", 0)) + int(d.get("controls.ego.lost", 0))
+            got = delta(d, "received") + delta(d, "lost")
             return d if got >= N_SENT + 1 else None
 
+        def delta(d, key):
+            k = f"controls.ego.{key}"
+            return int(d.get(k, 0)) - base.get(k, 0)
+
         d = lis.wait_for(done, 30, f"the sim to account for {N_SENT + 1} controls", alive=(sim,))
-        c = lambda key: int(d.get(f"controls.ego.{key}", 0))  # noqa: E731 (reads the latest d)
+        c = lambda key: delta(d, key)  # noqa: E731 (reads the latest d)
         assert c("received") + c("lost") == N_SENT + 1, d
         assert c("received") == c("accepted") + c("rejected") + c("dropped"), d
         assert c("received") >= 0.5 * N_SENT, d        # the queue is drained, not overwritten
@@ -84,8 +102,8 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
         for kind in kinds:
             assert c(f"rejected.{kind}") > 0, (kind, d)
             assert f"({kind}," in sim.output(), kind
-        assert int(d["controls.received"]) == c("received")  # the rival sent nothing
-        assert int(d["rejected_controls/ego"]) == c("rejected")
+        assert int(d["controls.received"]) == int(d["controls.ego.received"])  # the rival sent nothing
+        assert int(d["rejected_controls/ego"]) == int(d["controls.ego.rejected"])
 
         # A burst as fast as this process can publish: whatever DDS drops (the publisher's
         # keep_last history overwrites unsent samples) is counted as lost.
@@ -98,10 +116,21 @@ def test_control_flood_is_fully_accounted_for(tmp_path):
 
         def done2():
             d = lis.sim_diagnostics()
-            got = int(d.get("controls.ego.received", 0)) + int(d.get("controls.ego.lost", 0))
+            got = delta(d, "received") + delta(d, "lost")
             return d if got >= total else None
 
         d = lis.wait_for(done2, 30, f"the sim to account for {total} controls", alive=(sim,))
         assert c("received") + c("lost") == total, d
         assert c("received") == c("accepted") + c("rejected") + c("dropped"), d
         assert sim.alive
+
+
+def _settled(lis, n0: int) -> dict | None:
+    """The sim's newest diagnostics once two consecutive /diagnostics reports after the first
+    n0 agree on the control counts (nothing in flight), else None."""
+    msgs = [m for m in lis.get("/diagnostics")[n0:] if any(s.name == "nnod_sim" for s in m.status)]
+    if len(msgs) < 2:
+        return None
+    a, b = ({k.key: k.value for s in m.status if s.name == "nnod_sim" for k in s.values
+             if k.key.startswith("controls.")} for m in msgs[-2:])
+    return lis.sim_diagnostics() if a == b else None
