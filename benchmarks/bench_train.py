@@ -27,7 +27,7 @@ def main(argv=None):
     ap.add_argument("--data", default="bags/expert", help="nnod-collect dataset of real expert windows")
     args = ap.parse_args(argv)
     from race_sim.jax_setup import configure, split_host
-    from nnod_planner.learning.train import host_devices
+    from nnod_planner.learning.steps import host_devices
 
     n_dev = host_devices(args.batch)  # as nnod-train does: one host device per core
     split_host(n_dev)

@@ -3,7 +3,7 @@
     from train_step import train_step_ms  # benchmarks/ on sys.path, as bench_train.py runs
     train_step_ms()  # {"neural_nod": {"median_ms": ..., "p99_ms": ...}, "mlp_ig": {...}, ...}
 
-Each step is `train.make_steps`' train_step on a batch of `batch` real expert windows of
+Each step is `steps.make_steps`' train_step on a batch of `batch` real expert windows of
 `window` observed steps, played over the planners' `horizon` (21) as `nnod-train` does, from an
 nnod-collect dataset (`data`, default bags/expert: `make models` makes it), with the given
 networks and the training defaults of the forward solve (`train.TrainConfig`). The windows
@@ -53,7 +53,7 @@ def _real_windows(pred_kind, hidden, track, data, batch, window, horizon, seed, 
     from nnod_planner.learning.inverse_game import game_for
     from nnod_planner.learning.learned_policy import opinion_unroll
     from nnod_planner.learning.networks import Norm, make_predictor
-    from nnod_planner.learning.train import to_window
+    from nnod_planner.learning.steps import to_window
 
     _, episodes = D.load_dataset(data)
     w = D.make_windows(episodes, window, window)
@@ -93,7 +93,8 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
     from nnod_planner.learning.data import CollectConfig, cost_params
     from nnod_planner.learning.inverse_game import Sigma, game_for
     from nnod_planner.learning.networks import make_predictor
-    from nnod_planner.learning.train import TrainConfig, make_mesh, make_steps
+    from nnod_planner.learning.steps import make_mesh, make_steps
+    from nnod_planner.learning.train import TrainConfig
 
     track = load_track("default")
     cost = cost_params(CollectConfig())

@@ -164,7 +164,7 @@ class PlannerCore:
         """Load a learned policy's checkpoint (self.predictor, self.checkpoint; the game in the
         kind's opinion mode) and return the network parameters."""
         from .learning.learned_policy import load_model, runtime_game  # flax: only planners that run a network load it
-        from .learning.train import CheckpointError
+        from .learning.checkpoint import CheckpointError
 
         try:
             pred, model, path = load_model(policy, checkpoint or None, self.dtype)

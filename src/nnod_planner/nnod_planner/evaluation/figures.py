@@ -72,7 +72,7 @@ def neural_nod_ego(game, cost):
     """The shipped Neural NOD as car 0 (a race_sim.runner.Policy, info its StepInfo). Raises
     FigureError without a usable checkpoint."""
     from ..learning.learned_policy import learned_policy
-    from ..learning.train import CheckpointError
+    from ..learning.checkpoint import CheckpointError
 
     try:
         return learned_policy("neural_nod", None, game, 0, cost)

@@ -104,8 +104,8 @@ def learned_step(game: RacingGame, pred: Predictor, guard: bool, track, args: St
 
 def load_model(kind: str, path: str | Path | None = None, dtype=jnp.float64):
     """(Predictor, params cast to dtype, checkpoint path) of a checkpoint (None = the shipped
-    default). Raises learning.train.CheckpointError for a missing, corrupt or mismatched one."""
-    from .train import load_checkpoint
+    default). Raises learning.checkpoint.CheckpointError for a missing, corrupt or mismatched one."""
+    from .checkpoint import load_checkpoint
 
     ck = load_checkpoint(default_checkpoint(kind) if path in (None, "") else path, kind)
     params = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), ck.params)

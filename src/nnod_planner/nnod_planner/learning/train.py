@@ -13,31 +13,28 @@ training windows in a seeded order (numpy default_rng([seed, epoch])), so a resu
 continues exactly where it stopped. Early stopping after `--patience` epochs without a better
 validation loss; the best parameters are the checkpoint.
 
-Data parallel: the batch axis is sharded over a 1-D mesh ('data') of `--devices` devices
-(NamedSharding(mesh, P('data'))), parameters and optimiser state are replicated; the loss is a
-global mean over observed entries, so the step equals the single-device step (to rounding).
-The forward solves run per device (`inverse_game.forward_batch`, shard_map). The batch size
-is rounded down to a multiple of the device count. On a CPU-only machine `nnod-train` splits
-the host into one XLA device per core (at most one per window of a batch; `--devices 1`
-keeps one device, as the shipped checkpoints were trained).
+Data parallel (`steps`): the batch axis is sharded over a 1-D mesh ('data') of `--devices`
+devices, parameters and optimiser state are replicated, so the step equals the single-device
+step (to rounding). The batch size is rounded down to a multiple of the device count. On a
+CPU-only machine `nnod-train` splits the host into one XLA device per core (at most one per
+window of a batch; `--devices 1` keeps one device, as the shipped checkpoints were trained).
 
 Files in --out:
-  model.msgpack  best parameters (flax.serialization.to_bytes; msgpack, never pickle)
+  model.msgpack  best parameters (`checkpoint.save_checkpoint`; msgpack, never pickle)
   model.json     sidecar: format, model kind, network and game config, normalisation stats,
                  sha256 of model.msgpack, dataset and training summary
   state.msgpack / state.json   last epoch's parameters, optimiser state and bookkeeping (--resume)
   history.json, curves.png     per-epoch training / validation loss
-`load_checkpoint(path)` reads model.msgpack + model.json (a folder or either file) and raises
-CheckpointError (a ValueError) naming the problem for a missing, corrupt or mismatched file.
+`checkpoint.load_checkpoint(path)` reads model.msgpack + model.json (a folder or either file)
+and raises CheckpointError (a ValueError) naming the problem for a missing, corrupt or
+mismatched file.
 """
 from __future__ import annotations
 # JAX and the core are imported inside the functions that use them: main() sets JAX's precision
 # and cache (race_sim.jax_setup.configure) before the first JAX import.
 
 import argparse
-import hashlib
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -45,15 +42,10 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-FORMAT = "nnod-checkpoint"
-VERSION = 3  # 3: bounded opinion -> weight map, opinions carried, eta of the current state
-
+from .checkpoint import CheckpointError, _atomic_write, _sha256, load_checkpoint, save_checkpoint
+from .steps import host_devices, make_mesh, make_steps, padded_batches, to_window
 
 RESUME_FREE = ("epochs", "patience", "devices", "select_races", "select_duration")  # may change between a run and its --resume
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used: missing, corrupt, or not the model it claims."""
 
 
 class TrainConfig(NamedTuple):
@@ -83,225 +75,6 @@ class TrainConfig(NamedTuple):
     sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
     sigma_u: tuple = (1.0, 0.02)
     devices: int = 0  # 0 = all
-
-
-# ------------------------------------------------------------------------- checkpoints
-
-class Checkpoint(NamedTuple):
-    kind: str
-    params: dict
-    config: dict  # the sidecar
-    path: Path
-
-    def predictor(self):
-        from .networks import Norm, make_predictor
-
-        c = self.config
-        return make_predictor(self.kind, c["n_cars"], tuple(c["hidden"]),
-                              Norm(np.asarray(c["norm"]["feature_mean"]), np.asarray(c["norm"]["feature_std"])))
-
-    def game(self):
-        """The racing game of the inverse game it was trained with (None for e2e_bc)."""
-        from .inverse_game import game_for
-
-        if self.kind == "e2e_bc":
-            return None
-        g = self.config["game"]
-        return game_for(self.kind, self.config["n_cars"], g["horizon"], g["max_iter"], g["tol"])
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def save_checkpoint(out: Path | str, kind: str, params, sidecar: dict, name: str = "model") -> Path:
-    """Write <out>/<name>.msgpack and <name>.json (sidecar + format, kind, sha256)."""
-    from flax import serialization
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    data = serialization.to_bytes(params)
-    side = dict(sidecar, format=FORMAT, version=VERSION, model=kind, sha256=_sha256(data),
-                params_file=f"{name}.msgpack")
-    _atomic_write(out / f"{name}.msgpack", data)
-    _atomic_write(out / f"{name}.json", json.dumps(side, indent=1, sort_keys=True).encode())
-    return out / f"{name}.msgpack"
-
-
-def _paths(path: Path) -> tuple[Path, Path]:
-    path = Path(path)
-    if path.is_dir():
-        return path / "model.msgpack", path / "model.json"
-    if path.suffix == ".json":
-        return path.with_suffix(".msgpack"), path
-    return path, path.with_suffix(".json")
-
-
-def _template(kind: str, n_cars: int, hidden) -> dict:
-    import jax
-
-    from .networks import make_predictor
-
-    pred = make_predictor(kind, n_cars, hidden)
-    return jax.eval_shape(pred.init, jax.random.PRNGKey(0))
-
-
-def _match(template, restored, where="") -> None:
-    """Same nested keys and leaf shapes, else CheckpointError naming the first difference."""
-    if isinstance(template, dict):
-        if not isinstance(restored, dict):
-            raise CheckpointError(f"parameters at '{where or '/'}' are not a mapping")
-        missing = sorted(set(template) - set(restored))
-        extra = sorted(set(restored) - set(template))
-        if missing or extra:
-            raise CheckpointError(f"parameters at '{where or '/'}' do not match the model: missing {missing}, "
-                                  f"unexpected {extra}")
-        for k in template:
-            _match(template[k], restored[k], f"{where}/{k}")
-        return
-    shape = tuple(np.shape(restored))
-    if shape != tuple(template.shape):
-        raise CheckpointError(f"parameter {where} has shape {list(shape)}, the model needs {list(template.shape)}")
-
-
-def load_checkpoint(path: Path | str, kind: str | None = None) -> Checkpoint:
-    """Read a checkpoint (folder, .msgpack or .json). `kind`, if given, must match.
-    Raises CheckpointError for missing, corrupt (sha256, msgpack) or mismatched files."""
-    import jax.numpy as jnp
-    from flax import serialization
-
-    from .networks import MODEL_KINDS
-
-    mp_path, js_path = _paths(Path(path))
-    for p in (mp_path, js_path):
-        if not p.is_file():
-            raise CheckpointError(f"checkpoint file missing: {p}")
-    try:
-        side = json.loads(js_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{js_path}: sidecar is not valid JSON ({exc})") from None
-    if not isinstance(side, dict) or side.get("format") != FORMAT:
-        raise CheckpointError(f"{js_path}: not an {FORMAT} sidecar")
-    if side.get("version") != VERSION:
-        raise CheckpointError(f"{js_path}: version {side.get('version')}, this code reads {VERSION}")
-    got = side.get("model")
-    if got not in MODEL_KINDS:
-        raise CheckpointError(f"{js_path}: unknown model kind {got!r}")
-    if kind is not None and got != kind:
-        raise CheckpointError(f"{mp_path} is a {got} checkpoint, not {kind}")
-    data = mp_path.read_bytes()
-    if _sha256(data) != side.get("sha256"):
-        raise CheckpointError(f"{mp_path}: sha256 does not match its sidecar: the file is corrupt or "
-                              f"was replaced")
-    try:
-        raw = serialization.msgpack_restore(data)
-    except Exception as exc:  # msgpack raises several types
-        raise CheckpointError(f"{mp_path}: not a msgpack parameter file ({type(exc).__name__}: {exc})") from None
-    try:
-        template = _template(got, int(side["n_cars"]), tuple(side["hidden"]))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{js_path}: bad model config ({exc})") from None
-    _match(template, raw)
-    params = __import__("jax").tree_util.tree_map(lambda t, a: jnp.asarray(a, t.dtype), template, raw)
-    return Checkpoint(got, params, side, mp_path)
-
-
-# ---------------------------------------------------------------------------- training
-
-def host_devices(batch: int) -> int:
-    """How many XLA host devices `nnod-train` splits a CPU into: one per core, at most one per
-    window of a batch, and a divisor of the batch (so no shard is padded)."""
-    cores = os.cpu_count() or 1
-    return max(d for d in range(1, min(cores, batch) + 1) if batch % d == 0)
-
-
-def make_mesh(devices: int = 0):
-    """1-D mesh ('data',) over the first `devices` devices (0 = all)."""
-    import jax
-    from jax.sharding import Mesh
-
-    devs = jax.devices()
-    n = len(devs) if devices in (0, None) else int(devices)
-    if not 1 <= n <= len(devs):
-        raise ValueError(f"asked for {n} devices, {len(devs)} available")
-    return Mesh(np.asarray(devs[:n]), ("data",))
-
-
-def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
-    """Jitted (train_step, eval_terms) on `mesh`: batch sharded on 'data', the rest replicated.
-
-    train_step(params, opt_state, track, batch) -> (params, opt_state, loss, U [B, T, N, 2]), U the
-    predicted controls (for the game models: the forward equilibrium, a warm start for the
-    window's next visit, `inverse_game.Window.u_warm`);
-    eval_terms(params, track, batch) -> (sse sum, observed count).
-    Both share one compiled loss-and-gradient function (the expensive compile: the forward
-    solve and the differentiable LQ game); the optimiser update is a second, small jit."""
-    import jax
-    import optax
-    from jax.sharding import NamedSharding, PartitionSpec as P
-
-    from .inverse_game import batch_loss
-
-    repl = NamedSharding(mesh, P())
-    shard = NamedSharding(mesh, P("data"))
-
-    def loss_fn(params, track, batch):
-        loss, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
-                                        restarts=restarts, mesh=mesh)
-        return loss, (S, C, jax.lax.stop_gradient(U))
-
-    # ((loss, (S, C, U)), grad): U [B, ...] stays sharded like the batch it may warm-start
-    grad_fn = jax.jit(jax.value_and_grad(loss_fn, has_aux=True), in_shardings=(repl, repl, shard),
-                      out_shardings=((repl, (repl, repl, shard)), repl))
-
-    def _update(params, opt_state, g):
-        updates, opt_state = tx.update(g, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state
-
-    update = jax.jit(_update, in_shardings=(repl, repl, repl), out_shardings=(repl, repl), donate_argnums=(0, 1))
-
-    def train_step(params, opt_state, track, batch):
-        # Placed as the step's outputs are, so that fresh arrays (e.g. pred.init's) and the
-        # step's own outputs share one compiled executable (a no-op once they are).
-        params, opt_state = jax.device_put((params, opt_state), repl)
-        (loss, (_, _, U)), g = grad_fn(params, track, batch)
-        params, opt_state = update(params, opt_state, g)
-        return params, opt_state, loss, U
-
-    def eval_terms(params, track, batch):
-        return grad_fn(params, track, batch)[0][1][:2]
-
-    return train_step, eval_terms
-
-
-def to_window(w):
-    """data.Windows (or a slice) -> inverse_game.Window of jnp arrays."""
-    import jax.numpy as jnp
-
-    from .inverse_game import Window
-
-    return Window(jnp.asarray(w.x), jnp.asarray(w.mask_x), jnp.asarray(w.u), jnp.asarray(w.mask_u))
-
-
-def _padded_batches(w, B: int):
-    """Windows in batches of exactly B; the last one padded with fully masked copies (they
-    add nothing to the (sse, count) sums)."""
-    n = len(w)
-    for i in range(0, n, B):
-        idx = np.arange(i, min(i + B, n))
-        b = w.take(idx)
-        if len(idx) < B:
-            pad = w.take(np.zeros(B - len(idx), int))
-            b = type(b)(np.concatenate([b.x, pad.x]), np.concatenate([b.mask_x, np.zeros_like(pad.mask_x)]),
-                        np.concatenate([b.u, pad.u]), np.concatenate([b.mask_u, np.zeros_like(pad.mask_u)]),
-                        np.concatenate([b.episode, pad.episode]), np.concatenate([b.start, pad.start]), 0)
-        yield b
 
 
 def split_episodes(n: int, val_frac: float, seed: int) -> tuple[list, list]:
@@ -419,7 +192,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     def evaluate(p, w):
         S = C = 0.0
         Z = np.asarray(unroll(p)) if carry else None
-        for b in _padded_batches(w, B):
+        for b in padded_batches(w, B):
             s, c = eval_terms(p, track_d, put(b, Z))
             S, C = S + float(s), C + float(c)
         return S / max(C, 1.0)

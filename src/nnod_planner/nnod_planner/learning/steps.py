@@ -1,0 +1,107 @@
+"""The data-parallel train step of nnod-train: the device mesh, the jitted step, its batches.
+
+The batch axis is sharded over a 1-D mesh ('data') of devices (NamedSharding(mesh,
+P('data'))), parameters and optimiser state are replicated; the loss is a global mean over
+observed entries, so the step equals the single-device step (to rounding). The forward solves
+run per device (`inverse_game.forward_batch`, shard_map). On a CPU-only machine nnod-train
+splits the host into one XLA device per core (`host_devices`).
+"""
+from __future__ import annotations
+# JAX is imported inside the functions that use it: nnod-train's main() sets JAX's precision
+# and cache (race_sim.jax_setup.configure) before the first JAX import.
+
+import os
+
+import numpy as np
+
+
+def host_devices(batch: int) -> int:
+    """How many XLA host devices `nnod-train` splits a CPU into: one per core, at most one per
+    window of a batch, and a divisor of the batch (so no shard is padded)."""
+    cores = os.cpu_count() or 1
+    return max(d for d in range(1, min(cores, batch) + 1) if batch % d == 0)
+
+
+def make_mesh(devices: int = 0):
+    """1-D mesh ('data',) over the first `devices` devices (0 = all)."""
+    import jax
+    from jax.sharding import Mesh
+
+    devs = jax.devices()
+    n = len(devs) if devices in (0, None) else int(devices)
+    if not 1 <= n <= len(devs):
+        raise ValueError(f"asked for {n} devices, {len(devs)} available")
+    return Mesh(np.asarray(devs[:n]), ("data",))
+
+
+def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
+    """Jitted (train_step, eval_terms) on `mesh`: batch sharded on 'data', the rest replicated.
+
+    train_step(params, opt_state, track, batch) -> (params, opt_state, loss, U [B, T, N, 2]), U the
+    predicted controls (for the game models: the forward equilibrium, a warm start for the
+    window's next visit, `inverse_game.Window.u_warm`);
+    eval_terms(params, track, batch) -> (sse sum, observed count).
+    Both share one compiled loss-and-gradient function (the expensive compile: the forward
+    solve and the differentiable LQ game); the optimiser update is a second, small jit."""
+    import jax
+    import optax
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    from .inverse_game import batch_loss
+
+    repl = NamedSharding(mesh, P())
+    shard = NamedSharding(mesh, P("data"))
+
+    def loss_fn(params, track, batch):
+        loss, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
+                                        restarts=restarts, mesh=mesh)
+        return loss, (S, C, jax.lax.stop_gradient(U))
+
+    # ((loss, (S, C, U)), grad): U [B, ...] stays sharded like the batch it may warm-start
+    grad_fn = jax.jit(jax.value_and_grad(loss_fn, has_aux=True), in_shardings=(repl, repl, shard),
+                      out_shardings=((repl, (repl, repl, shard)), repl))
+
+    def _update(params, opt_state, g):
+        updates, opt_state = tx.update(g, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state
+
+    update = jax.jit(_update, in_shardings=(repl, repl, repl), out_shardings=(repl, repl), donate_argnums=(0, 1))
+
+    def train_step(params, opt_state, track, batch):
+        # Placed as the step's outputs are, so that fresh arrays (e.g. pred.init's) and the
+        # step's own outputs share one compiled executable (a no-op once they are).
+        params, opt_state = jax.device_put((params, opt_state), repl)
+        (loss, (_, _, U)), g = grad_fn(params, track, batch)
+        params, opt_state = update(params, opt_state, g)
+        return params, opt_state, loss, U
+
+    def eval_terms(params, track, batch):
+        return grad_fn(params, track, batch)[0][1][:2]
+
+    return train_step, eval_terms
+
+
+def to_window(w):
+    """data.Windows (or a slice) -> inverse_game.Window of jnp arrays."""
+    import jax.numpy as jnp
+
+    from .inverse_game import Window
+
+    return Window(jnp.asarray(w.x), jnp.asarray(w.mask_x), jnp.asarray(w.u), jnp.asarray(w.mask_u))
+
+
+def padded_batches(w, B: int):
+    """Windows in batches of exactly B; the last one padded with fully masked copies (they
+    add nothing to the (sse, count) sums)."""
+    n = len(w)
+    for i in range(0, n, B):
+        idx = np.arange(i, min(i + B, n))
+        b = w.take(idx)
+        if len(idx) < B:
+            pad = w.take(np.zeros(B - len(idx), int))
+            b = type(b)(np.concatenate([b.x, pad.x]), np.concatenate([b.mask_x, np.zeros_like(pad.mask_x)]),
+                        np.concatenate([b.u, pad.u]), np.concatenate([b.mask_u, np.zeros_like(pad.mask_u)]),
+                        np.concatenate([b.episode, pad.episode]), np.concatenate([b.start, pad.start]), 0)
+        yield b
+
+
