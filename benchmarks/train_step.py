@@ -49,15 +49,17 @@ def _real_windows(pred_kind, hidden, track, data, batch, window, horizon, seed, 
     import jax
     import jax.numpy as jnp
 
-    from nnod_planner.learning import data as D
+    from nnod_planner.learning.data.bags import load_dataset
+    from nnod_planner.learning.data.windows import (filled_races, make_windows, normalisation_stats, opinion_context,
+                                                    pad_windows)
     from nnod_planner.learning.inverse_game import game_for
     from nnod_planner.learning.learned_policy import opinion_unroll
     from nnod_planner.learning.networks import Norm, make_predictor
     from nnod_planner.learning.steps import to_window
 
-    _, episodes = D.load_dataset(data)
-    w = D.make_windows(episodes, window, window)
-    stats = D.normalisation_stats(w, track, 2, pred_kind)
+    _, episodes = load_dataset(data)
+    w = make_windows(episodes, window, window)
+    stats = normalisation_stats(w, track, 2, pred_kind)
     pred = make_predictor(pred_kind, 2, hidden, Norm(np.asarray(stats["feature_mean"]), np.asarray(stats["feature_std"])))
     rng = np.random.default_rng(seed)
     idx = []
@@ -69,14 +71,14 @@ def _real_windows(pred_kind, hidden, track, data, batch, window, horizon, seed, 
             break
     b = w.take(np.asarray(idx))
     if pred_kind != "e2e_bc":
-        b = D.pad_windows(b, horizon)
+        b = pad_windows(b, horizon)
     win = to_window(b)
     if pred_kind == "neural_nod":
-        races = D.filled_races(episodes, 2)
+        races = filled_races(episodes, 2)
         params = pred.init(jax.random.PRNGKey(seed))
         game = game_for("neural_nod", 2, horizon)
         Z = np.asarray(jax.jit(jax.vmap(lambda Q: opinion_unroll(pred, game, params, track, Q)))(jnp.asarray(races)))
-        win = win._replace(ctx=jax.tree_util.tree_map(jnp.asarray, D.opinion_context(races, Z, b.episode, b.start, carry)))
+        win = win._replace(ctx=jax.tree_util.tree_map(jnp.asarray, opinion_context(races, Z, b.episode, b.start, carry)))
     return pred, win
 
 
@@ -90,7 +92,7 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
 
     from race_sim.track import load_track
 
-    from nnod_planner.learning.data import CollectConfig, cost_params
+    from nnod_planner.learning.data.config import CollectConfig, cost_params
     from nnod_planner.learning.inverse_game import Sigma, game_for
     from nnod_planner.learning.networks import make_predictor
     from nnod_planner.learning.steps import make_mesh, make_steps

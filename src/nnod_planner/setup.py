@@ -21,7 +21,7 @@ setup(
         "nnod-endurance = nnod_planner.evaluation.endurance:main",
         "nnod-lap = nnod_planner.evaluation.lap:main",
         "nnod-indecision = nnod_planner.evaluation.indecision:main",
-        "nnod-collect = nnod_planner.learning.data:main",
+        "nnod-collect = nnod_planner.learning.data.collect:main",
         "nnod-train = nnod_planner.learning.train:main",
     ]},
 )

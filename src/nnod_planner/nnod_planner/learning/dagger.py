@@ -21,7 +21,8 @@ from race_sim.runner import Policy, run_race
 
 from ..planner_step import game_policy
 from ..scenario import draw_scenario
-from .data import Episode, _game, _track, cost_params
+from .data.bags import Episode
+from .data.config import cost_params, race_game, race_track
 from .expert import expert_policy
 from .learned_policy import model_policy
 
@@ -45,8 +46,8 @@ def shadow(policy: Policy, expert: Policy) -> Policy:
 
 def relabelled_races(pred, params, ccfg, seed: int, round_: int, races: int, batch: int = 10) -> list[Episode]:
     """`races` races of the policy `pred`/`params` with the expert's labels -> Episodes."""
-    track = _track(ccfg.track)
-    game, cost = _game(ccfg), cost_params(ccfg)
+    track = race_track(ccfg.track)
+    game, cost = race_game(ccfg), cost_params(ccfg)
     dt = jnp.result_type(float)
     ego = shadow(model_policy(pred, None, game, 0, cost), expert_policy(game, cost, ccfg.expert))
     rival = game_policy(game, 1, None, cost)

@@ -12,7 +12,8 @@ track and to the ego, so a model does not depend on where on the lap a race happ
 E2E-BC also sees the road ahead (`lookahead`: per car the curvature 5, 10, 20, 30 m ahead, the
 offset from the racing line and the feasible speed v_ref; F = 24 for two cars): without a plan
 it cannot anticipate a corner. Networks see the features standardised, (f - mean) / std with
-the training set's statistics (`data.normalisation_stats`, stored in each checkpoint's sidecar).
+the training set's statistics (`data.windows.normalisation_stats`, stored in each checkpoint's
+sidecar).
 
 Models (paper, "Neural Synthesis of NOD"; baselines of the experiments):
   NeuralNOD  h_eta(x_t) -> every NOD parameter eta_t (d, b, alpha, gamma, beta, delta, lam; all

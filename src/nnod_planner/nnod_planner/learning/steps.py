@@ -82,7 +82,7 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
 
 
 def to_window(w):
-    """data.Windows (or a slice) -> inverse_game.Window of jnp arrays."""
+    """data.windows.Windows (or a slice) -> inverse_game.Window of jnp arrays."""
     import jax.numpy as jnp
 
     from .inverse_game import Window

@@ -118,31 +118,34 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     from race_sim.track import load_track
 
-    from . import data as D
     from .inverse_game import Sigma, game_for
     from .learned_policy import opinion_unroll
     from .networks import Norm, make_predictor, prior_params
     from .dagger import dagger_episodes
+    from .data.bags import load_dataset
+    from .data.config import CollectConfig, cost_params
+    from .data.windows import (concat_windows, filled_races, make_windows, normalisation_stats, opinion_context,
+                               pad_windows)
     from .select import VAL_SEED, closed_loop_table, select
     from .select import summary as selection_summary
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    manifest, episodes = D.load_dataset(data_dir)
-    ccfg = D.CollectConfig.from_json(manifest["config"])
+    manifest, episodes = load_dataset(data_dir)
+    ccfg = CollectConfig.from_json(manifest["config"])
     track = load_track(ccfg.track)
-    cost = D.cost_params(ccfg)
+    cost = cost_params(ccfg)
     n_cars = len(manifest["cars"])
     tr_ids, va_ids = split_episodes(len(episodes), cfg.val_frac, cfg.seed)
-    w_tr = D.make_windows(episodes, cfg.window, cfg.stride, tr_ids)
-    w_va = D.make_windows(episodes, cfg.window, cfg.window, va_ids)
+    w_tr = make_windows(episodes, cfg.window, cfg.stride, tr_ids)
+    w_va = make_windows(episodes, cfg.window, cfg.window, va_ids)
     if max_windows:
         w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
         w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
-    stats = D.normalisation_stats(w_tr, track, n_cars, cfg.model)
+    stats = normalisation_stats(w_tr, track, n_cars, cfg.model)
     horizon = max(cfg.horizon, cfg.window)
     if cfg.model != "e2e_bc":
-        w_tr, w_va = D.pad_windows(w_tr, horizon), D.pad_windows(w_va, horizon)
+        w_tr, w_va = pad_windows(w_tr, horizon), pad_windows(w_va, horizon)
     pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
                                                               np.asarray(stats["feature_std"])))
     game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol)
@@ -180,13 +183,13 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     # from the races unrolled with the current parameters (refreshed every epoch).
     carry = cfg.model == "neural_nod"
     if carry:
-        races = D.filled_races(episodes, n_cars)  # [E, S+1, N, 4]
+        races = filled_races(episodes, n_cars)  # [E, S+1, N, 4]
         unroll = jax.jit(lambda p: jax.vmap(lambda Q: opinion_unroll(pred, game, p, track, Q))(races))
 
     def put(b, Z=None):
         w = to_window(b)
         if Z is not None:
-            w = w._replace(ctx=D.opinion_context(races, Z, b.episode, b.start, cfg.carry))
+            w = w._replace(ctx=opinion_context(races, Z, b.episode, b.start, cfg.carry))
         return jax.device_put(w, shard)
 
     def evaluate(p, w):
@@ -228,7 +231,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         while have_rounds < r:  # this round's relabelled episodes join the training windows
             have_rounds += 1
             eps = dagger_episodes(out, have_rounds, pred, jax.device_get(params), ccfg, cfg, manifest["seed"])
-            w_tr = D.concat_windows(w_tr, D.make_windows(eps, cfg.window, cfg.stride))
+            w_tr = concat_windows(w_tr, make_windows(eps, cfg.window, cfg.stride))
         if state["bad_epochs"] >= cfg.patience:
             if r >= rounds:
                 break

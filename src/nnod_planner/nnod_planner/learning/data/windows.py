@@ -1,0 +1,135 @@
+"""The training view of a dataset: fixed-length windows of its episodes, the races' filled
+states and opinion contexts, and the normalisation statistics of the features.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import jax
+import numpy as np
+
+from .bags import Episode
+
+
+class Windows(NamedTuple):
+    """Fixed-length windows (numpy): x [B, W+1, N*4], mask_x, u [B, W, N, 2], mask_u;
+    episode [B] (index into the episode list), start [B] (first tick); skipped = windows left
+    out because some state entry is never observed in them (the game cannot be started)."""
+
+    x: np.ndarray
+    mask_x: np.ndarray
+    u: np.ndarray
+    mask_u: np.ndarray
+    episode: np.ndarray
+    start: np.ndarray
+    skipped: int = 0
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def take(self, idx) -> "Windows":
+        idx = np.asarray(idx)
+        return Windows(self.x[idx], self.mask_x[idx], self.u[idx], self.mask_u[idx], self.episode[idx],
+                       self.start[idx], 0)
+
+
+def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = None,
+                 episode_ids: Sequence[int] | None = None) -> Windows:
+    """Cut episodes into windows of `length` steps (length + 1 states), every `stride` ticks.
+    Raises ValueError for a window with nothing observed; skips (and counts) windows where a
+    state entry is never observed."""
+    from ..inverse_game import check_observed
+
+    stride = length if stride is None else int(stride)
+    if length < 1 or stride < 1:
+        raise ValueError("window length and stride must be >= 1")
+    ids = range(len(episodes)) if episode_ids is None else episode_ids
+    xs, mxs, us, mus, ep, st = [], [], [], [], [], []
+    skipped = 0
+    for e_i in ids:
+        e = episodes[e_i]
+        S = e.u.shape[0]
+        for k in range(0, S - length + 1, stride):
+            mx, mu = e.mask_x[k:k + length + 1], e.mask_u[k:k + length]
+            check_observed(mx[None], mu[None])
+            if not mx.any(axis=0).all():
+                skipped += 1
+                continue
+            xs.append(np.where(mx, e.x[k:k + length + 1], 0.0))
+            mxs.append(mx)
+            us.append(np.where(mu, e.u[k:k + length], 0.0))
+            mus.append(mu)
+            ep.append(e_i)
+            st.append(k)
+    if not xs:
+        raise ValueError(f"no usable window of {length} steps in {len(list(ids))} episode(s)")
+    return Windows(np.stack(xs), np.stack(mxs), np.stack(us), np.stack(mus), np.asarray(ep), np.asarray(st), skipped)
+
+
+def concat_windows(a: Windows, b: Windows) -> Windows:
+    """The windows of a then b (b's episode indices shifted past a's)."""
+    off = int(a.episode.max()) + 1 if len(a) else 0
+    cat = lambda f: np.concatenate([getattr(a, f), getattr(b, f)])
+    return Windows(cat("x"), cat("mask_x"), cat("u"), cat("mask_u"), np.concatenate([a.episode, b.episode + off]),
+                   cat("start"), a.skipped + b.skipped)
+
+
+def pad_windows(w: Windows, horizon: int) -> Windows:
+    """Windows of W steps extended to `horizon` >= W steps with unobserved (masked) entries:
+    the inverse game then plays the planners' horizon and is compared with the first W steps."""
+    B, W1, D = w.x.shape
+    extra = horizon + 1 - W1
+    if extra < 0:
+        raise ValueError(f"horizon {horizon} is shorter than the windows ({W1 - 1} steps)")
+    if extra == 0:
+        return w
+    pad = lambda a, n: np.concatenate([a, np.zeros((B, n) + a.shape[2:], a.dtype)], 1)
+    return Windows(pad(w.x, extra), pad(w.mask_x, extra), pad(w.u, extra), pad(w.mask_u, extra), w.episode,
+                   w.start, w.skipped)
+
+
+def filled_races(episodes: Sequence[Episode], n_cars: int = 2) -> np.ndarray:
+    """Every race's states with unobserved entries filled as the losses fill them
+    (`inverse_game.fill_masked`) -> [E, S+1, N, 4] (races of equal length)."""
+    import jax.numpy as jnp
+
+    from ..inverse_game import fill_masked
+
+    lengths = {e.x.shape[0] for e in episodes}
+    if len(lengths) != 1:
+        raise ValueError(f"races of different lengths {sorted(lengths)}: one dataset has one race duration")
+    fill = jax.jit(jax.vmap(fill_masked))
+    X = np.asarray(fill(jnp.asarray(np.stack([e.x for e in episodes])), jnp.asarray(np.stack([e.mask_x for e in episodes]))))
+    return X.reshape(X.shape[0], X.shape[1], n_cars, 4)
+
+
+def opinion_context(races: np.ndarray, Z: np.ndarray, episode, start, L: int):
+    """`inverse_game.OpinionContext` of windows (episode [B], start [B] ticks) from the filled
+    races [E, S+1, N, 4] and their unrolled opinions Z [E, S+1, N, K] (numpy arrays)."""
+    from ..inverse_game import OpinionContext
+
+    episode, start = np.asarray(episode), np.asarray(start)
+    ticks = start[:, None] - L + np.arange(L)[None]  # [B, L]
+    q_hist = races[episode[:, None], np.maximum(ticks, 0)]
+    z_hist = Z[episode, np.maximum(start - L, 0)]
+    return OpinionContext(z_hist, q_hist, ticks >= 0, ticks == 0, start == 0)
+
+
+def normalisation_stats(windows: Windows, track, n_cars: int = 2, kind: str = "neural_nod") -> dict:
+    """Feature mean/std over every state of the windows (filled as the losses fill them),
+    and the observed controls' mean/std. -> dict of lists."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..inverse_game import fill_masked
+    from ..networks import features, lookahead, std_floor
+
+    fill = jax.jit(jax.vmap(fill_masked))
+    Q = np.asarray(fill(jnp.asarray(windows.x), jnp.asarray(windows.mask_x)))
+    Q = Q.reshape(-1, n_cars, 4)
+    ahead = lookahead(kind)
+    f = np.asarray(jax.jit(jax.vmap(lambda q: features(track, q, ahead)))(jnp.asarray(Q)))
+    u = np.where(windows.mask_u, windows.u, np.nan).reshape(-1, 2)
+    return dict(feature_mean=f.mean(0).tolist(), feature_std=np.maximum(f.std(0), std_floor(n_cars, ahead)).tolist(),
+                u_mean=np.nanmean(u, 0).tolist(), u_std=np.nanstd(u, 0).tolist(),
+                windows=int(len(windows)), states=int(Q.shape[0]))
