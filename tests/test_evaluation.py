@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from nnod_planner.evaluation import metrics
-from nnod_planner.evaluation.eval import METHODS, EvalContext, MethodUnavailable, draw_trials, main
+from nnod_planner.evaluation.eval import main
+from nnod_planner.evaluation.methods import METHODS, EvalContext, MethodUnavailable
+from nnod_planner.evaluation.trials import draw_trials
 
 
 def outcomes(safe, overtook, lead, **kw):

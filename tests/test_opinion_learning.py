@@ -134,7 +134,8 @@ def test_expert_beats_the_fixed_weight_game_on_overtakes(track):
     """The demonstrator must be worth imitating: on 10 seeded scenarios (seed 11, neither the
     data, the evaluation nor the expert's tuning races) of 20 s it overtakes more often than the
     fixed-weight game, at an equal or better safe rate."""
-    from nnod_planner.evaluation.eval import draw_trials, ego_weights
+    from nnod_planner.evaluation.methods import ego_weights
+    from nnod_planner.evaluation.trials import draw_trials
     from nnod_planner.learning.expert import expert_policy
 
     game = RacingGame(n_cars=2)

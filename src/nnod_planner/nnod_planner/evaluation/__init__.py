@@ -1,2 +1,3 @@
 """Evaluation harness: the paper's metrics (SR, OR, AELD), randomised-race evaluation
-(nnod-eval), the endurance lap (nnod-endurance) and the indecision study."""
+(nnod-eval: `eval`, its methods `methods`, batched trials `trials`, `--ros` trials
+`ros_trials`), the endurance lap (nnod-endurance), the lap (nnod-lap) and the indecision study."""

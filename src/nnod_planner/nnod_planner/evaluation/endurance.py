@@ -35,7 +35,7 @@ CHUNK = 100  # ticks per run_race call
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nnod-endurance", description=__doc__.split("\n")[0])
     ap.add_argument("--track", default="thunderhill", help="default | thunderhill | a TUMFTM name | CSV path")
-    ap.add_argument("--method", default="neural_nod", help="a method of nnod_planner.evaluation.eval.METHODS")
+    ap.add_argument("--method", default="neural_nod", help="a method of nnod_planner.evaluation.methods.METHODS")
     ap.add_argument("--checkpoint-dir")
     ap.add_argument("--horizon", type=int, default=HORIZON)
     ap.add_argument("--spawn-gap", type=float, default=30.0, help="m ahead of the ego where a rival spawns")
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     from ..costs import CostParams, default_weights
     from ..planner_step import game_policy
     from ..racing_game import RacingGame
-    from .eval import METHODS, EvalContext, MethodUnavailable, method_label
+    from .methods import METHODS, EvalContext, MethodUnavailable, method_label
 
     prog = "nnod-endurance"
     if args.method not in METHODS:

@@ -6,7 +6,7 @@ Example:
 fig2_snapshots.png  (paper Fig. 2) One race of `--duration` s (default 8) on `--track`: the
     ego is the shipped Neural NOD checkpoint (learning.learned_policy.learned_step, Theorem-1
     guard), the rival the fixed-weight game with weights the ego cannot see (trial 0 of
-    eval.draw_trials(seed, 1, track, "id"): randomised start, ego behind, rival block weight
+    trials.draw_trials(seed, 1, track, "id"): randomised start, ego behind, rival block weight
     ~ U[0, 30]). Three snapshots at 1/8, 4/8 and 7/8 of the race show the local track (edges,
     racing line dashed black), both cars' 5 x 2 m footprints and every car's trajectory as
     planned by the ego (transparent); below, the ego's opinions z [N, K] (= the game's cost
@@ -320,7 +320,7 @@ def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) ->
     """Race and draw fig2_snapshots.png; returns a one-line summary."""
     import jax.numpy as jnp
 
-    from .eval import draw_trials
+    from .trials import draw_trials
 
     track, cost, game = _setup(track_name)
     ego = neural_nod_ego(game, cost)
@@ -388,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  epilog=__doc__.split("\n", 2)[2])
     ap.add_argument("--out-dir", default="docs/results", help="where the PNGs go (created)")
     ap.add_argument("--track", default="default", help="default | thunderhill | a TUMFTM name | CSV path")
-    ap.add_argument("--seed", type=int, default=0, help="Fig. 2's trial (eval.draw_trials)")
+    ap.add_argument("--seed", type=int, default=0, help="Fig. 2's trial (trials.draw_trials)")
     ap.add_argument("--duration", type=float, default=8.0,
                     help="Fig. 2's race length (s); the snapshots sit at 1/8, 4/8, 7/8 of it")
     ap.add_argument("--bag", type=pathlib.Path,

@@ -3,7 +3,7 @@
 Example: nnod-lap --track thunderhill --method game --json runs/lap/thunderhill.json
 
 The ego starts on the racing line at s = 0 at `--start-speed` and drives `--laps` laps with
-the method's policy (nnod_planner.evaluation.eval.METHODS). With `--rivals K`, K fixed-weight
+the method's policy (nnod_planner.evaluation.methods.METHODS). With `--rivals K`, K fixed-weight
 game rivals start 30 m apart ahead of it at `--rival-speed`. The learned methods' networks
 take both cars' states, so with --rivals 0 they race a ghost: a game rival half a lap ahead
 at the rival speed, which the ego never reaches in a lap.
@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nnod-lap", description=__doc__.split("\n")[0])
     ap.add_argument("--track", default="thunderhill",
                     help="default | random:SEED | thunderhill | a TUMFTM name | CSV path")
-    ap.add_argument("--method", default="game", help="a method of nnod_planner.evaluation.eval.METHODS")
+    ap.add_argument("--method", default="game", help="a method of nnod_planner.evaluation.methods.METHODS")
     ap.add_argument("--rivals", type=int, default=0, help="game rivals ahead of the ego (0: solo)")
     ap.add_argument("--laps", type=int, default=1)
     ap.add_argument("--speed", type=float, default=0.7, help="ego's reference-speed scale")
@@ -213,7 +213,7 @@ def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: 
     from ..costs import CostParams, default_weights
     from ..planner_step import game_policy
     from ..racing_game import RacingGame
-    from .eval import METHODS, EvalContext, MethodUnavailable, method_label
+    from .methods import METHODS, EvalContext, MethodUnavailable, method_label
 
     if method not in METHODS:
         raise MethodUnavailable(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
@@ -237,7 +237,7 @@ def main(argv=None) -> int:
 
     configure(float64=True)
     from ..cli import emit_summary, load_track_or_none
-    from .eval import MethodUnavailable
+    from .methods import MethodUnavailable
 
     prog = "nnod-lap"
     if args.laps < 1 or args.rivals < 0 or not (0.0 < args.speed <= 1.0):

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     from race_sim.track import known_tracks, load_track
     from tqdm import tqdm
 
-    from .eval import MethodUnavailable
+    from .methods import MethodUnavailable
     from .lap import run_lap
 
     tracks = known_tracks() if args.tracks == "named" else args.tracks.split(",")

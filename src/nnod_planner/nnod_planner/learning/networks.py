@@ -96,7 +96,7 @@ def std_floor(n_cars: int, ahead: bool = False) -> np.ndarray:
 
 def prior_weights(n_cars: int, block: float = 15.0) -> np.ndarray:
     """The weights an untrained model gives [N, K]: the fixed-weight game's ego (overtake 2,
-    inside 1, `evaluation.eval.ego_weights`), rivals blocking with `block` (the middle of the
+    inside 1, `evaluation.methods.ego_weights`), rivals blocking with `block` (the middle of the
     data's U[0, 30]), all else (nearly) 0."""
     theta = default_weights(n_cars, block)
     theta[0, 0] = 2.0

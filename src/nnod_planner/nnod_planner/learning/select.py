@@ -2,7 +2,7 @@
 
 Every candidate (the untrained prior `networks.prior_params`, the best-validation-loss
 parameters, the last epoch's) drives the ego in the same `races` seeded validation races
-(`evaluation.eval.draw_trials` with seed VAL_SEED, which neither the datasets nor the
+(`evaluation.trials.draw_trials` with seed VAL_SEED, which neither the datasets nor the
 evaluation use; the evaluation's rival), and the candidate with the highest SR + OR wins
 (ties: the higher mean end-time leading distance, then the earlier candidate).
 """
@@ -15,7 +15,7 @@ import numpy as np
 from race_sim.runner import run_race
 
 from ..costs import CostParams
-from ..evaluation.eval import draw_trials
+from ..evaluation.trials import draw_trials
 from ..evaluation.metrics import race_metrics
 from ..planner_step import game_policy
 from ..racing_game import RacingGame
