@@ -27,88 +27,28 @@ Exit codes: 0 the race ran to its end; 3 a planner died and its car made a safe 
 stop (no collision, not off track): the race ended early; 1 anything else that ended it (a
 child died under `stop`, the sim or another child died, the stop was unsafe or did not happen,
 --timeout); 130 Ctrl-C. The summary says which (`ended`, `dead_nodes`, `stopped`).
+
+Here: the arguments, the race plan (params YAML, per-child overrides) and the supervision loop;
+the children are `launch_children`, the launcher's node `launch_monitor`, the printed result
+`launch_summary`.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
-import shutil
 import signal
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import yaml
 
+from .launch_children import Child, find_script, stop_all
+from .launch_monitor import Monitor
+from .launch_summary import braked_outcome, print_next_steps, print_summary
 from .planner_core import POLICIES
-
-
-class Child:
-    """One child process in its own process group."""
-
-    def __init__(self, name: str, cmd: list[str], env: dict, log_dir: Path | None):
-        self.name, self.cmd = name, cmd
-        self.log = None
-        out = None
-        if log_dir is not None:
-            self.log = open(log_dir / f"{name}.log", "wb")
-            out = self.log
-        self.proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def poll(self):
-        return self.proc.poll()
-
-    def signal(self, sig) -> None:
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
-                pass
-
-    def close(self) -> None:
-        if self.log:
-            self.log.close()
-
-
-def stop_all(children: list[Child], sigint_s: float = 8.0, sigterm_s: float = 4.0, say=print) -> None:
-    """SIGINT every running child, then SIGTERM, then SIGKILL, waiting between; also reaps the
-    process groups (grandchildren) with a final SIGKILL."""
-    for sig, wait in ((signal.SIGINT, sigint_s), (signal.SIGTERM, sigterm_s), (signal.SIGKILL, 5.0)):
-        alive = [c for c in children if c.poll() is None]
-        if not alive:
-            break
-        if sig != signal.SIGINT:
-            say(f"nnod-race: {', '.join(c.name for c in alive)} still running: {signal.Signals(sig).name}")
-        for c in alive:
-            c.signal(sig)
-        end = time.monotonic() + wait
-        while time.monotonic() < end and any(c.poll() is None for c in alive):
-            time.sleep(0.05)
-    for c in children:
-        try:
-            os.killpg(c.pid, signal.SIGKILL)  # leftovers in the group, if any
-        except (ProcessLookupError, PermissionError):
-            pass
-        try:
-            c.proc.wait(timeout=1.0)
-        except subprocess.TimeoutExpired:
-            pass
-        c.close()
-
-
-def _script(name: str) -> str | None:
-    """A console script next to this interpreter, else on PATH."""
-    local = Path(sys.executable).parent / name
-    return str(local) if local.exists() else shutil.which(name)
 
 
 def _merge(base: dict, extra: dict) -> dict:
@@ -182,172 +122,6 @@ def race_plan(a) -> tuple[list[str], dict, dict[str, list[str]]]:
     return cars, doc, per
 
 
-class Monitor:
-    """The launcher's own node: watches /race/state and /race/events."""
-
-    def __init__(self, cars):
-        from rclpy.node import Node
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-
-        from nnod_msgs_py.topics import qos_profile, topic_name
-
-        self.node = Node("nnod_race")
-        self.cars = cars
-        self.first = self.last = None
-        self.events: list = []
-        self.node.create_subscription(JointState, topic_name("race_state"), self._on_state, qos_profile("race_state"))
-        self.node.create_subscription(String, topic_name("events"), self._on_event, qos_profile("events"))
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        self.planner_counts: dict = {}  # agent -> the newest counts on /diagnostics
-        self.node.create_subscription(DiagnosticArray, topic_name("diagnostics"), self._on_diag,
-                                      qos_profile("diagnostics"))
-        self.pub_events = self.node.create_publisher(String, topic_name("events"), qos_profile("events"))
-
-    def _on_state(self, msg):
-        from nnod_msgs_py.wrappers import RaceState
-
-        try:
-            st = RaceState.from_msg(msg)
-        except ValueError:
-            return
-        if self.first is None:
-            self.first = st
-        self.last = st
-
-    def _on_event(self, msg):
-        from nnod_msgs_py.wrappers import RaceEvent
-
-        try:
-            self.events.append(RaceEvent.from_msg(msg))
-        except ValueError:
-            pass
-
-    def _on_diag(self, msg):
-        from nnod_msgs_py.wrappers import PlannerDiagnostics
-
-        try:
-            d = PlannerDiagnostics.from_msg(msg)
-        except ValueError:
-            return
-        self.planner_counts[d.agent] = dict(d.counts)
-
-    def car_state(self, car: str):
-        """(stamp_ns, v, status) of `car` in the newest state, or None."""
-        st = self.last
-        if st is None or car not in st.cars:
-            return None
-        i = st.cars.index(car)
-        return st.stamp_ns, float(st.x[i, 3]), int(st.status[i])
-
-    def node_died(self, name: str, rc) -> None:
-        from nnod_msgs_py.wrappers import RaceEvent
-
-        stamp = self.last.stamp_ns if self.last is not None else 0
-        try:
-            self.pub_events.publish(RaceEvent(stamp, "node_died", (), {"node": name, "returncode": rc}).to_msg())
-        except ValueError:
-            pass
-
-    def summary_from_states(self) -> dict | None:
-        """Outcome (race_sim.race.outcome) from the first and last states seen (positions
-        s_init + progress with s_init = s - progress of the first state)."""
-        from nnod_msgs_py.wrappers import CarStatus
-        from race_sim.race import RaceState, outcome
-
-        if self.first is None or self.last is None or len(self.last.cars) < 2:
-            return None
-        f, l = self.first, self.last
-        s_init = f.s - f.progress
-
-        def state(m):
-            st = np.asarray(m.status, int)
-            return RaceState(m.x, m.progress, m.s, s_init, (st & int(CarStatus.COLLIDED)) > 0,
-                             (st & int(CarStatus.OFF_TRACK)) > 0, np.zeros(len(m.cars), int), 0)
-
-        o = outcome(state(f), state(l))
-        return dict(safe=bool(o.safe), overtook=bool(o.overtook), leading_distance_m=float(o.leading_distance),
-                    lap_time_s=None, sim_time_s=l.stamp_ns / 1e9, source="launcher /race/state")
-
-
-def _braked_outcome(braking: dict, dead: set) -> tuple[int, dict]:
-    """(exit code, summary fields) of a race that ended while dead planners' cars braked:
-    3 if every such car stopped safely, else 1."""
-    ok = all(b["stopped_s"] is not None and b["safe"] for b in braking.values())
-    return (3 if ok else 1), {"ended": "planner_died", "dead_nodes": sorted(dead),
-                              "stopped": {car: {k: v for k, v in b.items() if k != "since"}
-                                          for car, b in braking.items()}}
-
-
-def print_summary(s: dict | None, a, wall: float, monitor: Monitor | None) -> None:
-    print("=" * 64)
-    if s is None:
-        print("nnod-race: no result (the race produced no state)")
-        return
-    counts = {}
-    for e in (monitor.events if monitor else []):
-        counts[e.type] = counts.get(e.type, 0) + 1
-    lap = s.get("lap_time_s")
-    print(f"nnod-race result: ego {a.ego} vs {a.rivals} x {a.rival}, "
-          f"{'lockstep' if a.lockstep else 'real time'}, sim {s.get('sim_time_s', 0):.1f} s, wall {wall:.1f} s")
-    print(f"  safe: {s['safe']}   overtook: {s['overtook']}   "
-          f"end leading distance: {s['leading_distance_m']:+.2f} m   "
-          f"lap time: {'%.2f s' % lap if lap is not None else 'n/a (no full lap)'}")
-    if counts:
-        print("  events: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
-    planners = {}
-    for agent, c in sorted((monitor.planner_counts if monitor else {}).items()):
-        planners[agent] = {k: int(c.get(k, 0)) for k in ("fallbacks", "stalls", "rejected")}
-        how = ", ".join(f"{k.split('.', 1)[1]} {v}" for k, v in sorted(c.items()) if k.startswith("stalls."))
-        print(f"  planner {agent}: fallbacks {planners[agent]['fallbacks']}, stalls {planners[agent]['stalls']}"
-              + (f" ({how})" if how else "") + f", rejected states {planners[agent]['rejected']}")
-    if s.get("ended") == "planner_died":
-        for car, st in s.get("stopped", {}).items():
-            print(f"  ended early: {car}'s planner died at sim {st['died_s']:.1f} s; "
-                  + (f"{car} braked to a stop at sim {st['stopped_s']:.1f} s, "
-                     f"{'safely' if st['safe'] else 'NOT safely (collided or off track)'}"
-                     if st.get("stopped_s") is not None else f"{car} did not stop in time"))
-    print("RESULT " + json.dumps(dict(s, wall_s=round(wall, 3), events=counts, planners=planners),
-                                 separators=(",", ":")))
-    sys.stdout.flush()
-
-
-def print_next_steps(a, children: list[Child]) -> None:
-    """Where the recording went and the commands that open it (the bag, the .rrd)."""
-    lines = []
-    names = {c.name: c for c in children}
-    if a.record and "nnod-record" in names:
-        bag = Path(a.record)
-        if bag.is_file():
-            from nnod_msgs_py.bag import BagError, BagReader
-
-            try:
-                reader = BagReader(bag)
-                n = sum(k for _, k in reader.topics().values())
-                complete = reader.truncated is False
-            except (BagError, OSError):
-                n, complete = 0, False
-            lines.append(f"  bag:    {bag} ({n} messages{'' if complete else ', cut short'})")
-            if not complete:
-                lines.append(f"          repair it first: nnod-bag repair {bag}")
-            lines.append(f"          replay it: nnod-replay {bag}   (then e.g. nnod-viz, or any ROS 2 tool)")
-            if not a.rerun:
-                lines.append(f"          view it: nnod-bag2rerun {bag} {bag.with_suffix('.rrd')} && "
-                             f"rerun {bag.with_suffix('.rrd')}")
-        else:
-            lines.append(f"  bag:    {bag} was not written (see the recorder's log)")
-    if a.rerun and "nnod-viz" in names:
-        rrd = Path(a.rerun)
-        if rrd.is_file():
-            lines.append(f"  rerun:  {rrd}")
-            lines.append(f"          open it: rerun {rrd}   (the viewer from rerun-sdk, in {Path(sys.executable).parent})")
-        else:
-            lines.append(f"  rerun:  {rrd} was not written (see the viewer's log)")
-    if lines:
-        print("Next:\n" + "\n".join(lines), flush=True)
-
-
 def main(argv=None) -> int:
     a = parse_args(argv)
     cars, doc, per = race_plan(a)
@@ -383,7 +157,7 @@ def main(argv=None) -> int:
     for flag, script, opt in ((a.record, "nnod-record", "--output"), (a.rerun, "nnod-viz", "--save")):
         if not flag:
             continue
-        exe = _script(script)
+        exe = find_script(script)
         if exe is None:
             print(f"nnod-race: warning: {script} is not installed; {opt} {flag} skipped", file=sys.stderr)
             continue
@@ -448,7 +222,7 @@ def main(argv=None) -> int:
                     monitor.node_died("nnod_sim", sim.poll())
                     rc = 1
                 elif braking:  # the race reached its end while a dead planner's car was braking
-                    rc, outcome = _braked_outcome(braking, handled)
+                    rc, outcome = braked_outcome(braking, handled)
                 break
             dead = [c for c in children if c is not sim and c.poll() is not None and c.name not in handled]
             end_now = False
@@ -487,7 +261,7 @@ def main(argv=None) -> int:
                               f"{a.stop_timeout} s; ending the race", flush=True)
                     else:
                         print("nnod-race: every car of a dead planner has stopped; ending the race", flush=True)
-                    rc, outcome = _braked_outcome(braking, handled)
+                    rc, outcome = braked_outcome(braking, handled)
                     break
             if a.timeout and time.monotonic() - t0 > a.timeout:
                 print(f"nnod-race: --timeout {a.timeout} s reached; ending the race", flush=True)
