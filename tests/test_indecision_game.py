@@ -1,6 +1,6 @@
 """The indecision study inside the racing game (evaluation/indecision.py, paper Theorem 1): on a
 symmetric straight the fixed-weight and the unguarded NOD ego hesitate behind the rival, the NOD
-ego with the guard `nod.break_indecision` commits to a side and passes. The numbers asserted
+ego with the guard `nod_guard.break_indecision` commits to a side and passes. The numbers asserted
 are the ones measured (6 s races, horizon 21; see the module docstring)."""
 import numpy as np
 import pytest
@@ -45,17 +45,17 @@ def test_stadium_straight_is_mirror_symmetric(track):
 def test_guard_makes_the_neutral_opinion_unstable():
     """The study's symmetric NOD: z = 0 is stable (lam < lam*) unguarded, unstable guarded, and
     the growing mode is the choice z_in - z_out (the common mode decays)."""
-    from nnod_planner import nod
+    from nnod_planner import nod_guard
     from nnod_planner.costs import option_mask
 
     mask = option_mask(2)
     p = ind.game_nod_params()
-    g = nod.break_indecision(p, mask, margin=2.0)
-    assert float(p.lam) < float(nod.critical_attention(p, mask)) < float(g.lam)
-    assert not bool(nod.is_neutral_unstable(p, mask))
-    assert bool(nod.is_neutral_unstable(g, mask))
-    assert float(nod.neutral_growth_rate(g, mask)) == pytest.approx(3.0, rel=1e-6)
-    w, v = np.linalg.eig(np.asarray(nod.linearization(g, mask)))
+    g = nod_guard.break_indecision(p, mask, margin=2.0)
+    assert float(p.lam) < float(nod_guard.critical_attention(p, mask)) < float(g.lam)
+    assert not bool(nod_guard.is_neutral_unstable(p, mask))
+    assert bool(nod_guard.is_neutral_unstable(g, mask))
+    assert float(nod_guard.neutral_growth_rate(g, mask)) == pytest.approx(3.0, rel=1e-6)
+    w, v = np.linalg.eig(np.asarray(nod_guard.linearization(g, mask)))
     top = v[:, np.argmax(w.real)].real
     ii, ll = np.nonzero(mask)
     k_in = int(np.nonzero((ii == 0) & (ll == ind.EGO_IN))[0][0])

@@ -8,6 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from nnod_planner import nod
+from nnod_planner import nod_guard
 
 # Racing layout: ego overtake/follow/inside/outside, rival block/inside/outside (+1 padded).
 RACE_MASK = np.array([[1, 1, 1, 1], [1, 1, 1, 0]], bool)
@@ -76,7 +77,7 @@ def closed_form_j0(p, mask):
 
 
 def growth(p, mask):
-    return float(nod.neutral_growth_rate(p, mask))
+    return float(nod_guard.neutral_growth_rate(p, mask))
 
 
 # ----------------------------------------------------------------------------------------
@@ -109,14 +110,14 @@ def test_jacobian_matches_closed_form(N, K, seed):
     rng = np.random.default_rng(seed)
     mask = RACE_MASK if (N, K) == (2, 4) else random_mask(rng, N, K)
     p = random_params(rng, N, K)
-    J0 = nod.saturation_jacobian(p, mask)
+    J0 = nod_guard.saturation_jacobian(p, mask)
     assert J0.shape == (mask.sum(), mask.sum())
     np.testing.assert_allclose(J0, closed_form_j0(p, mask), rtol=1e-12, atol=1e-12)
     # The whole linearisation agrees with autodiff of nod_field at z = 0.
     A = jax.jit(jax.jacfwd(
         lambda v: nod.flatten(nod.nod_field(nod.unflatten(v, mask), p, mask), mask)))(
         jnp.zeros(mask.sum()))
-    np.testing.assert_allclose(nod.linearization(p, mask), A, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(nod_guard.linearization(p, mask), A, rtol=1e-12, atol=1e-12)
 
 
 def test_flatten_roundtrip():
@@ -159,9 +160,9 @@ def test_masked_padding_is_inert(fill, method):
     zsp = nod.nod_rollout(zp0, pp, maskp, 0.1, 30, method)
     assert np.all(zsp[:, :, 1] == 0.0)  # exactly zero, all times (including t = 0)
     np.testing.assert_allclose(np.delete(np.asarray(zsp), 1, axis=2), zs, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(nod.saturation_jacobian(pp, maskp), nod.saturation_jacobian(p, mask),
+    np.testing.assert_allclose(nod_guard.saturation_jacobian(pp, maskp), nod_guard.saturation_jacobian(p, mask),
                                atol=1e-13)
-    np.testing.assert_allclose(nod.critical_attention(pp, maskp), nod.critical_attention(p, mask),
+    np.testing.assert_allclose(nod_guard.critical_attention(pp, maskp), nod_guard.critical_attention(p, mask),
                                rtol=1e-12)
     if np.isfinite(fill):
         # Masked z entries have no influence on anything (zero sensitivity).
@@ -266,7 +267,7 @@ def test_neutral_equilibrium_and_bifurcation():
     p = p._replace(gamma=jnp.asarray(rng.normal(0, 0.2, (2, 2, 4))),
                    beta=jnp.asarray(rng.uniform(0, 0.1, (2, 4, 4))),
                    delta=jnp.asarray(rng.normal(0, 0.1, (2, 2, 4, 4))))
-    lam_star = float(nod.critical_attention(p, mask))
+    lam_star = float(nod_guard.critical_attention(p, mask))
     assert np.isfinite(lam_star) and lam_star > 0
     z_zero = jnp.zeros((2, 4))
     tiny = 1e-6 * rng.normal(size=(2, 4)) * mask
@@ -277,8 +278,8 @@ def test_neutral_equilibrium_and_bifurcation():
 
     # Below lam*: linearisation stable, tiny perturbations decay, tiny bias stays tiny.
     lo = p._replace(lam=jnp.asarray(0.5 * lam_star))
-    assert np.max(np.real(np.linalg.eigvals(nod.linearization(lo, mask)))) < 0
-    assert not nod.is_neutral_unstable(lo, mask)
+    assert np.max(np.real(np.linalg.eigvals(nod_guard.linearization(lo, mask)))) < 0
+    assert not nod_guard.is_neutral_unstable(lo, mask)
     zs = _sim(lo, mask, tiny, 600)
     assert np.max(np.abs(zs[-1])) < 1e-3 * np.max(np.abs(tiny))
     zs_b = _sim(lo._replace(b=jnp.asarray(1e-6 * mask)), mask, z_zero, 600)
@@ -287,7 +288,7 @@ def test_neutral_equilibrium_and_bifurcation():
     # Above lam*: unstable; a 1e-6 bias grows by orders of magnitude and settles at a
     # nonzero equilibrium.
     hi = p._replace(lam=jnp.asarray(2.0 * lam_star), b=jnp.asarray(1e-6 * mask))
-    assert nod.is_neutral_unstable(hi, mask)
+    assert nod_guard.is_neutral_unstable(hi, mask)
     zs = _sim(hi, mask, z_zero, 2000)
     assert np.max(np.abs(zs[-1])) > 1e5 * 1e-6
     assert np.max(np.abs(nod.nod_field(zs[-1], hi, mask))) < 1e-8
@@ -307,10 +308,10 @@ def test_neutral_equilibrium_and_bifurcation():
 def test_critical_attention_inf_without_positive_eigenvalue():
     mask = np.ones((2, 1), bool)
     p = nod.default_params(2, 1, alpha=0.0)
-    assert np.isinf(nod.critical_attention(p, mask))
+    assert np.isinf(nod_guard.critical_attention(p, mask))
     skew = p._replace(gamma=jnp.asarray([[[0.0], [1.0]], [[-1.0], [0.0]]]))  # sigma(J0) = +-i
-    assert np.isinf(nod.critical_attention(skew, mask))
-    assert not nod.is_neutral_unstable(skew._replace(lam=jnp.asarray(100.0)), mask)
+    assert np.isinf(nod_guard.critical_attention(skew, mask))
+    assert not nod_guard.is_neutral_unstable(skew._replace(lam=jnp.asarray(100.0)), mask)
 
 
 def counterexample():
@@ -324,14 +325,14 @@ def counterexample():
 
 def test_theorem_bound_inexact_for_nonuniform_damping():
     p, mask = counterexample()
-    lam_star = float(nod.critical_attention(p, mask))
+    lam_star = float(nod_guard.critical_attention(p, mask))
     np.testing.assert_allclose(lam_star, 1.5 / ((3 + np.sqrt(5)) / 2), rtol=1e-12)
     q = p._replace(lam=jnp.asarray(1.1 * lam_star))
     assert growth(q, mask) < 0  # stable despite lam > lam*
     zs = _sim(q, mask, [[1e-3], [1e-3]], 2000)
     assert np.max(np.abs(zs[-1])) < 1e-6
     # The guard's verification step catches it: one doubling is needed here.
-    r = nod.break_indecision(p, mask, margin=0.1)
+    r = nod_guard.break_indecision(p, mask, margin=0.1)
     assert float(r.lam) == pytest.approx(2 * 1.1 * lam_star, rel=1e-12)
     assert growth(r, mask) >= 0.1
 
@@ -373,9 +374,9 @@ CASES = _cases()
 @pytest.mark.parametrize("name,p,mask", CASES, ids=[c[0] for c in CASES])
 def test_break_indecision(name, p, mask):
     margin = 0.1
-    q = nod.break_indecision(p, mask, margin)
+    q = nod_guard.break_indecision(p, mask, margin)
     assert growth(q, mask) >= margin - 1e-9
-    assert nod.is_neutral_unstable(q, mask)
+    assert nod_guard.is_neutral_unstable(q, mask)
     assert float(q.lam) >= float(p.lam)
     assert np.all(np.asarray(q.alpha) >= np.asarray(p.alpha))
     for f in ("d", "b", "gamma", "beta", "delta"):
@@ -389,7 +390,7 @@ def test_break_indecision(name, p, mask):
     np.testing.assert_allclose(ev_q, ev_p + c[0], atol=1e-6)
     assert np.max(ev_q.real) >= margin - 1e-9
     # Idempotent: the result passes its own guard unchanged.
-    q2 = nod.break_indecision(q, mask, margin)
+    q2 = nod_guard.break_indecision(q, mask, margin)
     assert float(q2.lam) == float(q.lam)
     np.testing.assert_array_equal(q2.alpha, q.alpha)
 
@@ -403,15 +404,15 @@ def test_break_indecision_keeps_valid_lam(seed):
     p = random_params(rng, N, K, scale=0.5)
     p = p._replace(alpha=p.alpha + 1.0)  # max Re sigma(J0) >= margin
     assert float(np.max(np.linalg.eigvals(closed_form_j0(p, mask)).real)) >= margin
-    lam_star = float(nod.critical_attention(p, mask))
+    lam_star = float(nod_guard.critical_attention(p, mask))
     p = p._replace(lam=jnp.asarray(rng.uniform(1.2, 4.0) * (1 + margin) * lam_star))
     assert growth(p, mask) >= margin
-    q = nod.break_indecision(p, mask, margin)
+    q = nod_guard.break_indecision(p, mask, margin)
     assert float(q.lam) == float(p.lam)
     np.testing.assert_array_equal(q.alpha, p.alpha)
     # Below the bound lam is raised to exactly (1 + margin) lam* when the check then passes.
     lo = p._replace(lam=jnp.asarray(0.5 * lam_star))
-    r = nod.break_indecision(lo, mask, margin)
+    r = nod_guard.break_indecision(lo, mask, margin)
     if growth(lo._replace(lam=jnp.asarray((1 + margin) * lam_star)), mask) >= margin:
         assert float(r.lam) == pytest.approx((1 + margin) * lam_star, rel=1e-12)
     else:
@@ -422,11 +423,11 @@ def test_break_indecision_keeps_valid_lam(seed):
 def test_break_indecision_jit(dtype):
     name, p, mask = CASES[1]
     p = jax.tree.map(lambda x: x.astype(dtype), p._replace(alpha=jnp.zeros_like(p.alpha)))
-    f = jax.jit(functools.partial(nod.break_indecision, opt_mask=mask, margin=0.1))
+    f = jax.jit(functools.partial(nod_guard.break_indecision, opt_mask=mask, margin=0.1))
     jaxpr = str(jax.make_jaxpr(f)(p))
     assert "callback" not in jaxpr
     q = f(p)
-    q_eager = nod.break_indecision(p, mask, 0.1)
+    q_eager = nod_guard.break_indecision(p, mask, 0.1)
     assert q.lam.dtype == dtype and q.alpha.dtype == dtype
     tol = 1e-12 if dtype == jnp.float64 else 1e-5
     np.testing.assert_allclose(q.lam, q_eager.lam, rtol=tol)
@@ -445,7 +446,7 @@ def test_break_indecision_jit(dtype):
 def test_break_indecision_rejects_bad_margin():
     p, mask = counterexample()
     with pytest.raises(ValueError):
-        nod.break_indecision(p, mask, margin=0.0)
+        nod_guard.break_indecision(p, mask, margin=0.0)
 
 
 # ----------------------------------------------------------------------------------------
@@ -481,7 +482,7 @@ def test_default_params():
     assert p.d.shape == (2, 4) and p.gamma.shape == (2, 2, 4)
     assert p.beta.shape == (2, 4, 4) and p.delta.shape == (2, 2, 4, 4) and p.lam.shape == ()
     # Uncoupled, d = alpha = 1: lam* = 1, neutral at lam = 1, unstable just above.
-    assert float(nod.critical_attention(p, RACE_MASK)) == pytest.approx(1.0)
-    assert not nod.is_neutral_unstable(p, RACE_MASK)
-    assert nod.is_neutral_unstable(p._replace(lam=jnp.asarray(1.01)), RACE_MASK)
+    assert float(nod_guard.critical_attention(p, RACE_MASK)) == pytest.approx(1.0)
+    assert not nod_guard.is_neutral_unstable(p, RACE_MASK)
+    assert nod_guard.is_neutral_unstable(p._replace(lam=jnp.asarray(1.01)), RACE_MASK)
     assert nod.default_params(2, 3, dtype=jnp.float32).alpha.dtype == jnp.float32

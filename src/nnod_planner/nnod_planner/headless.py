@@ -46,6 +46,7 @@ def main(argv=None) -> int:
     from race_sim.runner import random_start, run_race
 
     from . import nod as nodm
+    from . import nod_guard
     from .cli import emit_summary, load_track_or_none
     from .costs import CostParams, default_weights
     from .planner_step import game_policy
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
     if args.opinion == "nod":
         from .costs import option_mask
 
-        nod_p = nodm.break_indecision(nodm.default_params(n, 4), option_mask(n))
+        nod_p = nod_guard.break_indecision(nodm.default_params(n, 4), option_mask(n))
     policies = (game_policy(ego_game, 0, theta, cost, nod_p),) + tuple(
         game_policy(rival_game, k, theta, cost) for k in range(1, n))
     q0 = random_start(jax.random.PRNGKey(args.seed), track, n)

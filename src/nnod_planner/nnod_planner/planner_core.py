@@ -24,6 +24,7 @@ from race_sim.timing import DT
 from race_sim.vehicle import clip_controls
 
 from . import nod as nodm
+from . import nod_guard
 from .aot import aot_jit
 from .costs import EGO_OPTIONS, K_OPTIONS, RIVAL_OPTIONS, CostParams, default_weights, option_labels, option_mask
 from .defaults import HORIZON, RIVAL_BLOCK
@@ -113,7 +114,7 @@ def prior_nod_params(N: int, nod_params: dict | None, dtype, guard: bool):
     p = nod_params or {}
     eta = nodm.default_params(N, K_OPTIONS, dtype=dtype, **{k: _nod_value(p[k], k, N) for k in p})
     if guard:
-        eta = jax.jit(functools.partial(nodm.break_indecision, opt_mask=option_mask(N)))(eta)
+        eta = jax.jit(functools.partial(nod_guard.break_indecision, opt_mask=option_mask(N)))(eta)
     return eta
 
 

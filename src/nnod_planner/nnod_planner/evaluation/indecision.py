@@ -1,5 +1,5 @@
 """The indecision study (paper, Theorem 1): a symmetric overtaking scenario in which the
-unguarded NOD stays undecided and the guard `nod.break_indecision` makes it commit.
+unguarded NOD stays undecided and the guard `nod_guard.break_indecision` makes it commit.
 
 Example: python -m nnod_planner.evaluation.indecision --out docs/results/indecision.png
          (also writes --game-out docs/results/indecision_game.png; --no-game skips it)
@@ -51,11 +51,12 @@ def run_study(lam: float = 0.5, eps: float = 1e-3, duration: float = 20.0, dt: f
     import jax.numpy as jnp
 
     from .. import nod as nodm
+    from .. import nod_guard
     from ..costs import K_OPTIONS, option_mask
 
     mask = option_mask(2)
     p = nodm.default_params(2, K_OPTIONS, d=1.0, b=0.0, alpha=1.0, lam=lam)
-    g = nodm.break_indecision(p, mask, margin=margin)
+    g = nod_guard.break_indecision(p, mask, margin=margin)
     z0 = eps * jax.random.normal(jax.random.PRNGKey(seed), mask.shape)
     z0 = jnp.where(mask, z0, 0.0)
     steps = int(round(duration / dt))
@@ -67,11 +68,11 @@ def run_study(lam: float = 0.5, eps: float = 1e-3, duration: float = 20.0, dt: f
         "z_guarded": np.asarray(zg),
         "lam": float(p.lam),
         "lam_guarded": float(g.lam),
-        "lam_star": float(nodm.critical_attention(p, mask)),
-        "growth_unguarded": float(nodm.neutral_growth_rate(p, mask)),
-        "growth_guarded": float(nodm.neutral_growth_rate(g, mask)),
-        "unstable_unguarded": bool(nodm.is_neutral_unstable(p, mask)),
-        "unstable_guarded": bool(nodm.is_neutral_unstable(g, mask)),
+        "lam_star": float(nod_guard.critical_attention(p, mask)),
+        "growth_unguarded": float(nod_guard.neutral_growth_rate(p, mask)),
+        "growth_guarded": float(nod_guard.neutral_growth_rate(g, mask)),
+        "unstable_unguarded": bool(nod_guard.is_neutral_unstable(p, mask)),
+        "unstable_guarded": bool(nod_guard.is_neutral_unstable(g, mask)),
         "mask": mask,
     }
 
@@ -309,7 +310,7 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
     from race_sim import track as trk
     from race_sim.runner import grid_start
 
-    from .. import nod as nodm
+    from .. import nod_guard
     from ..costs import CostParams, option_mask
     from ..planner_step import StepArgs
     from ..racing_game import RacingGame, constant_nod
@@ -329,7 +330,7 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
     off_margin = jnp.asarray(2.0, dt)
     args_r = StepArgs(jnp.asarray(1), cost, None, theta, off_margin)
     p_u = game_nod_params(lam, d, inhibition, overtake)
-    p_g = nodm.break_indecision(p_u, mask, margin=margin)
+    p_g = nod_guard.break_indecision(p_u, mask, margin=margin)
     z0 = theta.at[0, EGO_IN].add(eps).at[0, EGO_OUT].add(-eps)
     out = {"t": np.arange(steps + 1) * DT, "variants": tuple(variants), "eps": eps}
     for v in variants:
@@ -355,11 +356,11 @@ def run_game_study(duration: float = 6.0, gap: float = 12.0, speed: float = 15.0
         out[v + "/off_track"] = bool(off[0])
         out[v + "/fallbacks"] = int(np.asarray(fb[:, 0]).sum())
     out.update(
-        lam=float(p_u.lam), lam_guarded=float(p_g.lam), lam_star=float(nodm.critical_attention(p_u, mask)),
-        growth_unguarded=float(nodm.neutral_growth_rate(p_u, mask)),
-        growth_guarded=float(nodm.neutral_growth_rate(p_g, mask)),
-        unstable_unguarded=bool(nodm.is_neutral_unstable(p_u, mask)),
-        unstable_guarded=bool(nodm.is_neutral_unstable(p_g, mask)),
+        lam=float(p_u.lam), lam_guarded=float(p_g.lam), lam_star=float(nod_guard.critical_attention(p_u, mask)),
+        growth_unguarded=float(nod_guard.neutral_growth_rate(p_u, mask)),
+        growth_guarded=float(nod_guard.neutral_growth_rate(p_g, mask)),
+        unstable_unguarded=bool(nod_guard.is_neutral_unstable(p_u, mask)),
+        unstable_guarded=bool(nod_guard.is_neutral_unstable(p_g, mask)),
     )
     return out
 

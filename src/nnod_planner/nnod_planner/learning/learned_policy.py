@@ -30,6 +30,7 @@ from race_sim.runner import Policy
 from race_sim.vehicle import clip_controls
 
 from .. import nod as nodm
+from .. import nod_guard
 from ..costs import K_OPTIONS, CostParams, option_mask
 from ..planner_step import Memory, StepArgs, StepInfo, game_step, state_gate
 from ..racing_game import RacingGame
@@ -53,9 +54,9 @@ def runtime_game(game: RacingGame, kind: str) -> RacingGame:
 
 def opinion_eta(pred: Predictor, params, track, q, guard: bool = True):
     """eta_k = h_eta(x_k) of joint state q [N, 4] (no leading axes), through the Theorem-1
-    guard (`nod.break_indecision`) with `guard`: the NOD parameters of tick k."""
+    guard (`nod_guard.break_indecision`) with `guard`: the NOD parameters of tick k."""
     eta = pred.eta(params, track, q)
-    return nodm.break_indecision(eta, option_mask(pred.n_cars)) if guard else eta
+    return nod_guard.break_indecision(eta, option_mask(pred.n_cars)) if guard else eta
 
 
 def opinion_unroll(pred: Predictor, game: RacingGame, params, track, Q, guard: bool = True, z_start=None):
