@@ -297,7 +297,7 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys):
     # nnod-train end to end on it (e2e_bc: no game to compile), then resumed.
     models = tmp_path / "bc"
     targs = ["--model", "e2e_bc", "--data", str(out), "--out", str(models), "--window", "2", "--stride", "1",
-             "--batch", "2", "--hidden", "8,8", "--quiet"]
+             "--batch", "2", "--hidden", "8,8", "--select-races", "2", "--select-duration", "2", "--quiet"]
     assert TR.main(targs + ["--epochs", "2"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f

@@ -170,7 +170,8 @@ def test_dagger_labels_are_the_experts_controls_on_the_policys_states(track):
     np.testing.assert_array_equal(np.asarray(res.q), np.asarray(solo.q))  # the policy drives
     # the label at tick k is what the expert does at the policy's state k (its memory carried)
     mem = ex.init(th, q0, track)
+    act = jax.jit(lambda m, st: ex.act(th, m, st, track))  # one compile instead of op-by-op ticks
     for k in range(5):
         st = jax.tree_util.tree_map(lambda a: a[k], res.states)
-        u, mem, _ = ex.act(th, mem, st, track)
+        u, mem, _ = act(mem, st)
         np.testing.assert_allclose(np.asarray(res.info[0][k]), np.asarray(u), atol=1e-6)

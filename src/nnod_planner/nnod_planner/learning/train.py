@@ -348,6 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--dagger-epochs", type=int, default=d.dagger_epochs, help="epochs per DAgger round")
     ap.add_argument("--select-races", type=int, default=d.select_races,
                     help="closed-loop validation races of checkpoint selection (learning/select.py; 0: by loss)")
+    ap.add_argument("--select-duration", type=float, default=d.select_duration,
+                    help="length of each closed-loop validation race (s)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -363,7 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = TrainConfig(model=a.model, hidden=tuple(a.hidden), window=a.window, horizon=a.horizon,
                       stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
-                      weight_decay=a.weight_decay, select_races=a.select_races,
+                      weight_decay=a.weight_decay, select_races=a.select_races, select_duration=a.select_duration,
                       dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start)
     try:
