@@ -144,3 +144,22 @@ def test_report_rewrites_only_the_tables(tmp_path):
     assert "eval_ood_100.json missing" in text
     doc.write_text("no markers")
     assert report.main(["--results", str(res), "--doc", str(doc)]) == 2
+
+
+def test_report_seed_table_means_over_the_training_seeds(tmp_path):
+    """The seed table lists every seed's row and the mean and range over them; a method with a
+    single seed gets no row, and fewer than two seeds say so."""
+    from nnod_planner.evaluation import report
+
+    res = tmp_path / "results"
+    (res / "seeds").mkdir(parents=True)
+    met = lambda sr, o, a: {"SR": sr, "OR": o, "AELD_mean": a}  # noqa: E731
+    assert "not run" in report.seed_table(res)
+    (res / "eval_id_100.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
+        "neural_nod": {"metrics": met(0.9, 0.5, 30.0)}, "game": {"metrics": met(1.0, 0.2, 10.0)}}}))
+    (res / "seeds" / "eval_id_100_seed2.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
+        "neural_nod": {"metrics": met(0.8, 0.7, 40.0)}}}))
+    text = report.seed_table(res)
+    assert "| Neural NOD | 0 | 90 % | 50 % | 30.0 | - |" in text and "| Neural NOD | 2 | 80 % | 70 % | 40.0 | - |" in text
+    assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 %-90 %) | 60 % (50 %-70 %) | 35.0 (30.0-40.0) | |" in text
+    assert "fixed-weight game" not in text

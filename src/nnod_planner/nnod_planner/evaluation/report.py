@@ -4,7 +4,9 @@ Example: python -m nnod_planner.evaluation.report --results docs/results --doc d
 
 Reads docs/results/eval_<setting>_100.json (nnod-eval --json),
 endurance_<track>_<method>.json (nnod-endurance --json) and laps_game.json, laps_learned.json
-(the lap tables, `python -m nnod_planner.evaluation.lap_table`) and rewrites the blocks between
+(the lap tables, `python -m nnod_planner.evaluation.lap_table`), seeds/eval_id_100_seed<k>.json
+(the same trials with training seed k's checkpoints, `nnod-eval --checkpoint-dir`; seed 0 is
+eval_id_100.json) and rewrites the blocks between
 `<!-- table:<name> -->` and `<!-- /table:<name> -->` in the document; everything else (the
 commentary) is left alone. A missing result file gives a row that says so.
 """
@@ -113,6 +115,36 @@ def lap_table(results: pathlib.Path, names=("laps_game.json", "laps_learned.json
     return "\n".join(out)
 
 
+def seed_table(results: pathlib.Path, setting: str = "id") -> str:
+    """Training seeds on the same trials: one row per method and seed (seed 0 = the shipped
+    checkpoints, eval_<setting>_100.json; seed k = seeds/eval_<setting>_100_seed<k>.json), then
+    the mean and range over the seeds a method has. McNemar p vs Neural NOD within each seed."""
+    files = {0: results / f"eval_{setting}_100.json"}
+    files.update({int(m.group(1)): p for p in sorted((results / "seeds").glob(f"eval_{setting}_100_seed*.json"))
+                  if (m := re.fullmatch(rf"eval_{setting}_100_seed(\d+)\.json", p.name))})
+    docs = {k: json.loads(p.read_text()) for k, p in sorted(files.items()) if p.is_file()}
+    head = ("| method | training seed | SR | OR | AELD (m) | McNemar p vs Neural NOD (SR / OR) |"
+            "\n|---|---|---|---|---|---|")
+    methods = [m for m in ORDER if sum(m in d["methods"] for d in docs.values()) > 1]
+    if not methods:
+        return head + f"\n| (not run: fewer than two seeds of {setting} in {results}) | | | | | |"
+    trials = {d.get("config", {}).get("trials", "?") for d in docs.values()}
+    rows = [f"Protocol: the same {'/'.join(map(str, sorted(trials, key=str)))} paired trials for every seed "
+            f"(setting {setting}); seed 0 is the shipped checkpoint.\n", head]
+    for m in methods:
+        got = [(k, d) for k, d in docs.items() if m in d["methods"]]
+        for k, d in got:
+            r, t = d["methods"][m]["metrics"], d.get("mcnemar_vs_neural_nod", {}).get(m)
+            mcn = "-" if t is None else f"{t['SR']['p']:.2g} / {t['OR']['p']:.2g}"
+            rows.append(f"| {NAMES.get(m, m)} | {k} | {_pct(r['SR'])} | {_pct(r['OR'])} | {r['AELD_mean']:.1f} | {mcn} |")
+        col = lambda key: [d["methods"][m]["metrics"][key] for _, d in got]  # noqa: E731
+        rng = lambda xs, f: f"{f(sum(xs) / len(xs))} ({f(min(xs))}-{f(max(xs))})"  # noqa: E731
+        pct = lambda x: f"{100 * x:.0f} %"  # noqa: E731
+        rows.append(f"| **{NAMES.get(m, m)}, mean (range) of {len(got)} seeds** | | {rng(col('SR'), pct)} | "
+                    f"{rng(col('OR'), pct)} | {rng(col('AELD_mean'), lambda x: f'{x:.1f}')} | |")
+    return "\n".join(rows)
+
+
 def replace_block(text: str, name: str, body: str) -> str:
     start, end = f"<!-- table:{name} -->", f"<!-- /table:{name} -->"
     pat = re.compile(re.escape(start) + ".*?" + re.escape(end), re.S)
@@ -134,6 +166,8 @@ def main(argv=None) -> int:
         text = replace_block(text, "endurance", endurance_table(results))
         if "<!-- table:laps -->" in text:  # optional: a document may leave the lap table out
             text = replace_block(text, "laps", lap_table(results))
+        if "<!-- table:seeds_id -->" in text:  # optional, as the lap table
+            text = replace_block(text, "seeds_id", seed_table(results, "id"))
     except (OSError, ValueError) as e:
         print(f"nnod-report: {doc}: {e}", file=sys.stderr)
         return 2
