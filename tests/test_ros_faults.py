@@ -142,8 +142,10 @@ def test_faults(tmp_path, track):
                                       if any(s.name == "nnod_planner/rival" for s in m.status)
                                       and stamp_ns(m) == t_nan], 10, "the rival's diagnostics")
         assert diags[0].fallback_used
-        fb = lis.wait_for(lambda: [e for e in events("planner_fallback") if e.cars == ("rival",)], 10,
-                          "a planner_fallback event")
+        # The event of the NaN state's cycle (stamped with it): under load the rival may also
+        # have fallen back earlier on a missed deadline, a different event.
+        fb = lis.wait_for(lambda: [e for e in events("planner_fallback") if e.cars == ("rival",)
+                                   and e.stamp_ns == t_nan], 10, "a planner_fallback event for the NaN state")
         assert fb[0].detail["reason"] == "non_finite_state"
         assert rival.alive and sim.alive
 
