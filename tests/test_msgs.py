@@ -273,3 +273,10 @@ def test_event_and_diagnostics_reject():
         W.PlannerDiagnostics.from_msg(msg)
     with pytest.raises(W.MessageError, match="x4"):
         W.odometry(0, "ego", [0.0, 0.0, np.nan, 1.0])
+
+
+def test_per_topic_counts_line():
+    from nnod_msgs_py.topics import per_topic
+
+    assert per_topic({"/b": 5, "/a": 3}) == "/a 3, /b 5"
+    assert per_topic({}) == "no topics"

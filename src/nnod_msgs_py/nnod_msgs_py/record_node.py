@@ -43,7 +43,7 @@ from rosgraph_msgs.msg import Clock
 
 from .bag import BagError, BagWriter, message_class
 from .node_params import close_ros, init_ros_stoppable, split_ros_args, wants_wall_time
-from .topics import DEFAULT_QOS, QosSpec, find_topic, qos_profile
+from .topics import DEFAULT_QOS, QosSpec, find_topic, per_topic, qos_profile
 
 SCAN_S = 0.5        # graph scan period [s, wall]
 FLUSH_S = 0.25      # close the open chunk at least this often [s, wall]
@@ -228,8 +228,7 @@ class Recorder:
 
     def summary(self) -> str:
         """One line: total and messages per topic."""
-        per = ", ".join(f"{t} {n}" for t, n in sorted(self.counts.items())) or "no topics"
-        return f"nnod-record: {sum(self.counts.values())} messages to {self.writer.path} ({per})"
+        return f"nnod-record: {sum(self.counts.values())} messages to {self.writer.path} ({per_topic(self.counts)})"
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:

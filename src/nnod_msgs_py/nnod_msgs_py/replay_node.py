@@ -31,7 +31,7 @@ from rosgraph_msgs.msg import Clock
 from .bag import BagError, BagReader, BagTruncatedWarning, message_class, reported_truncation
 from .node_params import close_ros, init_ros_stoppable, split_ros_args
 from .msg_fields import stamp_from_ns
-from .topics import DEFAULT_QOS, QosSpec, find_topic, qos_profile
+from .topics import DEFAULT_QOS, QosSpec, find_topic, per_topic, qos_profile
 
 CLOCK = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
@@ -136,8 +136,7 @@ class Player:
         self._last_clock_ns = -1  # a loop starts the clock again
 
     def summary(self) -> str:
-        per = ", ".join(f"{t} {n}" for t, n in sorted(self.counts.items())) or "no topics"
-        return f"nnod-replay: {sum(self.counts.values())} messages from {self.reader.path} ({per})"
+        return f"nnod-replay: {sum(self.counts.values())} messages from {self.reader.path} ({per_topic(self.counts)})"
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:

@@ -199,6 +199,11 @@ def qos_profile(spec: TopicSpec | QosSpec | str):
     )
 
 
+def per_topic(counts: Mapping[str, int]) -> str:
+    """"/a 3, /b 5" (sorted by topic) of message counts {topic: n}, or "no topics"."""
+    return ", ".join(f"{t} {n}" for t, n in sorted(counts.items())) or "no topics"
+
+
 def markdown_table() -> str:
     """The README's topic table (one row per topic) followed by the service table."""
     def cell(text: str) -> str:

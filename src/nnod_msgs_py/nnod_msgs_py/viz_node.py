@@ -30,7 +30,7 @@ from rclpy.parameter import Parameter
 from .bag import BagError, message_class
 from .node_params import close_ros, init_ros_stoppable, split_ros_args, wants_wall_time
 from .record_node import SCAN_S
-from .topics import TOPICS, find_topic, qos_profile
+from .topics import TOPICS, find_topic, per_topic, qos_profile
 from .viz import RaceViz, default_blueprint, log_track_spec, make_recording
 
 DRAWN = frozenset(TOPICS) - {"clock", "odom"}
@@ -74,8 +74,7 @@ class VizNode:
             self.node.get_logger().warn(self.viz.last_error[topic])
 
     def summary(self) -> str:
-        per = ", ".join(f"{t} {n}" for t, n in sorted(self.counts.items())) or "no topics"
-        return f"nnod-viz: {sum(self.counts.values())} messages logged ({per})"
+        return f"nnod-viz: {sum(self.counts.values())} messages logged ({per_topic(self.counts)})"
 
 
 def free_port(host: str) -> int:
