@@ -42,7 +42,7 @@ bench: $(STAMP)
 EVAL := $(VENV)/bin/nnod-eval --trials 100 --batch 10 --duration 20 --seed 0 --no-progress
 eval: $(STAMP)
 	$(EVAL) --setting id --methods neural_nod,expert,game,nod_prior,neural_nod_unguarded,mlp_ig,e2e_bc --json docs/results/eval_id_100.json
-	$(EVAL) --setting ood --methods neural_nod,expert,game,mlp_ig,e2e_bc --json docs/results/eval_ood_100.json
+	$(EVAL) --setting ood --methods neural_nod,mlp_ig,e2e_bc,game,expert --json docs/results/eval_ood_100.json
 	$(EVAL) --setting bc_rival --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_bc_rival_100.json
 	$(EVAL) --setting noisy_data --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_noisy_data_100.json
 	for s in 1 2; do \
