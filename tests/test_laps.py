@@ -82,3 +82,23 @@ def test_stall_check_flags_only_a_free_stop():
     wall = q.at[0].set(_at(tr, 500.0, float(tr.w_left[500]) - 1.0, 1.4, 0.0))
     stalled, can, _ = stall.check(tr, wall, 0, still, 0.1)
     assert bool(stalled) and not bool(can)
+
+
+@pytest.mark.xfail(strict=True, reason="measured 2026-12-15: with a non-interacting second car in the joint game "
+                   "the ego leaves the track in Monza's first chicane and stops at 938.7 m (alone: 1377 m, clean); "
+                   "a planner bug of issue 13 (docs/RESULTS.md, Laps)")
+def test_a_distant_second_car_does_not_put_the_ego_off_the_track():
+    """The fixed-weight game ego on Monza, 60 s from the lap start, with a game rival half a lap
+    ahead (the lap table's ghost): it stays on the track and keeps going, as it does alone."""
+    from nnod_planner.evaluation.lap import start_state
+    from nnod_planner.evaluation.methods import ego_weights
+
+    tr = load_track("Monza")
+    q0 = start_state(tr, 0, 10.0, True)
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
+    g = RacingGame(n_cars=2)
+    pols = (game_policy(g, 0, ego_weights(2), cost), game_policy(g, 1, default_weights(2), cost))
+    r = run_race(tr, q0, pols, 600)
+    pos = np.asarray(r.position)[:, 0]
+    assert not np.asarray(r.events.off_track)[:, 0].any()
+    assert pos[-1] - pos[0] > 1200.0
