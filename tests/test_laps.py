@@ -84,9 +84,6 @@ def test_stall_check_flags_only_a_free_stop():
     assert bool(stalled) and not bool(can)
 
 
-@pytest.mark.xfail(strict=True, reason="measured 2026-12-15: with a non-interacting second car in the joint game "
-                   "the ego leaves the track in Monza's first chicane and stops at 938.7 m (alone: 1377 m, clean); "
-                   "a planner bug of issue 13 (docs/RESULTS.md, Laps)")
 def test_a_distant_second_car_does_not_put_the_ego_off_the_track():
     """The fixed-weight game ego on Monza, 60 s from the lap start, with a game rival half a lap
     ahead (the lap table's ghost): it stays on the track and keeps going, as it does alone."""

@@ -74,6 +74,24 @@ def test_collision_penalty_gradient_matches_finite_differences(thunderhill):
     np.testing.assert_allclose(g[:, :8], fd, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("gap", [150.0, 1336.0])
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_distant_rival_gives_finite_residual_jacobians(thunderhill, gap, dtype):
+    """A rival far ahead (the block gate underflows to 0) leaves every residual's Jacobian
+    finite: a single 0/0 there made every LQ step NaN, so no solve with a distant car moved."""
+    from nnod_planner.costs import GameArgs
+
+    cost = racing_cost(2)
+    q = grid_start(thunderhill, 300.0, jnp.array([0.0, gap]), jnp.array([0.5, -0.5]), jnp.array([20.0, 15.0]))
+    x = jnp.concatenate([q.reshape(-1), jnp.asarray(default_weights(2)).reshape(-1)]).astype(dtype)
+    u = jnp.array([[1.0, 0.02], [-0.5, -0.01]], dtype)
+    s0, _ = trk.frenet(thunderhill, q[:, :2])
+    args = jax.tree_util.tree_map(lambda a: jnp.asarray(a).astype(dtype) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a,
+                                  GameArgs(thunderhill, s0, CostParams()))
+    Jx, Ju = jax.jacfwd(cost.residuals, argnums=(0, 1))(x, u, 0, args)
+    assert bool(jnp.all(jnp.isfinite(Jx))) and bool(jnp.all(jnp.isfinite(Ju)))
+
+
 def test_faster_ego_passes_slower_rival_safely_in_a_20s_race(thunderhill):
     game = RacingGame(n_cars=2)
     theta = jnp.asarray(default_weights(2, block=0.0))

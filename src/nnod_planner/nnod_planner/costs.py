@@ -204,6 +204,12 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
         for j in range(1, N):
             ds = trk.wrap_ds(args.track, s[0] - s[j])
             gate = jax.nn.sigmoid((-ds + 5.0) / 2.0) * jax.nn.sigmoid((20.0 + ds) / 2.0)
+            # For a distant car the gate underflows to 0, where sqrt's derivative is 0/0: one such
+            # NaN made the whole LQ step NaN (every solve failed with a car ~150 m behind). So the
+            # root is taken only where the gate is a normal float (above finfo.tiny) and is 0
+            # below it, in value and derivative; elsewhere it is bit for bit what it was.
+            live = gate > jnp.finfo(gate.dtype).tiny
+            root_gate = jnp.where(live, jnp.sqrt(jnp.where(live, gate, 1.0)), 0.0)
             cj = _circles(q[j], p)
             diff = c0[:, None, :] - cj[None, :, :]
             dist = jnp.sqrt(jnp.sum(diff**2, -1) + 1e-6).reshape(4)
@@ -211,7 +217,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
                 jnp.stack([
                     p.overtake_cap - jnp.clip(ds, -2 * p.overtake_cap, p.overtake_cap),
                     jnp.maximum(ds + p.follow_gap, 0.0),
-                    jnp.sqrt(gate) * (e[j] - e[0]),
+                    root_gate * (e[j] - e[0]),
                 ]),
                 d_safe - dist,
             ]))
