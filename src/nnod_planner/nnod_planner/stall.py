@@ -74,6 +74,9 @@ def check(track: trk.Track, q, car, plan, dt: float, vp: VehicleParams = Vehicle
     """Whether car `car` is stalled on a free track (module docstring), whether the creep
     manoeuvre is possible, and its control. v_scale (scalar or [N]) scales the track's v_ref
     into each car's target: a car whose target here is below 2 STALL_SPEED is meant to stop.
+    The creep rollout (CHECK_STEPS steps with a Frenet query each) runs only for a stalled car
+    (lax.cond: it is off the planner's hot path; under vmap both branches run); can_creep is
+    False for a car that is not stalled.
     -> (stalled [], can_creep [], u [2])."""
     qs = jnp.where(jnp.isfinite(q), q, 0.0)
     qc = qs[car]
@@ -87,4 +90,5 @@ def check(track: trk.Track, q, car, plan, dt: float, vp: VehicleParams = Vehicle
     v_plan = jnp.nan_to_num(plan[car, : PLAN_LOOK + 1, 3], nan=0.0)
     not_going = jnp.all(v_plan < STALL_SPEED) | (v_plan[1] <= qc[3])
     stalled = (jnp.abs(qc[3]) < STALL_SPEED) & not_going & ~blocked & (target > 2 * STALL_SPEED)
-    return stalled, _creep_stays_on_track(track, qc, dt, vp), creep_control(track, qc, vp)
+    can_creep = jax.lax.cond(stalled, lambda: _creep_stays_on_track(track, qc, dt, vp), lambda: jnp.array(False))
+    return stalled, can_creep, creep_control(track, qc, vp)
