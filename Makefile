@@ -66,7 +66,7 @@ eval: $(STAMP)
 MODELS := src/nnod_planner/nnod_planner/models
 SEEDS ?= 0 1 2
 GAME_TRAIN := --epochs 8 --patience 3 --batch 16 --lr 1e-3 --window 10 --horizon 21 --stride 10 --hidden 256x5 --devices 1
-BC_TRAIN := --epochs 60 --patience 10 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 256x5 --devices 1 --weight-decay 1e-4
+BC_TRAIN := --epochs 30 --patience 5 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 256x5 --devices 1 --weight-decay 1e-4 --dagger-rounds 2 --dagger-races 20 --dagger-epochs 10
 models: $(STAMP)
 	$(VENV)/bin/nnod-collect --races 100 --out bags/expert --seed 0 --duration 20 --workers 2
 	$(VENV)/bin/nnod-collect --races 100 --out bags/noisy --seed 1 --duration 20 --noisy --workers 2
