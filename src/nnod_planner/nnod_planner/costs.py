@@ -204,8 +204,8 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
         for j in range(1, N):
             ds = trk.wrap_ds(args.track, s[0] - s[j])
             gate = jax.nn.sigmoid((-ds + 5.0) / 2.0) * jax.nn.sigmoid((20.0 + ds) / 2.0)
-            # For a distant car the gate underflows to 0, where sqrt's derivative is 0/0: one such
-            # NaN made the whole LQ step NaN (every solve failed with a car ~150 m behind). So the
+            # For a distant car the gate underflows to 0 (about 1.5 km away in float64, 230 m in
+            # float32), where sqrt's derivative is 0/0: that NaN made the whole LQ step NaN. So the
             # root is taken only where the gate is a normal float (above finfo.tiny) and is 0
             # below it, in value and derivative; elsewhere it is bit for bit what it was.
             live = gate > jnp.finfo(gate.dtype).tiny
