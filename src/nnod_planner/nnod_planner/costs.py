@@ -113,7 +113,7 @@ class CostParams(NamedTuple):
     progress: float = 1.0  # on -(s - s0)
     accel: float = 1.0  # on a^2
     steer: float = 1.0  # on delta^2
-    edge: float = 100.0  # on hinge(|e| beyond the edge minus the margin)^2 (1/m^2)
+    edge: float = 1000.0  # on hinge(|e| beyond the edge minus the margin)^2 (1/m^2)
     edge_margin: float = 1.0  # m kept between the car's centre line and an edge
     alat: float = 500.0  # on hinge(|a_lat| - (a_lat_max - alat_margin))^2
     alat_margin: float = 0.5  # m/s^2
@@ -124,7 +124,7 @@ class CostParams(NamedTuple):
     prox_margin: float = 0.6  # m
     lane: float = 20.0  # scale of the inside / outside terms (2 x contour, as KLGame: 100 vs 50)
     overtake_cap: float = 20.0  # m
-    follow_gap: float = 5.0  # m
+    follow_gap: float = 10.0  # m between the cars' centres (5 m cars: a 5 m bumper gap)
 
 
 class GameArgs(NamedTuple):

@@ -40,7 +40,7 @@
       progress: 1.0            # weight on -(s - s0) (1/m)
       accel: 1.0               # weight on a^2 (s^4/m^2)
       steer: 1.0               # weight on delta^2 (1/rad^2)
-      edge: 100.0              # weight on hinge(|e| beyond the edge minus the margin)^2 (1/m^2)
+      edge: 1000.0             # weight on hinge(|e| beyond the edge minus the margin)^2 (1/m^2)
       edge_margin: 1.0         # m kept between the car's centre line and an edge
       alat: 500.0              # weight on hinge(|a_lat| - (a_lat_max - alat_margin))^2 (s^4/m^2)
       alat_margin: 0.5         # m/s^2
@@ -51,4 +51,4 @@
       prox_margin: 0.6         # m
       lane: 20.0               # scale of the inside / outside terms (1/m^2)
       overtake_cap: 20.0       # m
-      follow_gap: 5.0          # m
+      follow_gap: 10.0         # m between centres (5 m cars: a 5 m bumper gap)
