@@ -62,26 +62,50 @@ def test_stall_check_flags_only_a_free_stop():
     tr = load_track("thunderhill")
     q = jnp.stack([_at(tr, 500.0, 0.0, 0.0, 0.0), _at(tr, 900.0, 0.0, 0.0, 10.0)])
     still = jnp.broadcast_to(q[:, None, :], (2, 22, 4))
-    stalled, can, u = stall.check(tr, q, 0, still, 0.1)
-    assert bool(stalled) and bool(can) and float(u[0]) > 0.0
+    r = stall.check(tr, q, 0, still, 0.1)
+    assert bool(r.stalled) and bool(r.can_creep) and not bool(r.can_reverse) and float(r.u_creep[0]) > 0.0
     later = still.at[0, 5:, 3].set(3.0)  # "accelerate later": applied one step at a time, never
-    assert bool(stall.check(tr, q, 0, later, 0.1)[0])
+    assert bool(stall.check(tr, q, 0, later, 0.1).stalled)
     moving = still.at[0, :, 3].set(0.2 * jnp.arange(22.0))  # speeds up from the first step
-    assert not bool(stall.check(tr, q, 0, moving, 0.1)[0])
+    assert not bool(stall.check(tr, q, 0, moving, 0.1).stalled)
     blocked = q.at[1].set(_at(tr, 510.0, 0.5, 0.0, 0.0))
-    assert not bool(stall.check(tr, blocked, 0, still, 0.1)[0])
+    assert not bool(stall.check(tr, blocked, 0, still, 0.1).stalled)
     leaving = q.at[1].set(_at(tr, 520.0, 0.5, 0.0, 10.0))  # 20 m ahead and driving away
-    assert bool(stall.check(tr, leaving, 0, still, 0.1)[0])
+    assert bool(stall.check(tr, leaving, 0, still, 0.1).stalled)
     # over the right edge by 0.5 m, pointed back in: it may creep back
     back = q.at[0].set(_at(tr, 500.0, -float(tr.w_right[500]) - 0.5, 0.3, 0.0))
-    stalled, can, _ = stall.check(tr, back, 0, still, 0.1)
-    assert bool(stalled) and bool(can)
+    r = stall.check(tr, back, 0, still, 0.1)
+    assert bool(r.stalled) and bool(r.can_creep)
     # told to stop (speed scale 0): a stop is not a stall
-    assert not bool(stall.check(tr, q, 0, still, 0.1, v_scale=jnp.array([0.0, 0.7]))[0])
-    # pointed straight at the edge, 1 m from it: no way forward at low speed
+    assert not bool(stall.check(tr, q, 0, still, 0.1, v_scale=jnp.array([0.0, 0.7])).stalled)
+    # pointed straight at the edge, 1 m from it: no way forward, but it can back up, wheels
+    # turned to the side it points to (left), accelerating backwards
     wall = q.at[0].set(_at(tr, 500.0, float(tr.w_left[500]) - 1.0, 1.4, 0.0))
-    stalled, can, _ = stall.check(tr, wall, 0, still, 0.1)
-    assert bool(stalled) and not bool(can)
+    r = stall.check(tr, wall, 0, still, 0.1)
+    assert bool(r.stalled) and not bool(r.can_creep) and bool(r.can_reverse)
+    assert float(r.u_reverse[0]) < 0.0 and float(r.u_reverse[1]) > 0.0
+    # ... unless a car is right behind it
+    behind = wall.at[1].set(_at(tr, 495.0, float(tr.w_left[500]) - 1.0, 0.0, 0.0))
+    r = stall.check(tr, behind, 0, still, 0.1)
+    assert bool(r.stalled) and not bool(r.can_creep) and not bool(r.can_reverse)
+
+
+def test_car_facing_the_edge_backs_up_and_drives_on():
+    """At rest 1 m from Thunderhill's left edge, pointed 1.4 rad at it: creeping forward would
+    leave the track, so the planner backs up in reverse gear until it can, then drives on."""
+    tr = load_track("thunderhill")
+    q0 = _at(tr, 500.0, float(tr.w_left[500]) - 1.0, 1.4, 0.0)[None]
+    game = RacingGame(n_cars=1)
+    pol = game_policy(game, 0, default_weights(1), CostParams(v_scale=jnp.array([0.7])))
+    res = run_race(tr, q0, (pol,), 200)
+    reverse = np.asarray(res.reverse[:, 0])
+    reason = np.asarray(res.info[0].reason)
+    from nnod_planner.planner_step import REASONS
+    assert reverse.any() and np.array_equal(reverse, reason == REASONS.index("reverse_recovery"))
+    assert np.asarray(res.q[1:, 0, 3])[reverse].min() < -0.1  # it did roll backwards
+    assert not (reason == REASONS.index("no_way_forward")).any()
+    assert not bool(res.outcome.off_track)
+    assert float(res.position[-1, 0] - res.position[0, 0]) > 20.0 and float(res.q[-1, 0, 3]) > 3.0
 
 
 def test_a_distant_second_car_does_not_put_the_ego_off_the_track():

@@ -123,6 +123,13 @@ def test_control_labelled_vector_plan_round_trip():
     msg = c.to_msg()
     assert list(msg.name) == ["accel", "steer"] and list(msg.position) == [-2.5, 0.125]
     assert W.Control.from_msg(msg) == W.Control.from_msg(cdr(msg)) == c
+    assert not c.reverse
+    r = W.Control(7, -1.0, 0.2, True)
+    msg = r.to_msg()
+    assert list(msg.name) == ["accel", "steer", "reverse"] and list(msg.position) == [-1.0, 0.2, 1.0]
+    assert W.Control.from_msg(msg) == W.Control.from_msg(cdr(msg)) == r
+    with pytest.raises(W.MessageError, match="reverse"):
+        W.Control(7, -1.0, 0.2, 1.0)
 
     labels = ("ego/overtake", "ego/follow", "ego/inside", "ego/outside", "rival/block",
               "rival/inside", "rival/outside")
@@ -221,7 +228,10 @@ def test_from_msg_rejects_wrong_layouts():
     for names, pos, field in [(["steer", "accel"], [0.0, 0.0], "name"), (["accel"], [0.0], "name"),
                               (["accel", "steer"], [0.0, 0.0, 1.0], "position"),
                               (["accel", "steer"], [np.nan, 0.0], "a"),
-                              (["accel", "steer"], [0.0, np.inf], "delta")]:
+                              (["accel", "steer"], [0.0, np.inf], "delta"),
+                              (["accel", "steer", "reverse"], [0.0, 0.0, 0.5], "position"),
+                              (["accel", "steer", "reverse"], [0.0, 0.0, np.nan], "position"),
+                              (["accel", "steer", "gear"], [0.0, 0.0, 1.0], "name")]:
         with pytest.raises(W.MessageError) as err:
             W.Control.from_msg(control(names, pos), topic="/ego/control")
         assert err.value.field == field and str(err.value).startswith("/ego/control:")

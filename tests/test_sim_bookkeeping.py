@@ -215,7 +215,7 @@ def test_sim_core_step_and_start_poses(default_track):
     q0 = start_poses(default_track, 2, -1, (0.0, 12.0, 0.5, 15.0))
     assert np.allclose(q0, grid_start(default_track, 0.0, jnp.array([0.0, 12.0]), jnp.full(2, 0.5), jnp.full(2, 15.0)))
     st = core.init(default_track, q0)
-    new, ev, e, _ = core.step(default_track, st, jnp.zeros((2, 2)), jnp.zeros(2, bool))
+    new, ev, e, _ = core.step(default_track, st, jnp.zeros((2, 2)), jnp.zeros(2, bool), jnp.zeros(2, bool))
     assert np.allclose(new.progress, 15.0 * 0.05, atol=1e-3)  # one 1 / 20 s tick
     assert np.allclose(e, 0.5, atol=1e-2) and np.allclose(core.lateral(default_track, new.q), e)
     assert start_poses(default_track, 2, 3, ()).shape == (2, 4)  # the seeded random start

@@ -53,6 +53,26 @@ def test_braking_stops_without_reversing_and_speed_is_capped():
     assert Q[:, 3].max() <= VP.v_max + 1e-12
 
 
+def test_reverse_gear_backs_up_within_its_speed_range_and_only_on_request():
+    q0 = jnp.array([0.0, 0.0, 0.0, 0.0])
+    back = jnp.array([-1.0, 0.0])
+    q = q0
+    for _ in range(40):  # 4 s at -1 m/s^2, in reverse gear
+        q = step(q, back, 0.1, reverse=jnp.array(True))
+        assert -VP.v_reverse - 1e-12 <= float(q[3]) <= 0.0
+    assert float(q[3]) == -VP.v_reverse and float(q[0]) < -3.0 and abs(float(q[1])) < 1e-12
+    # the same control in forward gear is a brake: the car stays at rest
+    np.testing.assert_array_equal(step(q0, back, 0.1), q0)
+    # forward gear again while moving backwards: the car stops within the step
+    assert float(step(q, jnp.array([0.0, 0.0]), 0.1)[3]) == 0.0
+    # in reverse, steering left turns the heading right (the nose swings the other way)
+    q = step(jnp.array([0.0, 0.0, 0.0, -1.0]), jnp.array([0.0, 0.2]), 0.1, reverse=jnp.array(True))
+    assert float(q[2]) < 0.0
+    # per car, as the race steps cars
+    Q = step(jnp.zeros((2, 4)), jnp.array([[-1.0, 0.0], [-1.0, 0.0]]), 0.1, reverse=jnp.array([True, False]))
+    assert float(Q[0, 3]) == -0.1 and float(Q[1, 3]) == 0.0
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True, width=64), st.floats(allow_nan=True, allow_infinity=True, width=64),
        st.floats(-1e3, 1e3))

@@ -116,7 +116,8 @@ TOPICS: Mapping[str, TopicSpec] = MappingProxyType({
         "(x, y, psi), twist.linear.x = v."),
     "control": TopicSpec(
         "/{agent}/control", "sensor_msgs/msg/JointState", DEFAULT_QOS, "a: m/s^2; delta: rad",
-        "Control of one agent: name = (accel, steer), position = (a, delta); header.stamp = "
+        "Control of one agent: name = (accel, steer), position = (a, delta); a reverse-gear "
+        "request (a stalled car backing up) adds name reverse, position 1.0; header.stamp = "
         "the stamp of the state it answers."),
     "opinion": TopicSpec(
         "/{agent}/opinion", "sensor_msgs/msg/JointState", DEFAULT_QOS, "1 (opinion state)",

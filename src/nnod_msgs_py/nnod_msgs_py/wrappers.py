@@ -24,7 +24,7 @@ from .msg_fields import (MessageError, _array, _check_type, _joint_state, _joint
 from .planner_msgs import PLAN_FIELDS, LabelledVector, Plan, PlannerDiagnostics  # noqa: F401 - re-exported
 from .topics import TOPICS
 
-__all__ = ["MessageError", "CarStatus", "STATE_FIELDS", "CONTROL_NAMES", "PLAN_FIELDS", "EVENT_TYPES",
+__all__ = ["MessageError", "CarStatus", "STATE_FIELDS", "CONTROL_NAMES", "REVERSE_NAME", "PLAN_FIELDS", "EVENT_TYPES",
            "stamp_from_ns", "ns_from_stamp", "RaceState", "clock", "odometry", "odometry_state", "Control",
            "LabelledVector", "Plan", "RaceEvent", "PlannerDiagnostics"]
 
@@ -42,6 +42,8 @@ class CarStatus(enum.IntFlag):
 STATE_FIELDS = ("x", "y", "psi", "v", "s", "e", "progress", "status")
 """Per-car fields of ``/race/state``, in message order."""
 CONTROL_NAMES = ("accel", "steer")
+REVERSE_NAME = "reverse"
+"""Optional third joint of ``/<agent>/control``: position 1.0 requests reverse gear."""
 EVENT_TYPES = ("collision", "off_track", "overtake", "lap", "respawn", "stale_control",
                "planner_fallback", "node_died", "summary")
 
@@ -153,11 +155,14 @@ def odometry_state(msg: Odometry, topic: str | None = None) -> tuple[int, str, n
 @dataclass(frozen=True)
 class Control:
     """``/<agent>/control``: acceleration a [m/s^2] and steering angle delta [rad];
-    stamp_ns = the stamp of the state it answers."""
+    stamp_ns = the stamp of the state it answers; reverse = reverse gear requested (a negative
+    a then drives the car backwards, race_sim.vehicle.step). A forward control has the joints
+    CONTROL_NAMES; a reverse one adds REVERSE_NAME with position 1.0."""
 
     stamp_ns: int
     a: float
     delta: float
+    reverse: bool = False
 
     KEY = "control"
 
@@ -168,8 +173,13 @@ class Control:
         object.__setattr__(self, "stamp_ns", _stamp(where, self.stamp_ns))
         for name in ("a", "delta"):
             object.__setattr__(self, name, float(_array(where, name, getattr(self, name), ())))
+        if not isinstance(self.reverse, (bool, np.bool_)):
+            raise MessageError(where, "reverse", f"expected a bool, got {self.reverse!r}")
+        object.__setattr__(self, "reverse", bool(self.reverse))
 
     def to_msg(self) -> JointState:
+        if self.reverse:
+            return _joint_state(self.stamp_ns, CONTROL_NAMES + (REVERSE_NAME,), [self.a, self.delta, 1.0])
         return _joint_state(self.stamp_ns, CONTROL_NAMES, [self.a, self.delta])
 
     @classmethod
@@ -177,10 +187,16 @@ class Control:
         where = _where(cls.KEY, topic)
         _check_type(where, msg, JointState)
         stamp_ns, names, pos = _joint_values(where, msg)
-        if names != CONTROL_NAMES:
-            raise MessageError(where, "name", f"expected {list(CONTROL_NAMES)}, got {list(names)}")
+        if names not in (CONTROL_NAMES, CONTROL_NAMES + (REVERSE_NAME,)):
+            raise MessageError(where, "name", f"expected {list(CONTROL_NAMES)} (and optionally "
+                                              f"{REVERSE_NAME!r}), got {list(names)}")
+        reverse = False
+        if len(names) == 3:
+            if pos[2] not in (0.0, 1.0):
+                raise MessageError(where, "position", f"{REVERSE_NAME} must be 0.0 or 1.0, got {pos[2]!r}")
+            reverse = bool(pos[2] == 1.0)
         obj = cls.__new__(cls)
-        for name, value in (("stamp_ns", stamp_ns), ("a", pos[0]), ("delta", pos[1])):
+        for name, value in (("stamp_ns", stamp_ns), ("a", pos[0]), ("delta", pos[1]), ("reverse", reverse)):
             object.__setattr__(obj, name, value)
         obj._validate(where)
         return obj

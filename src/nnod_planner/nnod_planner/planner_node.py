@@ -73,6 +73,8 @@ CONTROL_PERIOD_NS = 10**9 // CONTROL_HZ  # the control grid (race_sim.timing)
 RESTART_NS = 10**9  # a state this much older than the last one: the sim restarted
 
 # Reasons that reject the input state itself (counted as rejected.<reason> on /diagnostics).
+STALL_TEXT = {"stall_recovery": "creeping forward", "reverse_recovery": "backing up in reverse gear",
+              "no_way_forward": "no way forward or back at low speed, braking"}
 REJECTED = tuple(REASONS.index(r) for r in ("non_finite_state", "implausible_heading",
                                              "implausible_speed", "off_map", "malformed_state"))
 
@@ -327,14 +329,15 @@ class PlannerNode:
                        f"minimal-risk control, warm start cleared")
         else:
             self.count("answered")
-        if REASONS[reason] in ("stall_recovery", "no_way_forward"):  # stall.py: counted, never silent
-            self.count("stalls", REASONS[reason], f"at {stamp / 1e9:.1f} s, v = {float(q[self.core.car, 3]):.2f} m/s: " + (
-                "creeping forward" if REASONS[reason] == "stall_recovery" else "no way forward at low speed, braking"))
+        reverse = bool(info.get("reverse") is not None and info["reverse"])
+        if REASONS[reason] in STALL_TEXT:  # stall.py: counted, never silent
+            self.count("stalls", REASONS[reason], f"at {stamp / 1e9:.1f} s, v = {float(q[self.core.car, 3]):.2f} m/s: "
+                       + STALL_TEXT[REASONS[reason]])
         if self.deadline_ms > 0 and (time.perf_counter() - t_recv) * 1e3 > self.deadline_ms:
             self.deadline_misses += 1
             u = self.core.minimal_risk(q[self.core.car])
-            fallback, reason = True, REASONS.index("deadline")
-        ctrl = Control(stamp, float(u[0]), float(u[1])).to_msg()
+            fallback, reason, reverse = True, REASONS.index("deadline"), False
+        ctrl = Control(stamp, float(u[0]), float(u[1]), reverse).to_msg()
         self.pub_control.publish(ctrl)
         self.cached, self.last_stamp = ctrl, stamp
         self.cycles += 1

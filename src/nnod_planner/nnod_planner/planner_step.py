@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from race_sim import track as trk
 from race_sim.race import minimal_risk_control
-from race_sim.runner import Policy
+from race_sim.runner import Command, Policy
 from race_sim.timing import DT
 from race_sim.vehicle import clip_controls
 
@@ -26,7 +26,8 @@ from .racing_game import RacingGame, constant_nod
 
 REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
            "idle", "outside_recording", "implausible_heading", "implausible_speed", "off_map",
-           "malformed_state", "stall_recovery", "no_way_forward")
+           "malformed_state", "stall_recovery", "no_way_forward", "reverse_recovery")
+RECOVERIES = ("stall_recovery", "reverse_recovery")  # reasons that move a stalled car on (stall.py), not fallbacks
 # Plausibility gate on every joint state a planner acts on (`state_gate`): a state outside
 # these bounds is physically impossible for the simulated cars, so it is rejected like NaN.
 V_TOL = 5.0        # m/s: speeds outside [v_min - V_TOL, v_max + V_TOL] are implausible
@@ -61,6 +62,13 @@ class StepInfo(NamedTuple):
     fallback: Any  # [] bool, the control is the minimal-risk one
     reason: Any  # [] int, index into REASONS
     nod: Any = None  # NODParams of the plan's first step (learned neural_nod), else None
+    reverse: Any = None  # [] bool: the control is meant for reverse gear (stall.py), else None
+
+
+def command(u, info: StepInfo):
+    """A step's output as a race_sim.runner policy control: u, or Command(u, reverse) where the
+    step asks for reverse gear."""
+    return u if info.reverse is None else Command(u, info.reverse)
 
 
 register_pytrees(Memory, StepArgs, StepInfo)  # they enter the planner step's AOT artefacts
@@ -102,15 +110,16 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     off = (e > tp.w_left + args.margin) | (e < -(tp.w_right + args.margin))
     diverged = ~sol.converged & jnp.any(off)
     reason = jnp.where(~state_ok, gate, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
-    # No silent stalls (stall.py): creep forward, or brake and say there is no way forward.
-    stalled, can_creep, u_creep = stall.check(track, q, car, jnp.moveaxis(qp, 1, 0), game.dt, vp,
-                                              args.cost.v_scale)
-    stalled = stalled & (reason == 0)
-    reason = jnp.where(stalled, jnp.where(can_creep, REASONS.index("stall_recovery"),
-                                          REASONS.index("no_way_forward")), reason)
-    fallback = (reason > 0) & (reason != REASONS.index("stall_recovery"))
+    # No silent stalls (stall.py): creep forward, else back up, else brake and say there is no
+    # way forward.
+    rec = stall.check(track, q, car, jnp.moveaxis(qp, 1, 0), game.dt, vp, args.cost.v_scale)
+    stalled = rec.stalled & (reason == 0)
+    creep, back = stalled & rec.can_creep, stalled & rec.can_reverse
+    reason = jnp.where(stalled, jnp.where(creep, REASONS.index("stall_recovery"), jnp.where(
+        back, REASONS.index("reverse_recovery"), REASONS.index("no_way_forward"))), reason)
+    fallback = (reason > 0) & ~creep & ~back
     u = jnp.where(fallback, minimal_risk_control(track, q[car], vp), sol.U[0, car])
-    u = jnp.where(stalled & can_creep, u_creep, u)
+    u = jnp.where(creep, rec.u_creep, jnp.where(back, rec.u_reverse, u))
     u = clip_controls(q[car], u, vp)
     mask = option_mask(game.n_cars)
     if game.opinion == "nod":
@@ -120,8 +129,8 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     z_next = jnp.where(fallback, args.z0, jnp.where(mask, z_next, 0.0))
     U_next = jnp.where(fallback, jnp.zeros_like(mem.U), shift_controls(sol.U))
     # After a creep step the next solve starts from a plan that keeps accelerating.
-    U_next = jnp.where(stalled & can_creep, U_next.at[:, car, 0].max(stall.CREEP_ACCEL), U_next)
-    info = StepInfo(jnp.moveaxis(qp, 1, 0), mem.z, sol.iterations, sol.converged, fallback, reason)
+    U_next = jnp.where(creep, U_next.at[:, car, 0].max(stall.CREEP_ACCEL), U_next)
+    info = StepInfo(jnp.moveaxis(qp, 1, 0), mem.z, sol.iterations, sol.converged, fallback, reason, reverse=back)
     return u, Memory(U_next, z_next, fallback), info
 
 
@@ -188,7 +197,8 @@ def game_policy(game: RacingGame, car: int, theta: jax.Array | None = None, cost
     def act(params, mem: Memory, state, track):
         dt = state.q.dtype
         args = StepArgs(jnp.asarray(car), cost, nod_T, weights(params, dt), jnp.asarray(margin, dt))
-        return game_step(game, track, args, mem, state.q, 0.0)
+        u, mem, info = game_step(game, track, args, mem, state.q, 0.0)
+        return command(u, info), mem, info
 
     return Policy(init, act)
 

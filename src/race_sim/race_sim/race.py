@@ -86,11 +86,12 @@ def collisions(q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
 
 
 def race_step(track: trk.Track, state: RaceState, u: jax.Array, dt: float,
-              vp: VehicleParams = VehicleParams()):
-    """Advance every car by one step with controls u [N, 2] (clipped to the actuator limits).
-    Returns (new RaceState, StepEvents)."""
+              vp: VehicleParams = VehicleParams(), reverse: jax.Array | None = None):
+    """Advance every car by one step with controls u [N, 2] (clipped to the actuator limits),
+    the cars whose reverse [N] is set in reverse gear (vehicle.step). Returns (new RaceState,
+    StepEvents)."""
     u = clip_controls(state.q, u, vp)
-    q = step(state.q, u, dt, vp)
+    q = step(state.q, u, dt, vp, reverse=reverse)
     s, _ = trk.frenet(track, q[:, :2])
     ds = trk.wrap_ds(track, s - state.s)
     progress = state.progress + ds
@@ -108,14 +109,17 @@ def race_step(track: trk.Track, state: RaceState, u: jax.Array, dt: float,
 
 
 def drive(track: trk.Track, state: RaceState, u: jax.Array, dt: float, vp: VehicleParams = VehicleParams(),
-          brake: jax.Array | None = None):
-    """One race step as the runner and the sim take it: controls u [N, 2]; the cars whose
-    brake [N] is set use the minimal-risk control instead. Returns (new RaceState, StepEvents,
-    the applied controls [N, 2], clipped to the actuator limits)."""
+          brake: jax.Array | None = None, reverse: jax.Array | None = None):
+    """One race step as the runner and the sim take it: controls u [N, 2], the cars whose
+    reverse [N] is set in reverse gear; the cars whose brake [N] is set use the minimal-risk
+    control instead (forward gear). Returns (new RaceState, StepEvents, the applied controls
+    [N, 2], clipped to the actuator limits)."""
     if brake is not None:
         u_mrc = jax.vmap(functools.partial(minimal_risk_control, vp=vp), in_axes=(None, 0))(track, state.q)
         u = jnp.where(brake[:, None], u_mrc, u.astype(state.q.dtype))
-    new, ev = race_step(track, state, u, dt, vp)
+        if reverse is not None:
+            reverse = reverse & ~brake
+    new, ev = race_step(track, state, u, dt, vp, reverse)
     return new, ev, clip_controls(state.q, u, vp)
 
 

@@ -4,7 +4,8 @@ A policy (after optax's `init` / `update`) is a pair of pure functions, vmappabl
   init(params, q0 [N, 4], track) -> memory            any pytree, e.g. a warm-start plan
   act(params, memory, state: RaceState, track) -> (u, memory, info)
 u is the control [2] of the policy's car, or [k, 2] of a block of k consecutive cars (a joint
-planner such as the data-collection expert); info is any pytree (e.g. a planner's StepInfo),
+planner such as the data-collection expert), or a `Command` (that control and a reverse-gear
+request, vehicle.step); info is any pytree (e.g. a planner's StepInfo),
 kept every tick. `params` are traced data (weights, network parameters, recordings); a policy
 may also close over constants. `run_race` is the one race loop: evaluation, data collection,
 figures, the indecision study and the endurance lap all call it; it is jitted with the policies
@@ -24,6 +25,23 @@ from .timing import DT
 from .vehicle import VehicleParams
 
 
+class Command(NamedTuple):
+    """A control with an explicit reverse-gear request (vehicle.step): u [2] or [k, 2], reverse
+    [] or [k] bool. A policy that returns a bare control drives in forward gear."""
+
+    u: jax.Array
+    reverse: jax.Array
+
+
+def _command(out) -> tuple[jax.Array, jax.Array]:
+    """(u [k, 2], reverse [k]) of a policy's control output (bare or a Command)."""
+    if isinstance(out, Command):
+        u = jnp.reshape(out.u, (-1, 2))
+        return u, jnp.broadcast_to(jnp.asarray(out.reverse, bool).reshape(-1), (u.shape[0],))
+    u = jnp.reshape(out, (-1, 2))
+    return u, jnp.zeros((u.shape[0],), bool)
+
+
 class Policy(NamedTuple):
     init: Callable  # (params, q0 [N, 4], track) -> memory
     act: Callable  # (params, memory, state: RaceState, track) -> (u [2] or [k, 2], memory, info)
@@ -40,6 +58,7 @@ class RaceResult(NamedTuple):
     info: Any = None  # tuple, per policy: its info with a leading [steps] axis
     memory: Any = None  # tuple, per policy: its memory after the last tick
     resets: jax.Array = None  # [steps, len(policies)] bool: the policy restarted after this tick (`between`)
+    reverse: jax.Array = None  # [steps, N] bool: the car drove in reverse gear this tick
 
 
 def closed(policy: Policy, params=None) -> Policy:
@@ -74,8 +93,10 @@ def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: f
     def tick(carry, _):
         state, mems = carry
         outs = [p.act(a, m, state, track) for p, a, m in zip(policies, params, mems)]
-        u = jnp.concatenate([jnp.reshape(o[0], (-1, 2)) for o in outs])
-        new, ev, applied = drive(track, state, u, dt, vp)
+        cmds = [_command(o[0]) for o in outs]
+        u = jnp.concatenate([c[0] for c in cmds])
+        rev = jnp.concatenate([c[1] for c in cmds])
+        new, ev, applied = drive(track, state, u, dt, vp, reverse=rev)
         mems = tuple(o[1] for o in outs)
         reset = jnp.zeros(len(policies), bool)
         if between is not None:
@@ -83,12 +104,13 @@ def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: f
             mems = tuple(jax.tree_util.tree_map(lambda a, b: jnp.where(reset[i], a, b),
                                                 p.init(a_, new.q, track), m)
                          for i, (p, a_, m) in enumerate(zip(policies, params, mems)))
-        rec = (new, applied, ev, tuple(o[2] for o in outs), reset)
+        rec = (new, applied, ev, tuple(o[2] for o in outs), reset, rev)
         return (new, mems), rec
 
-    (last, mems), (states, u, ev, info, resets) = jax.lax.scan(tick, (first, mems), None, length=steps)
+    (last, mems), (states, u, ev, info, resets, rev) = jax.lax.scan(tick, (first, mems), None, length=steps)
     states = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b], 0), first, states)
-    return RaceResult(states.q, u, states.position, ev, outcome(first, last), last, states, info, mems, resets)
+    return RaceResult(states.q, u, states.position, ev, outcome(first, last), last, states, info, mems, resets,
+                      rev)
 
 
 def grid_start(track: trk.Track, s_ego, gaps, offsets, speeds) -> jax.Array:

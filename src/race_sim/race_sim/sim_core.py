@@ -19,7 +19,7 @@ class SimCore(NamedTuple):
     """Jitted pure functions of the sim (numpy states in and out, one signature each)."""
 
     init: Callable  # (track, q0 [N, 4]) -> RaceState
-    step: Callable  # (track, state, u [N, 2], brake [N] bool) -> (state', StepEvents, e [N], u_applied [N, 2])
+    step: Callable  # (track, state, u [N, 2], brake [N] bool, reverse [N] bool) -> (state', StepEvents, e [N], u_applied [N, 2])
     respawn: Callable  # (track, state, margin, gap, speed) -> (state, respawned [N]): race.respawn_passed
     lateral: Callable  # (track, q [N, 4]) -> e [N], lateral offsets (m)
     outcome: Callable  # (first, last) -> race.RaceOutcome
@@ -27,12 +27,12 @@ class SimCore(NamedTuple):
 
 def make_core(sim_hz: int) -> SimCore:
     """The sim's core at sim_hz: `step` is `race.drive` over 1 / sim_hz s (braking cars use the
-    minimal-risk control) plus the new lateral offsets."""
+    minimal-risk control; cars with reverse set are in reverse gear) plus the new lateral offsets."""
     dt = 1.0 / sim_hz
 
     @jax.jit
-    def step(track, state, u, brake):
-        new, ev, applied = drive(track, state, u, dt, brake=brake)
+    def step(track, state, u, brake, reverse):
+        new, ev, applied = drive(track, state, u, dt, brake=brake, reverse=reverse)
         _, e = trk.frenet(track, new.q[:, :2])
         return new, ev, e, applied
 

@@ -125,7 +125,7 @@ class SimNode:
         t0 = time.perf_counter()
         st = jax.device_get(self.core.init(self.track, self.q0))
         for _ in range(2):  # numpy states in, as in the loop: one signature
-            st = jax.device_get(self.core.step(self.track, st, jnp.zeros((N, 2)), jnp.zeros(N, bool))[0])
+            st = jax.device_get(self.core.step(self.track, st, jnp.zeros((N, 2)), jnp.zeros(N, bool), jnp.zeros(N, bool))[0])
         self.core.respawn(self.track, st, 1e9, 0.0, -1.0)[0].q.block_until_ready()
         n.get_logger().info(f"core compiled in {time.perf_counter() - t0:.2f} s")
 
@@ -260,12 +260,14 @@ class SimNode:
         now = self.stamp_ns()
         u = np.zeros((N, 2))
         brake = np.zeros(N, bool)
+        reverse = np.zeros(N, bool)
         timeout_ns = int(round(float(self.p["control_timeout"]) * 1e9))
         for i, c in enumerate(self.ctrl):
             reason = ls.stale_reason(None if c is None else c.stamp_ns, now, self.grid_stamp(),
                                      bool(self.p["lockstep"]), timeout_ns)
             if reason is None:
                 u[i] = (c.a, c.delta)
+                reverse[i] = c.reverse
                 self.ledger.used(i)
             else:
                 brake[i] = True
@@ -278,7 +280,7 @@ class SimNode:
                 self.node.get_logger().info(f"{self.cars[i]}: control fresh again")
             self.stale[i] = bool(brake[i])
         prev = self.state
-        out = self.core.step(self.track, prev, self.jnp.asarray(u), self.jnp.asarray(brake))
+        out = self.core.step(self.track, prev, self.jnp.asarray(u), self.jnp.asarray(brake), self.jnp.asarray(reverse))
         self.state, ev, e, _ = self.jax.device_get(out)  # numpy from here on
         self.k += 1
         self.respawned = [False] * N

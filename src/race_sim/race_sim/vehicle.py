@@ -9,8 +9,11 @@ The discrete model is the exact integration over one step dt of constant acceler
 heading that turns with the travelled distance (the bicycle of KLGame (Lidard et al. 2024, *Blending Data-Driven Priors in Dynamic Games*)):
   d = v dt + a dt^2 / 2,  x' = x + d cos psi,  y' = y + d sin psi,  psi' = psi + d tan(delta) / L,
   v' = v + a dt,
-with the acceleration first limited so that v' stays within [v_min, v_max] (a car brakes to a
-stop, it never reverses).
+with the acceleration first limited so that v' stays within [v_min, v_max]: a car brakes to a
+stop, it does not roll backwards. Reverse gear is an explicit request (`reverse`, one flag per
+car): a car in reverse has v' in [-v_reverse, 0] instead, and a negative a drives it backwards
+(the same kinematics with v < 0). A car moving backwards whose request ends stops within the
+step.
 """
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ class VehicleParams(NamedTuple):
     length: float = 5.0  # m, footprint
     width: float = 2.0  # m, footprint
     v_min: float = 0.0  # m/s
+    v_reverse: float = 2.0  # m/s, top speed in reverse gear (the `reverse` request)
     v_max: float = 40.0  # m/s
     a_min: float = -15.0  # m/s^2
     a_max: float = 10.0  # m/s^2
@@ -35,15 +39,18 @@ class VehicleParams(NamedTuple):
 
 
 def step(q: jax.Array, c: jax.Array, dt: float, p: VehicleParams = VehicleParams(),
-         clip_speed: bool = True) -> jax.Array:
+         clip_speed: bool = True, reverse: jax.Array | None = None) -> jax.Array:
     """One step of one car. q [..., 4], c [..., 2] -> q' [..., 4]. Controls are used as given
-    except that (with clip_speed) a is limited so that v' stays in [v_min, v_max]; see
-    `clip_controls`. Planners use clip_speed=False: a stopped car keeps a control gradient, and a
-    cost barrier keeps the plan's speed in range."""
+    except that (with clip_speed) a is limited so that v' stays in [v_min, v_max], or in
+    [-v_reverse, 0] where reverse [...] (bool) is set; see `clip_controls`. Planners use
+    clip_speed=False: a stopped car keeps a control gradient, and a cost barrier keeps the
+    plan's speed in range."""
     x, y, psi, v = jnp.moveaxis(q, -1, 0)
     a, delta = jnp.moveaxis(c, -1, 0)
     if clip_speed:
-        a = jnp.clip(a, (p.v_min - v) / dt, (p.v_max - v) / dt)
+        a_fwd = jnp.clip(a, (p.v_min - v) / dt, (p.v_max - v) / dt)
+        # (selected, not merged into the bounds: forward gear stays bit for bit what it was)
+        a = a_fwd if reverse is None else jnp.where(reverse, jnp.clip(a, (-p.v_reverse - v) / dt, (0.0 - v) / dt), a_fwd)
     d = v * dt + 0.5 * a * dt**2
     return jnp.stack(
         [x + d * jnp.cos(psi), y + d * jnp.sin(psi), psi + d * jnp.tan(delta) / p.wheelbase, v + a * dt],

@@ -238,7 +238,7 @@ def _logged_game_policy(game):
     from race_sim import track as trk
     from race_sim.runner import Policy
 
-    from ..planner_step import Memory, game_step
+    from ..planner_step import Memory, command, game_step
 
     ahead = min(10, game.horizon)
 
@@ -248,7 +248,7 @@ def _logged_game_policy(game):
     def act(args, mem, state, track):
         u, mem, info = game_step(game, track, args, mem, state.q, 0.0)
         _, pe = trk.frenet(track, info.plan[:, ahead, :2])
-        return u, mem, (info, pe[0] - pe[1])
+        return command(u, info), mem, (info, pe[0] - pe[1])
 
     return Policy(init, act)
 

@@ -159,6 +159,7 @@ def analyse(track, res, v_scale: float, laps: int, dt: float = 0.1) -> dict:
         "min_speed_mps": round(float(v[20: end + 1].min()) if end > 20 else float(v.min()), 2),
         "off_tracks": len(offs), "stalls": len(stalls), "fallbacks": fallbacks,
         "stall_recoveries": int((reason == REASONS.index("stall_recovery")).sum()),
+        "reverse_recoveries": int((reason == REASONS.index("reverse_recovery")).sum()),
         "no_way_forward": int((reason == REASONS.index("no_way_forward")).sum()),
         "stall_at_m": [round(float(pos[st]), 1) for st, _ in stalls],
         "collisions": int(np.asarray(res.events.collision[:end, 0]).sum() > 0),

@@ -32,7 +32,7 @@ from race_sim.vehicle import clip_controls
 from .. import nod as nodm
 from .. import nod_guard
 from ..costs import K_OPTIONS, CostParams, option_mask
-from ..planner_step import Memory, StepArgs, StepInfo, game_step, state_gate
+from ..planner_step import Memory, StepArgs, StepInfo, command, game_step, state_gate
 from ..racing_game import RacingGame
 from .networks import MODEL_KINDS, Predictor
 
@@ -134,7 +134,8 @@ def model_policy(pred: Predictor, params, game: RacingGame, car: int, cost: Cost
         args = StepArgs(jnp.asarray(car), jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt), cost), None,
                         jnp.zeros((g.n_cars, K_OPTIONS), dt), jnp.asarray(margin, dt),
                         jax.tree_util.tree_map(lambda a: a.astype(dt), model))
-        return step(track, args, mem, state.q, 0.0)
+        u, mem, info = step(track, args, mem, state.q, 0.0)
+        return command(u, info), mem, info
 
     return Policy(init, act)
 
