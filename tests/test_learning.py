@@ -253,6 +253,12 @@ def test_noisy_observation_model_becomes_masks(tmp_path):
     err = np.where(ep.mask_x, ep.x - q.reshape(S + 1, 8), 0.0)
     assert 0 < np.abs(err).max() < 1.0, "observation noise, small"
     np.testing.assert_array_equal(ep.u[ep.mask_u], race["u"][ep.mask_u])
+    # a reverse-gear control (stall manoeuvre) is recorded as such and read back as missing
+    race["reverse"] = np.zeros((S, 2), bool)
+    race["reverse"][3:6, 0] = True
+    D.write_bag(tmp_path / "r.mcap", race, D.CollectConfig(duration=S * D.DT), seed=5, index=0)
+    ep = D.read_bag(tmp_path / "r.mcap", steps=S)
+    assert not ep.mask_u[3:6, 0].any() and ep.mask_u[:3, 0].all() and ep.mask_u[6:, 0].all() and ep.mask_u[:, 1].all()
 
 
 def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys):

@@ -31,8 +31,9 @@ from .config import CARS, DT_NS, FORMAT, CollectConfig, race_track
 # ------------------------------------------------------------------------------ writing
 
 def write_bag(path: Path, race: dict, cfg: CollectConfig, seed: int, index: int) -> dict:
-    """Write one race as an MCAP bag (observation model of the noisy variant applied here).
-    Returns message counts per topic."""
+    """Write one race as an MCAP bag (observation model of the noisy variant applied here);
+    race["reverse"] [S, N] (optional) marks reverse-gear controls. Returns message counts per
+    topic."""
     import jax.numpy as jnp
 
     from nnod_msgs_py.bag import BagWriter
@@ -45,6 +46,7 @@ def write_bag(path: Path, race: dict, cfg: CollectConfig, seed: int, index: int)
     q, s, e, prog, status = race["q"], race["s"], race["e"], race["progress"], race["status"]
     S = race["u"].shape[0]
     N = q.shape[1]
+    reverse = np.asarray(race.get("reverse", np.zeros((S, N), bool)), bool)
     rng = np.random.default_rng([seed, index])
     nz = cfg.noise
     keep_tick = np.ones(S + 1, bool)
@@ -91,8 +93,8 @@ def write_bag(path: Path, race: dict, cfg: CollectConfig, seed: int, index: int)
                 continue
             for i in range(N):
                 if keep_u[k, i]:
-                    put(w, t_ctrl[i], "control", Control(ns, float(race["u"][k, i, 0]),
-                                                        float(race["u"][k, i, 1])).to_msg(), ns)
+                    put(w, t_ctrl[i], "control", Control(ns, float(race["u"][k, i, 0]), float(race["u"][k, i, 1]),
+                                                        bool(reverse[k, i])).to_msg(), ns)
             put(w, t_w, "cost_weights", LabelledVector(ns, labels, race["theta"][k][mask]).to_msg(), ns)
     return counts
 
@@ -169,7 +171,8 @@ def read_bag(path: Path | str, cars: Sequence[str] = CARS, steps: int | None = N
             states[int(round(st.stamp_ns / DT_NS))] = st
         else:
             c = Control.from_msg(m.msg, m.topic)
-            ctrls[(int(round(c.stamp_ns / DT_NS)), t_ctrl[m.topic])] = (c.a, c.delta)
+            # a reverse-gear control (a stall manoeuvre, not a move of the game) counts as missing
+            ctrls[(int(round(c.stamp_ns / DT_NS)), t_ctrl[m.topic])] = (np.nan, np.nan) if c.reverse else (c.a, c.delta)
     S = int(round(last / DT_NS)) if steps is None else int(steps)
     if S < 1:
         raise ValueError(f"{path}: no ticks recorded")
