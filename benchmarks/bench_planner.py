@@ -68,8 +68,9 @@ STARTS = {"moving": (600.0, 12.0, (0.5, -0.5), (20.0, 15.0)),
           "klgame": (2278.0, 10.0, (0.0, 0.0), (0.0, 0.0))}
 
 
-def receding(track, opinion: str, float64: bool, steps: int, start: str = "moving"):
-    """200 receding-horizon solves; the cars move by each solve's first controls."""
+def receding(track, opinion: str, float64: bool, steps: int, start: str = "moving", max_iter: int = 15):
+    """200 receding-horizon solves (at most max_iter ILQ iterations each); the cars move by each
+    solve's first controls."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -83,7 +84,7 @@ def receding(track, opinion: str, float64: bool, steps: int, start: str = "movin
     from race_sim.vehicle import clip_controls, step as joint_step
 
     dt = jnp.float64 if float64 else jnp.float32
-    g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=15)
+    g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=max_iter)
     s0, gap, e0, v0 = STARTS[start]
     q = grid_start(track, s0, jnp.array([0.0, gap]), jnp.array(e0), jnp.array(v0)).astype(dt)
     z = jnp.asarray(default_weights(2), dt)

@@ -17,41 +17,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
 
 
 def receding_ms(track, max_iter: int, steps: int = 200):
-    import jax
-    import jax.numpy as jnp
+    """bench_planner.receding (opinion game, float64, the moving start) with this cap."""
+    import sys
+    from pathlib import Path
 
-    from nnod_planner import nod as nodm
-    from nnod_planner.costs import CostParams, default_weights
-    from nnod_planner.ilq_game import shift_controls
-    from nnod_planner.racing_game import RacingGame, constant_nod
-    from race_sim.runner import grid_start
-    from race_sim.vehicle import clip_controls, step as joint_step
+    sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "benchmarks"))
+    from bench_planner import receding
 
-    g = RacingGame(n_cars=2, horizon=21, opinion="nod", max_iter=max_iter)
-    q = grid_start(track, 600.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([20.0, 15.0]))
-    z = jnp.asarray(default_weights(2))
-    p = nodm.default_params(2, 4)
-    nod = constant_nod(p._replace(b=z * p.d), 21)
-    cost = CostParams(v_scale=jnp.array([0.7, 0.5]))
-    U = g.initial_controls(track, q)
-    jax.block_until_ready(g.solve(track, q, z, U, cost, nod).X)
-    step = jax.jit(lambda q, u: joint_step(q, clip_controls(q, u), 0.1))
-    times, iters = [], []
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        sol = g.solve(track, q, z, U, cost, nod)
-        jax.block_until_ready(sol.X)
-        times.append(1e3 * (time.perf_counter() - t0))
-        iters.append(int(sol.iterations))
-        q = step(q, sol.U[0])
-        z = g.unpack(sol.X)[1][1]
-        U = shift_controls(sol.U)
+    times, iters, _ = receding(track, "nod", True, steps, "moving", max_iter)
     return {"median_ms": round(float(np.median(times)), 2), "p99_ms": round(float(np.percentile(times, 99)), 2),
             "iterations_median": float(np.median(iters))}
 

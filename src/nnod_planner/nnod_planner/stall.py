@@ -20,8 +20,8 @@ rolling backwards is always in this manoeuvre, so the check decides every tick. 
 used if its own REVERSE_STEPS-step rollout stays on the track by the same rule and no car is
 within BLOCK_BEHIND metres behind (and BLOCK_LATERAL to either side); every tick the creep is
 tried first, so the car backs up only until creeping forward is safe, with BACK_MARGIN to
-spare and its heading within ALIGNED of the track's (for a car still rolling backwards). Only when neither is possible
-does the planner brake and report `no_way_forward`.
+spare and its heading within ALIGNED of the track's (for a car still rolling backwards). Only
+when neither is possible does the planner brake and report `no_way_forward`.
 Shapes: q [N, 4] joint physical state, plan [N, T+1, 4], u [2].
 """
 from __future__ import annotations
