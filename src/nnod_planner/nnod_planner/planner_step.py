@@ -27,7 +27,6 @@ from .racing_game import RacingGame, constant_nod
 REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
            "idle", "outside_recording", "implausible_heading", "implausible_speed", "off_map",
            "malformed_state", "stall_recovery", "no_way_forward", "reverse_recovery")
-RECOVERIES = ("stall_recovery", "reverse_recovery")  # reasons that move a stalled car on (stall.py), not fallbacks
 # Plausibility gate on every joint state a planner acts on (`state_gate`): a state outside
 # these bounds is physically impossible for the simulated cars, so it is rejected like NaN.
 V_TOL = 5.0        # m/s: speeds outside [v_min - V_TOL, v_max + V_TOL] are implausible
