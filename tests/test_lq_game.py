@@ -29,21 +29,24 @@ def random_game(key, N, n, m, T):
     return A, B, Q, l, R, r, x0
 
 
-def stage_cost(i, x, us, Q, l, R, r):
+def stage_cost(i, x, us, Q, l, R, r, H=None):
     c = 0.5 * x @ Q[i] @ x + l[i] @ x
     for j in range(len(us)):
         c += 0.5 * us[j] @ R[i, j] @ us[j] + r[i, j] @ us[j]
+        if H is not None:
+            c += us[j] @ H[i, j] @ x
     return c
 
 
-def cost_of_player(i, Ui, x0, game, P, alpha):
-    """J^i when player i plays the open-loop sequence Ui [T, m] and the others their strategies."""
+def cost_of_player(i, Ui, x0, game, P, alpha, H=None):
+    """J^i when player i plays the open-loop sequence Ui [T, m] and the others their strategies
+    (H [T, N, N, m, n]: the state-control cross terms, or None)."""
     A, B, Q, l, R, r, _ = game
     T, N = B.shape[0], B.shape[1]
     x, J = x0, 0.0
     for t in range(T):
         us = [Ui[t] if j == i else -P[t, j] @ x - alpha[t, j] for j in range(N)]
-        J += stage_cost(i, x, us, Q[t], l[t], R[t], r[t])
+        J += stage_cost(i, x, us, Q[t], l[t], R[t], r[t], None if H is None else H[t])
         x = A[t] @ x + sum(B[t, j] @ us[j] for j in range(N))
     return J + 0.5 * x @ Q[T, i] @ x + l[T, i] @ x
 
@@ -97,6 +100,27 @@ def test_no_player_gains_by_a_unilateral_deviation(N, n, m, T, seed):
         devs = 0.1 * jax.random.normal(jax.random.PRNGKey(10 + i), (20, T * m))
         J_dev = jax.vmap(lambda d: f(U_eq[:, i].reshape(-1) + d))(devs)
         assert (J_dev >= J_eq - 1e-9).all()
+
+
+@pytest.mark.parametrize("N,n,m,T,seed", [(2, 8, 2, 6, 5), (3, 5, 1, 5, 6)])
+def test_cross_terms_h_keep_the_best_response_property(N, n, m, T, seed):
+    """The H extension of the recursion (module docstring) against the dense best response of a
+    plain simulation whose stage costs carry du^j'H^{ij}dx."""
+    game = random_game(jax.random.PRNGKey(seed), N, n, m, T)
+    A, B, Q, l, R, r, x0 = game
+    Q = Q + jnp.eye(n)  # keeps every stage cost convex with the cross terms below
+    game = (A, B, Q, l, R, r, x0)
+    H = 0.2 * jax.random.normal(jax.random.PRNGKey(100 + seed), (T, N, N, m, n))
+    P, alpha = solve_lq_game(A, B, Q, l, R, r, H)
+    P0, _ = solve_lq_game(A, B, Q, l, R, r)
+    assert np.abs(P - P0).max() > 1e-3  # H matters here
+    U_eq = equilibrium_controls(x0, game, P, alpha)
+    for i in range(N):
+        f = lambda Ui, i=i: cost_of_player(i, Ui.reshape(T, m), x0, game, P, alpha, H)
+        z = jnp.zeros(T * m)
+        Hs, g = jax.hessian(f)(z), jax.grad(f)(z)
+        assert np.linalg.eigvalsh(Hs).min() > 0
+        np.testing.assert_allclose(U_eq[:, i], jnp.linalg.solve(Hs, -g).reshape(T, m), rtol=1e-7, atol=1e-9)
 
 
 def test_regularisation_moves_the_solution_only_slightly_and_a_wrong_gain_fails_the_check():
