@@ -43,6 +43,7 @@ def packaged_tracks() -> pathlib.Path:
 ROS_FILES = {"test_ros_race.py", "test_ros_faults.py", "test_ros_respawn_reset.py", "test_record_replay.py",
              "test_viz.py", "test_ros_state_gate.py", "test_ros_launcher_brake.py",
              "test_ros_control_accounting.py", "test_demo_guide.py", "test_colcon.py"}  # start nodes as processes over DDS
+# (every test_ros_*.py file is in the ros tier too, listed or not)
 SLOW_FILES = {"test_learning.py", "test_evaluation.py", "test_figures.py", "test_indecision_game.py",
               "test_laps.py", "test_tools_behave.py", "test_bag_repair.py", "test_opinion_learning.py"}
 SLOW_TESTS = {"test_faster_ego_passes_slower_rival_safely_in_a_20s_race"}  # test_racing_game.py
@@ -56,7 +57,7 @@ def pytest_configure(config):
 def pytest_collection_modifyitems(config, items):
     for item in items:
         name = item.path.name
-        if name in ROS_FILES:
+        if name in ROS_FILES or name.startswith("test_ros_"):
             item.add_marker(pytest.mark.ros)
         if name in SLOW_FILES or item.originalname in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
