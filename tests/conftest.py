@@ -39,11 +39,10 @@ def packaged_tracks() -> pathlib.Path:
 # Test tiers. `make test-fast` runs `-m "not ros and not slow"`: the pure core (track, dynamics,
 # NOD, LQ/ILQ games, costs, race bookkeeping, planner fuzz, messages and bags) in a few
 # minutes; `make test` runs everything. Tiers are set here by file (and by test for single long
-# tests in otherwise fast files), so a new test lands in the fast tier unless it is listed.
-ROS_FILES = {"test_ros_race.py", "test_ros_faults.py", "test_ros_respawn_reset.py", "test_record_replay.py",
-             "test_viz.py", "test_ros_state_gate.py", "test_ros_launcher_brake.py",
-             "test_ros_control_accounting.py", "test_demo_guide.py", "test_colcon.py"}  # start nodes as processes over DDS
-# (every test_ros_*.py file is in the ros tier too, listed or not)
+# tests in otherwise fast files), so a new test lands in the fast tier unless it is listed (or is a
+# test_ros_*.py file).
+# Files that start nodes as processes over DDS: every test_ros_*.py, and these.
+ROS_FILES = {"test_record_replay.py", "test_viz.py", "test_demo_guide.py", "test_colcon.py"}
 SLOW_FILES = {"test_learning.py", "test_evaluation.py", "test_figures.py", "test_indecision_game.py",
               "test_laps.py", "test_tools_behave.py", "test_bag_repair.py", "test_opinion_learning.py"}
 SLOW_TESTS = {"test_faster_ego_passes_slower_rival_safely_in_a_20s_race"}  # test_racing_game.py
