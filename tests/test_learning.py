@@ -261,7 +261,7 @@ def test_noisy_observation_model_becomes_masks(tmp_path):
     assert not ep.mask_u[3:6, 0].any() and ep.mask_u[:3, 0].all() and ep.mask_u[6:, 0].all() and ep.mask_u[:, 1].all()
 
 
-def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys):
+def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkeypatch):
     from rosbags.highlevel import AnyReader
 
     out = tmp_path / "ds"
@@ -316,6 +316,22 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys):
     u = jax.jit(lambda p, q: ck.predictor().control(p, load_track("default"), q))(
         ck.params, jnp.asarray(eps[0].x[:1].reshape(1, 2, 4)))
     assert u.shape == (1, 2, 2) and np.all(np.abs(np.asarray(u)[..., 1]) <= 0.25)
+
+    # DAgger rounds: the policy that raced each round is kept and is a selection candidate (the
+    # expert's relabelling is replaced by the dataset's own episodes: no expert game to compile).
+    from nnod_planner.learning import dagger
+    raced = []
+    monkeypatch.setattr(dagger, "dagger_episodes",
+                        lambda out, r, pred, params, *a: raced.append((r, params)) or eps)
+    dag = tmp_path / "dagger"
+    assert TR.main([*targs[:5], str(dag), *targs[6:], "--epochs", "1", "--dagger-rounds", "2",
+                    "--dagger-epochs", "1"]) == 0
+    assert [r for r, _ in raced] == [1, 2]
+    for k, (_, params) in enumerate(raced):  # round<k> holds the parameters that raced round k + 1
+        kept = TR.load_checkpoint(dag / f"round{k}.msgpack", kind="e2e_bc").params
+        jax.tree_util.tree_map(np.testing.assert_array_equal, kept, params)
+    sel = json.loads((dag / "model.json").read_text())["selection"]["candidates"]
+    assert set(sel) == {"prior", "best_loss", "round0", "round1", "last"}
 
 
 def test_two_device_sharded_step_equals_single_device(two_device_run):

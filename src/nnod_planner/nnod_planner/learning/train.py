@@ -25,6 +25,9 @@ Files in --out:
                  sha256 of model.msgpack, dataset and training summary
   state.msgpack / state.json   last epoch's parameters, optimiser state and bookkeeping (--resume)
   history.json, curves.png     per-epoch training / validation loss
+  round<k>.msgpack / .json     e2e_bc: the policy at the end of DAgger phase k (k = 0: the base
+                 epochs), the one that raced round k + 1; a candidate of the closed-loop selection
+  dagger_r<k>.npz              e2e_bc: round k's relabelled races (dagger.py)
 `checkpoint.load_checkpoint(path)` reads model.msgpack + model.json (a folder or either file)
 and raises CheckpointError (a ValueError) naming the problem for a missing, corrupt or
 mismatched file.
@@ -229,6 +232,10 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     while epoch < total:
         r = round_of(epoch)
         while have_rounds < r:  # this round's relabelled episodes join the training windows
+            if not (out / f"round{have_rounds}.msgpack").is_file():  # the policy that races this round:
+                save_checkpoint(out, cfg.model, jax.device_get(params),  # a selection candidate
+                                dict(sidecar_base, summary=dict(dagger_round=have_rounds, epoch=epoch)),
+                                name=f"round{have_rounds}")
             have_rounds += 1
             eps = dagger_episodes(out, have_rounds, pred, jax.device_get(params), ccfg, cfg, manifest["seed"])
             w_tr = concat_windows(w_tr, make_windows(eps, cfg.window, cfg.stride))
@@ -290,7 +297,11 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     ck = load_checkpoint(out)
     chosen = ck.params
     if cfg.select_races > 0:  # closed-loop selection (select.py), the untrained prior a candidate
-        cands = {"prior": prior_params(jax.device_get(params)), "best_loss": ck.params, "last": jax.device_get(params)}
+        cands = {"prior": prior_params(jax.device_get(params)), "best_loss": ck.params}
+        for k in range(rounds):  # e2e_bc: the policy at the end of each DAgger phase before the last
+            if (out / f"round{k}.msgpack").is_file():
+                cands[f"round{k}"] = load_checkpoint(out / f"round{k}.msgpack", cfg.model).params
+        cands["last"] = jax.device_get(params)
         t0 = time.perf_counter()
         table = closed_loop_table(ck.predictor(), cands, track, cost, cfg.select_races, cfg.select_duration)
         pick = select(table)
