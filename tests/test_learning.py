@@ -332,6 +332,12 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
         jax.tree_util.tree_map(np.testing.assert_array_equal, kept, params)
     sel = json.loads((dag / "model.json").read_text())["selection"]["candidates"]
     assert set(sel) == {"prior", "best_loss", "round0", "round1", "last"}
+    # Patience counts within a round: with a frozen model (lr 0) every epoch after the first is
+    # "no better", yet each round still trains its epochs on its new data.
+    assert TR.main([*targs[:5], str(tmp_path / "frozen"), *targs[6:], "--epochs", "1", "--dagger-rounds", "2",
+                    "--dagger-epochs", "1", "--patience", "1", "--lr", "0"]) == 0
+    hist = json.loads((tmp_path / "frozen" / "history.json").read_text())
+    assert [h.get("dagger_round") for h in hist] == [None, 0, 1, 2]
 
 
 def test_two_device_sharded_step_equals_single_device(two_device_run):

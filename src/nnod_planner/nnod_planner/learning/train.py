@@ -239,14 +239,14 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
             have_rounds += 1
             eps = dagger_episodes(out, have_rounds, pred, jax.device_get(params), ccfg, cfg, manifest["seed"])
             w_tr = concat_windows(w_tr, make_windows(eps, cfg.window, cfg.stride))
+        if r > 0 and epoch == cfg.epochs + (r - 1) * cfg.dagger_epochs:
+            state["bad_epochs"] = 0  # a round's patience counts from its own first epoch
         if state["bad_epochs"] >= cfg.patience:
             if r >= rounds:
                 break
             epoch = state["epoch"] = cfg.epochs + r * cfg.dagger_epochs  # early stop of this phase: next round
             state["bad_epochs"] = 0
             continue
-        if epoch == cfg.epochs + (r - 1) * cfg.dagger_epochs and r > 0:
-            state["bad_epochs"] = 0
         t0 = time.perf_counter()
         order = np.random.default_rng([cfg.seed, epoch]).permutation(len(w_tr))
         Z = np.asarray(unroll(params)) if carry else None
