@@ -175,10 +175,3 @@ def test_dagger_labels_are_the_experts_controls_on_the_policys_states(track):
         st = jax.tree_util.tree_map(lambda a: a[k], res.states)
         u, mem, _ = act(mem, st)
         np.testing.assert_allclose(np.asarray(res.info[0][k]), np.asarray(u), atol=1e-6)
-    # DAgger's mixture: with beta = 1 the expert drives (applied = label), with beta = 0 the policy.
-    mixed = jax.jit(lambda b: run_race(track, q0, (shadow(bc, ex, mix=True), rival), 5,
-                                       params=((None, th, jax.random.PRNGKey(0), b), th)))
-    m1, m0 = mixed(jnp.asarray(1.0)), mixed(jnp.asarray(0.0))
-    np.testing.assert_allclose(np.asarray(m1.u[:, 0]), np.asarray(m1.info[0]), atol=1e-12)
-    assert not np.allclose(np.asarray(m1.q), np.asarray(solo.q))
-    np.testing.assert_array_equal(np.asarray(m0.q), np.asarray(solo.q))

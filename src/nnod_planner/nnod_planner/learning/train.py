@@ -73,7 +73,6 @@ class TrainConfig(NamedTuple):
     dagger_rounds: int = 0  # e2e_bc: DAgger rounds after the base epochs (dagger.py)
     dagger_races: int = 20  # races per DAgger round
     dagger_epochs: int = 10  # epochs per DAgger round
-    dagger_beta: float = 0.5  # round r applies the expert's control on a share beta^r of the ticks (0: pure DAgger)
     select_races: int = 20  # closed-loop validation races of checkpoint selection (0: by loss only)
     select_duration: float = 20.0  # s
     sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
@@ -358,8 +357,6 @@ def build_parser() -> argparse.ArgumentParser:
                     help="e2e_bc: DAgger rounds (the expert relabels the states the policy visits)")
     ap.add_argument("--dagger-races", type=int, default=d.dagger_races, help="races per DAgger round")
     ap.add_argument("--dagger-epochs", type=int, default=d.dagger_epochs, help="epochs per DAgger round")
-    ap.add_argument("--dagger-beta", type=float, default=d.dagger_beta,
-                    help="round r applies the expert's control on a share beta^r of the ticks (0: pure DAgger)")
     ap.add_argument("--select-races", type=int, default=d.select_races,
                     help="closed-loop validation races of checkpoint selection (learning/select.py; 0: by loss)")
     ap.add_argument("--select-duration", type=float, default=d.select_duration,
@@ -381,11 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
                       weight_decay=a.weight_decay, select_races=a.select_races, select_duration=a.select_duration,
                       dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
-                      dagger_beta=a.dagger_beta,
                       devices=a.devices, warm_start=a.warm_start)
-    if not 0.0 <= a.dagger_beta <= 1.0:
-        print(f"nnod-train: --dagger-beta must be in [0, 1], got {a.dagger_beta}", file=sys.stderr)
-        return 2
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:
