@@ -1,9 +1,9 @@
 """Checkpoint selection on closed-loop validation races (not on the training loss).
 
 Every candidate (the untrained prior `networks.prior_params`, the best-validation-loss
-parameters, for E2E-BC the policy at the end of each DAgger phase, the last epoch's) drives the ego in the same `races` seeded validation races
-(`evaluation.trials.draw_trials` with seed VAL_SEED, which neither the datasets nor the
-evaluation use; the evaluation's rival), and the candidate with the highest SR + OR wins
+parameters, for E2E-BC the policy at the end of each DAgger phase, the last epoch's) drives
+the ego in the same `races` seeded validation races (`evaluation.trials.draw_trials` with seed
+VAL_SEED, which neither the datasets nor the evaluation use; the evaluation's rival), and the candidate with the highest SR + OR wins
 (ties: the higher mean end-time leading distance, then the earlier candidate).
 """
 from __future__ import annotations
