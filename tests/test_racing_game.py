@@ -145,3 +145,71 @@ def test_physical_block_solve_equals_joint_state_solve(thunderhill, opinion):
     np.testing.assert_allclose(np.asarray(sol.P), np.asarray(ref.P[..., :8]), rtol=0, atol=1e-9)
     if opinion == "nod":
         assert float(jnp.abs(ref.X[-1, 8:] - ref.X[0, 8:]).max()) > 1e-3, "opinions evolve along the plan"
+
+
+def test_alat_dev_is_zero_on_the_racing_lines_curvature(thunderhill):
+    """The smooth lateral-acceleration term charges only what the racing line does not need:
+    a car steering at the line's curvature pays nothing at any speed, one that steers more pays
+    alat_dev * (v^2 d_kappa)^2."""
+    from nnod_planner.costs import GameArgs, _term_layout
+
+    rc = racing_cost(2, VP)
+    names = _term_layout(2)[0]
+    k = names.index("0.alat_dev")
+    s = jnp.array([700.0, 740.0, 1500.0])
+    for v in (5.0, 15.0, 25.0):
+        tp = trk.lookup(thunderhill, s)
+        xy = trk.to_xy(thunderhill, s, tp.e_race)
+        for i in range(3):
+            q = jnp.array([[xy[i, 0], xy[i, 1], tp.heading[i], v], [0.0, 0.0, 0.0, 10.0]])
+            args = GameArgs(track=thunderhill, s0=jnp.zeros(2), cost=COST)
+            u = jnp.array([[0.0, jnp.arctan(VP.wheelbase * tp.kappa_race[i])], [0.0, 0.0]])
+            r = rc.residuals(q.reshape(-1), u, 0, args)
+            assert abs(float(r[k])) < 1e-6 * v**2
+            u2 = u.at[0, 1].add(0.01)
+            r2 = rc.residuals(q.reshape(-1), u2, 0, args)
+            d_kappa = (jnp.tan(u2[0, 1]) - jnp.tan(u[0, 1])) / VP.wheelbase
+            np.testing.assert_allclose(float(r2[k]), v**2 * float(d_kappa), rtol=1e-6)
+
+
+@pytest.mark.parametrize("alat_dev", [0.0, 1.0])
+def test_smooth_alat_term_makes_receding_solves_converge(thunderhill, alat_dev):
+    """The planner benchmark's receding start (Thunderhill, entering the straight after turn 5):
+    with the smooth a_lat term (alat_dev = 1) the warm-started game converges (a full LQ step
+    changing the summed cost < tol) in nearly every solve, in a median of <= 4 iterations.
+    Without it (the default, alat_dev = 0) the plans chatter on the a_lat hinges: a mean of 10
+    iterations, a fifth of the solves run out of their 15 (costs module docstring). Measured
+    here: 1.8 and 10.3 mean iterations."""
+    from nnod_planner.ilq_game import shift_controls
+    from race_sim.vehicle import clip_controls, step as joint_step
+
+    game = RacingGame(n_cars=2, opinion="fixed")
+    cost = CostParams(v_scale=jnp.array([0.7, 0.5]), alat_dev=alat_dev)
+    q = grid_start(thunderhill, 600.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([20.0, 15.0]))
+    z = jnp.asarray(default_weights(2))
+    U = game.initial_controls(thunderhill, q)
+    its, conv = [], []
+    for _ in range(40):
+        sol = game.solve(thunderhill, q, z, U, cost)
+        its.append(int(sol.iterations))
+        conv.append(bool(sol.converged))
+        q = joint_step(q, clip_controls(q, sol.U[0]), game.dt)
+        U = shift_controls(sol.U)
+    if alat_dev > 0:
+        assert np.mean(conv) >= 0.9 and np.median(its) <= 4, (np.mean(conv), np.mean(its), str(its))
+    else:
+        assert np.mean(its) >= 6, (np.mean(conv), np.mean(its), str(its))
+
+
+def test_alat_dev_weight_is_per_car_and_off_by_default(thunderhill):
+    from nnod_planner.costs import GameArgs, _term_layout
+
+    names = _term_layout(2)[0]
+    k0, k1 = names.index("0.alat_dev"), names.index("1.alat_dev")
+    rc = racing_cost(2, VP)
+    x = jnp.zeros(8 + 2 * 4)
+    for alat_dev, want in ((None, (0.0, 0.0)), (2.0, (2.0, 2.0)), (jnp.array([1.0, 0.0]), (1.0, 0.0))):
+        cost = COST if alat_dev is None else COST._replace(alat_dev=alat_dev)
+        w = rc.weights(x, 0, GameArgs(track=thunderhill, s0=jnp.zeros(2), cost=cost))
+        assert (float(w[0, k0]), float(w[1, k1])) == want
+        assert float(w[0, k1]) == 0.0 and float(w[1, k0]) == 0.0  # each car pays only its own term

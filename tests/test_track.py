@@ -94,7 +94,7 @@ def test_load_sensible(name, request):
     tr = _track(name)
     m = tr.xy.shape[0]
     assert tr.xy.shape == (m, 2) and m > 500
-    for f in ("heading", "kappa", "w_left", "w_right", "e_race", "v_ref"):
+    for f in ("heading", "kappa", "w_left", "w_right", "e_race", "v_ref", "kappa_race"):
         assert getattr(tr, f).shape == (m,), f
     for leaf in jax.tree_util.tree_leaves(tr):
         assert isinstance(leaf, jax.Array)
@@ -270,7 +270,7 @@ def test_frenet_pose_and_lookup():
     # lookup: exact at samples, periodic, interpolating, differentiable
     k = 123
     p = lookup(tr, k * tr.ds)
-    for f in ("kappa", "w_left", "w_right", "e_race", "v_ref", "heading"):
+    for f in ("kappa", "w_left", "w_right", "e_race", "v_ref", "heading", "kappa_race"):
         np.testing.assert_allclose(float(getattr(p, f)), float(getattr(tr, f)[k]), atol=1e-9)
     np.testing.assert_allclose(np.asarray(lookup(tr, k * tr.ds + 3 * tr.length).xy),
                                np.asarray(tr.xy[k]), atol=1e-8)
@@ -471,3 +471,19 @@ def test_thunderhill_format_errors(tmp_path, packaged_tracks):
     lines[50] = ",".join(cells)
     msg = _bad(tmp_path, "\n".join(lines), name="th.csv")
     assert "line 51" in msg and "inner_edge/x" in msg
+
+
+def test_kappa_race_is_the_racing_lines_curvature_and_fits_its_speed(name):
+    """kappa_race is the curvature of the line at e_race (recomputed here from the track's own
+    samples), within the car's turning limit, and v_ref respects a_lat on it."""
+    from race_sim.reference import KAPPA_MAX, path_geometry
+    from race_sim.vehicle import VehicleParams
+
+    tr = _track(name)
+    _, k, _ = path_geometry(np.asarray(tr.xy), np.asarray(tr.heading), np.asarray(tr.e_race))
+    kr = np.asarray(tr.kappa_race)
+    assert np.median(np.abs(kr - k)) < 2e-3 and np.percentile(np.abs(kr - k), 99) < 2e-2
+    assert np.corrcoef(kr, k)[0, 1] > 0.95
+    assert np.max(np.abs(kr)) <= KAPPA_MAX * 1.01
+    alat = np.asarray(tr.v_ref) ** 2 * np.abs(kr)
+    assert np.percentile(alat, 99) <= VehicleParams().a_lat_max * 1.05

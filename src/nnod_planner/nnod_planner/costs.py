@@ -7,7 +7,15 @@ game solver than the exponential barriers of KLGame, which overflow from infeasi
 with the residual cost cbar^i (progress, racing-line tracking, speed, control effort, soft
 limits on track edges, lateral acceleration and speed, and for the ego only collision
 avoidance) and the basis costs c^i_l >= 0 whose weights theta^i_l are the opinion states z^i_l
-(paper eq. opn_stage_cost). Options (slot order in z [N, K], K = 4):
+(paper eq. opn_stage_cost). The residual cost also holds an optional smooth term on the lateral
+acceleration the racing line does not need, alat_dev * (v^2 tan(delta) / L - v^2 kappa_race(s))^2,
+off by default (alat_dev = 0, bit for bit the game without it). Without it the steering is nearly
+free (weight 1 on delta^2, while a_lat = v^2 tan(delta) / L moves 140 m/s^2 per rad at 20 m/s):
+plans chatter between the +-4.5 m/s^2 onsets of the a_lat hinges, the Gauss-Newton model is flat
+in those directions and the line search cuts its steps to a few percent. alat_dev = 1 makes the
+receding solves converge in about 2 iterations (5x faster), but a rival whose plans no longer
+chatter blocks better and the overtaking rate of every game-based ego halves on validation races
+(docs/results/experiments/alat_dev.txt), so it is not the default. Options (slot order in z [N, K], K = 4):
   ego:   overtake, follow, inside, outside
   rival: block, inside, outside, (unused)
 Basis terms, with ds = s_ego - s_rival (m, wrapped on the lap), after the racing game of
@@ -125,6 +133,7 @@ class CostParams(NamedTuple):
     lane: float = 20.0  # scale of the inside / outside terms (2 x contour, as KLGame: 100 vs 50)
     overtake_cap: float = 20.0  # m
     follow_gap: float = 10.0  # m between the cars' centres (5 m cars: a 5 m bumper gap)
+    alat_dev: float = 0.0  # on (a_lat - v^2 kappa_race)^2 ((m/s^2)^-2), scalar or [N] per car; off by default (module docstring)
 
 
 class GameArgs(NamedTuple):
@@ -149,7 +158,7 @@ def _term_layout(n_cars: int):
     names, kinds = [], []
     per_car = [("contour", SQUARE), ("speed", SQUARE), ("progress", LINEAR), ("accel", SQUARE),
                ("steer", SQUARE), ("alat_hi", HINGE_SQ), ("alat_lo", HINGE_SQ), ("edge_left", HINGE_SQ),
-               ("edge_right", HINGE_SQ), ("v_hi", HINGE_SQ), ("v_lo", HINGE_SQ), ("inside", SQUARE), ("outside", SQUARE)]
+               ("edge_right", HINGE_SQ), ("v_hi", HINGE_SQ), ("v_lo", HINGE_SQ), ("inside", SQUARE), ("outside", SQUARE), ("alat_dev", SQUARE)]
     for c in range(n_cars):
         for nm, kd in per_car:
             names.append(f"{c}.{nm}")
@@ -160,7 +169,7 @@ def _term_layout(n_cars: int):
     return tuple(names), tuple(kinds)
 
 
-N_PER_CAR = 13
+N_PER_CAR = 14
 N_PER_PAIR = 7
 
 
@@ -197,6 +206,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
             vp.v_min - q[:, 3],
             e - e_in,
             e - e_out,
+            alat - q[:, 3] ** 2 * tp.kappa_race,
         ], axis=1)  # [N, N_PER_CAR]
         pairs = []
         c0 = _circles(q[0], p)
@@ -224,6 +234,9 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
         return jnp.concatenate([car.reshape(-1)] + pairs)
 
     fixed_sel, z_sel = _weight_selectors(N, len(kinds))
+    alat_sel = np.zeros((N, len(kinds), N))  # car c's alat_dev slot <- CostParams.alat_dev[c]
+    for c in range(N):
+        alat_sel[c, c * N_PER_CAR + 13, c] = 1.0
 
     def weights(x, t, args: GameArgs):
         # w[i, k] = sum_j fixed_sel[j, i, k] * fixed_j + sum_o z_sel[i, k, o] * scale_o * z_o:
@@ -233,7 +246,9 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
         fixed = jnp.stack([jnp.asarray(v, x.dtype) for v in (p.contour, p.speed, p.progress, p.accel, p.steer,
                                                              p.alat, p.edge, p.speed_limit, p.prox)])
         scale = jnp.asarray(z_sel[1], x.dtype) * p.lane + jnp.asarray(z_sel[2], x.dtype)
-        return jnp.einsum("jik,j->ik", jnp.asarray(fixed_sel, x.dtype), fixed) + jnp.einsum("iko,o->ik", scale, x[nx:])
+        alat_dev = jnp.broadcast_to(jnp.asarray(p.alat_dev, x.dtype), (N,))
+        return (jnp.einsum("jik,j->ik", jnp.asarray(fixed_sel, x.dtype), fixed) + jnp.einsum("iko,o->ik", scale, x[nx:])
+                + jnp.einsum("ikc,c->ik", jnp.asarray(alat_sel, x.dtype), alat_dev))
 
     return ResidualCost(residuals, weights, kinds, n_res=nx)
 

@@ -150,7 +150,7 @@ def _float_dtype():
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
-def assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, length, grid_cell) -> Track:
+def assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, kappa_race, length, grid_cell) -> Track:
     """Track from uniformly sampled numpy arrays ([M], xy [M, 2]) and the lap length (m)."""
     m = len(xy)
     margin = float(max(np.max(w_left), np.max(w_right))) + 20.0
@@ -184,6 +184,7 @@ def assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, length, grid_ce
     return Track(
         xy=f(xy), heading=f(np.angle(np.exp(1j * heading))), kappa=f(kappa),
         w_left=f(w_left), w_right=f(w_right), e_race=f(e_race), v_ref=f(v_ref),
+        kappa_race=f(kappa_race),
         ds=f(length / m), length=f(length), grid_origin=f(lo), grid_cell=f(grid_cell),
         grid_index=jnp.asarray(nearest, dtype=jnp.int32))
 
@@ -202,7 +203,8 @@ def _given_line(centre: _Polyline, s_k, race, smoothing, src):
 
 
 def _reference(xy, heading, kappa, w_left, w_right, ds, e_given, src):
-    """Racing line e_race [M] and its feasible speed v_ref [M] (m/s) on a uniformly sampled
+    """Racing line e_race [M], its feasible speed v_ref [M] (m/s) and its curvature kappa_race [M]
+    (1/m) on a uniformly sampled
     centre line (race_sim.reference): the minimum-curvature line within the track, kept near
     e_given [M] if a racing line was given. Computed on a ~1 m grid (so the result does not
     depend on ds) and interpolated back."""
@@ -222,7 +224,8 @@ def _reference(xy, heading, kappa, w_left, w_right, ds, e_given, src):
         raise TrackError(f"{src}: no racing line within the car's turning radius near "
                          f"s = {s_c[j]:.1f} m (radius {1 / abs(k_r[j]):.1f} m < {1 / KAPPA_MAX:.1f} m)")
     v_c = speed_profile(k_r, seg)
-    return _periodic_interp(s_all, s_c, e_c, period), _periodic_interp(s_all, s_c, v_c, period)
+    back = lambda a: _periodic_interp(s_all, s_c, a, period)
+    return back(e_c), back(v_c), back(k_r)
 
 
 def from_points(centre, left, right, race, *, ds, grid_cell, smoothing, src) -> Track:
@@ -254,16 +257,16 @@ def from_points(centre, left, right, race, *, ds, grid_cell, smoothing, src) -> 
                          "(edges on the wrong side of the centre line?)")
     # Racing lines are smooth already: half the smoothing (less corner cutting).
     e_given = None if race is None else _given_line(dense, s_k, race, 0.5 * smoothing, src)
-    e_race, v_ref = _reference(xy, heading, kappa, w_left, w_right, length / m, e_given, src)
-    return assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, length, grid_cell)
+    ref = _reference(xy, heading, kappa, w_left, w_right, length / m, e_given, src)
+    return assemble(xy, heading, kappa, w_left, w_right, *ref, length, grid_cell)
 
 
 @functools.lru_cache(maxsize=8)
 def default_arrays(ds: float):
     c = dtk.centreline(ds)
     w = np.full(len(c.s), dtk.HALF_WIDTH)
-    e_race, v_ref = _reference(c.xy, c.heading, c.kappa, w, w, c.ds, None, "default track")
-    return c.xy, c.heading, c.kappa, w, w, e_race, v_ref, c.length
+    ref = _reference(c.xy, c.heading, c.kappa, w, w, c.ds, None, "default track")
+    return (c.xy, c.heading, c.kappa, w, w, *ref, c.length)
 
 
 @functools.lru_cache(maxsize=32)
@@ -273,7 +276,7 @@ def random_arrays(seed: int, ds: float):
         c = dtk.centreline(ds, lay)
         w = circuits.random_widths(seed, c.s, c.length)
         try:
-            e_race, v_ref = _reference(c.xy, c.heading, c.kappa, w, w, c.ds, None, f"random:{seed}")
-            return c.xy, c.heading, c.kappa, w, w, e_race, v_ref, c.length
+            ref = _reference(c.xy, c.heading, c.kappa, w, w, c.ds, None, f"random:{seed}")
+            return (c.xy, c.heading, c.kappa, w, w, *ref, c.length)
         except TrackError:  # racing line too tight for the car: the next draw
             lay, k = circuits.random_layout_after(seed, k)

@@ -38,6 +38,7 @@ class Track(NamedTuple):
     w_right: jax.Array      # [M] centre -> right edge (m), > 0
     e_race: jax.Array       # [M] racing-line lateral offset from the centre line (m, left +)
     v_ref: jax.Array        # [M] reference speed along the racing line (m/s)
+    kappa_race: jax.Array   # [M] curvature of the racing line at its point abreast sample k (1/m)
     ds: jax.Array           # [] sample spacing (m)
     length: jax.Array       # [] lap length (m) = M * ds
     grid_origin: jax.Array  # [2] lower-left corner of the lookup grid (m)
@@ -55,6 +56,7 @@ class TrackPoint(NamedTuple):
     w_right: jax.Array
     e_race: jax.Array
     v_ref: jax.Array
+    kappa_race: jax.Array
 
 
 # ----------------------------------------------------------------------------------------
@@ -204,7 +206,7 @@ def lookup(track: Track, s: jax.Array) -> TrackPoint:
     h = wrap_angle(track.heading[i] + t * wrap_angle(track.heading[i1] - track.heading[i]))
     return TrackPoint(xy=xy, heading=h, kappa=lerp(track.kappa), w_left=lerp(track.w_left),
                       w_right=lerp(track.w_right), e_race=lerp(track.e_race),
-                      v_ref=lerp(track.v_ref))
+                      v_ref=lerp(track.v_ref), kappa_race=lerp(track.kappa_race))
 
 
 def to_xy(track: Track, s: jax.Array, e: jax.Array) -> jax.Array:

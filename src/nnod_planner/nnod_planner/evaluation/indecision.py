@@ -188,7 +188,7 @@ def _centre_reference(tr):
     from race_sim.reference import speed_profile
 
     v = speed_profile(np.asarray(tr.kappa), np.full(tr.kappa.shape[0], float(tr.ds)))
-    return tr._replace(e_race=jnp.zeros_like(tr.e_race), v_ref=jnp.asarray(v, tr.v_ref.dtype))
+    return tr._replace(e_race=jnp.zeros_like(tr.e_race), v_ref=jnp.asarray(v, tr.v_ref.dtype), kappa_race=tr.kappa)
 
 
 STUDY_CONTOUR = 50.0  # CostParams.contour of the study's games
