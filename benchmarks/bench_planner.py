@@ -68,9 +68,10 @@ STARTS = {"moving": (600.0, 12.0, (0.5, -0.5), (20.0, 15.0)),
           "klgame": (2278.0, 10.0, (0.0, 0.0), (0.0, 0.0))}
 
 
-def receding(track, opinion: str, float64: bool, steps: int, start: str = "moving", max_iter: int = 15):
+def receding(track, opinion: str, float64: bool, steps: int, start: str = "moving", max_iter: int = 15,
+             alat_dev: float = 0.0):
     """200 receding-horizon solves (at most max_iter ILQ iterations each); the cars move by each
-    solve's first controls."""
+    solve's first controls. alat_dev: the smooth a_lat term's weight (0: the shipped planner)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -90,7 +91,7 @@ def receding(track, opinion: str, float64: bool, steps: int, start: str = "movin
     z = jnp.asarray(default_weights(2), dt)
     p = nodm.default_params(2, 4, dtype=dt)
     nod = constant_nod(p._replace(b=z * p.d), 21) if opinion == "nod" else None
-    cost = CostParams(v_scale=jnp.array([0.7, 0.5], dt))
+    cost = CostParams(v_scale=jnp.array([0.7, 0.5], dt), alat_dev=alat_dev)
     U = g.initial_controls(track, q)
     sol = g.solve(track, q, z, U, cost, nod)  # compile
     jax.block_until_ready(sol.X)
@@ -120,7 +121,11 @@ def measure(track, f64: bool, steps: int) -> dict:
     t_nod, it_nod, cv = receding(track, "nod", f64, steps)
     t_fix, _, _ = receding(track, "fixed", f64, steps)
     t_kl, it_kl, cv_kl = receding(track, "nod", f64, steps, "klgame")
+    t_sm, it_sm, cv_sm = receding(track, "nod", f64, steps, alat_dev=1.0)
     return {
+        "alat_dev_1_ms": stats(t_sm),
+        "alat_dev_1_iterations": {"median": float(np.median(it_sm)), "max": int(max(it_sm))},
+        "alat_dev_1_converged_fraction": round(float(np.mean(cv_sm)), 3),
         "klgame_start_ms": stats(t_kl),
         "klgame_start_iterations": {"median": float(np.median(it_kl)), "max": int(max(it_kl))},
         "klgame_start_converged_fraction": round(float(np.mean(cv_kl)), 3),
@@ -212,6 +217,11 @@ def main(argv=None):
                 f"{a['klgame_start_converged_fraction']}, {a['klgame_start_ego_speed_after_mps']} m/s | "
                 f"{b['klgame_start_iterations']['median']} / {b['klgame_start_iterations']['max']}, "
                 f"{b['klgame_start_converged_fraction']}, {b['klgame_start_ego_speed_after_mps']} m/s | |")
+    rows.append(f"| alat_dev = 1 (not the default: fewer passes, costs.py) ms median / p99 / max, iterations median, converged | "
+                f"{a['alat_dev_1_ms']['median']} / {a['alat_dev_1_ms']['p99']} / {a['alat_dev_1_ms']['max']}, "
+                f"{a['alat_dev_1_iterations']['median']}, {a['alat_dev_1_converged_fraction']} | "
+                f"{b['alat_dev_1_ms']['median']} / {b['alat_dev_1_ms']['p99']} / {b['alat_dev_1_ms']['max']}, "
+                f"{b['alat_dev_1_iterations']['median']}, {b['alat_dev_1_converged_fraction']} | |")
     rows.append(f"| NOD / fixed-weight median ratio | {res['float64']['ratio_to_baseline_median']} | {res['float32']['ratio_to_baseline_median']} | |")
     rows.append(f"| compile_s cold / cached (first solve, fresh process) | {cold:.2f} / {cached:.2f} | | <= 10 / <= 2 |")
     rows.append(f"| projection_us per query (10^5 vmapped) | {res['projection_us']} | | |")

@@ -88,6 +88,8 @@ def test_learned_methods_load_checkpoints(tmp_path):
         METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir=str(tmp_path)))
     assert main(["--setting", "noisy_data", "--methods", "mlp_ig", "--trials", "2", "--checkpoint-dir", str(tmp_path)]) == 2
     assert main(["--methods", "nope"]) == 2
+    for bad in ("-1", "nan", "1,2,3", "x"):
+        assert main(["--methods", "game", "--alat-dev", bad]) == 2, bad
 
 
 def test_four_race_evaluation_end_to_end(tmp_path, capsys):

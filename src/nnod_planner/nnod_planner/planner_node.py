@@ -46,7 +46,7 @@ episode.
 Parameters (defaults in nnod_planner/config/planner.yaml): agent, cars, policy, track, horizon,
 max_iter, tol, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
 break_indecision}, bag, replay_car, replay_lookahead, lockstep, deadline_ms, diverge_margin,
-float32, and cost.<field> for every costs.CostParams field (cost.v_scale: a scalar or one
+float32, and cost.<field> for every costs.CostParams field (cost.v_scale and cost.alat_dev: a scalar or one
 value per car). The solve is compiled (warm-up)
 before subscribing; JAX's persistent cache ($JAX_COMPILATION_CACHE_DIR, default
 <repo>/.cache/jax or ~/.cache/nnod/jax) makes the next start fast.
@@ -146,7 +146,7 @@ class PlannerNode:
         defaults = yaml_defaults(CONFIG)
         defaults.update({f"cost.{f}": float(v) for f, v in CostParams()._asdict().items()})
         p = declare_params(n, defaults, flexible=("nod.d", "nod.b", "nod.alpha", "nod.gamma", "nod.beta",
-                                                  "nod.delta", "nod.lam", "cost.v_scale"))
+                                                  "nod.delta", "nod.lam", "cost.v_scale", "cost.alat_dev"))
         weights = n.declare_parameter("weights", Parameter.Type.DOUBLE_ARRAY).value  # None: defaults
         get = lambda k: n.get_parameter(k).value
         self.p = p
@@ -170,9 +170,10 @@ class PlannerNode:
                 raise PlannerConfigError("policy replay needs param bag (an MCAP file with /race/state)")
             replay = load_recording(p["bag"], p["replay_car"] or self.agent)
         cost = CostParams(**{f: np.asarray(p[f"cost.{f}"], float) for f in CostParams._fields})
-        if cost.v_scale.size not in (1, len(self.cars)):
-            raise PlannerConfigError(f"cost.v_scale: a scalar or one value per car ({len(self.cars)}), "
-                                     f"got {cost.v_scale.tolist()}")
+        for f in ("v_scale", "alat_dev"):
+            if getattr(cost, f).size not in (1, len(self.cars)):
+                raise PlannerConfigError(f"cost.{f}: a scalar or one value per car ({len(self.cars)}), "
+                                         f"got {getattr(cost, f).tolist()}")
         nod = {k: p[f"nod.{k}"] for k in ("d", "b", "alpha", "gamma", "beta", "delta", "lam")}
         self.core = PlannerCore(
             track, self.cars, self.agent, p["policy"], horizon=p["horizon"], max_iter=p["max_iter"],

@@ -52,3 +52,4 @@
       lane: 20.0               # scale of the inside / outside terms (1/m^2)
       overtake_cap: 20.0       # m
       follow_gap: 10.0         # m between centres (5 m cars: a 5 m bumper gap)
+      alat_dev: 0.0            # weight on (a_lat - v^2 kappa_race)^2 (s^4/m^2); 1: ~5x faster solves, fewer passes (costs.py)

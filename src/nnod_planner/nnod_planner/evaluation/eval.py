@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import math
 import pathlib
 import sys
 
@@ -57,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--horizon", type=int, default=HORIZON)
     ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE, help="ego's reference-speed scale")
     ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE, help="rival's reference-speed scale")
+    ap.add_argument("--alat-dev", default="0", metavar="W[,W_RIVAL]",
+                    help="weight of the smooth lateral-acceleration term of every planner (costs.CostParams.alat_dev; "
+                         "0: off, the default); two values: the ego's planners, then the rival's")
     ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/); "
                     "default: the shipped nnod_planner/models")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
@@ -100,7 +104,15 @@ def main(argv=None) -> int:
     if track is None:
         return 2
     n_cars = 2
-    cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
+    try:
+        alat_dev = [float(w) for w in args.alat_dev.split(",")]
+        if len(alat_dev) not in (1, 2) or not all(math.isfinite(w) and w >= 0 for w in alat_dev):
+            raise ValueError
+    except ValueError:
+        print(f"{prog}: --alat-dev wants one or two non-negative numbers, got {args.alat_dev!r}", file=sys.stderr)
+        return 2
+    cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]),
+                      alat_dev=jnp.array(alat_dev * (3 - len(alat_dev)))[:n_cars])
     ctx = EvalContext(n_cars, cost, args.checkpoint_dir, "noisy" if args.setting == "noisy_data" else "")
     game = RacingGame(n_cars=n_cars, horizon=args.horizon)
     try:

@@ -21,11 +21,11 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
                      theta_r=None) -> dict:
     """The params YAML document of one --ros trial: the trial's start for the sim, the ego's
     weights / checkpoint, the rival's drawn weights theta_r [N, K] (its game) and every
-    planner's cost (per-car speed scales) and horizon."""
+    planner's cost (per-car speed scales and alat_dev weights) and horizon."""
     import numpy as np
 
     common = {"horizon": int(horizon), "float32": bool(float32),
-              "cost": {"v_scale": np.asarray(cost.v_scale, float).reshape(-1).tolist()}}
+              "cost": {f: np.asarray(getattr(cost, f), float).reshape(-1).tolist() for f in ("v_scale", "alat_dev")}}
     ego = {"weights": ego_weights(ctx.n_cars).reshape(-1).tolist()}
     if method in ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded"):
         ego["checkpoint"] = str(method_checkpoint(ROS_POLICY[method], ctx))
