@@ -65,6 +65,11 @@ def test_trials_are_seeded_and_independent_of_their_number():
     _, _, b_ood = draw_trials(7, 4, track, "ood")
     assert np.all((np.asarray(b_ood) >= 60) & (np.asarray(b_ood) <= 80))
     np.testing.assert_array_equal(np.asarray(th4[:, 1, 0]), np.asarray(b4))  # rival's block slot
+    # --rival-lane 0,0: the same starts and block weights, a rival without a lane preference
+    q0, th0, b0 = draw_trials(7, 4, track, "id", lane_range=(0.0, 0.0))
+    np.testing.assert_array_equal(np.asarray(q0), np.asarray(q4))
+    np.testing.assert_array_equal(np.asarray(b0), np.asarray(b4))
+    assert np.all(np.asarray(th0[:, 1, 1:3]) == 0) and np.any(np.asarray(th4[:, 1, 1:3]) > 0)
 
 
 def test_learned_methods_load_checkpoints(tmp_path):
@@ -90,6 +95,8 @@ def test_learned_methods_load_checkpoints(tmp_path):
     assert main(["--methods", "nope"]) == 2
     for bad in ("-1", "nan", "1,2,3", "x"):
         assert main(["--methods", "game", "--alat-dev", bad]) == 2, bad
+    for bad in ("1", "1,0", "-1,1", "0,nan", "a,b"):
+        assert main(["--methods", "game", f"--rival-lane={bad}"]) == 2, bad
 
 
 def test_four_race_evaluation_end_to_end(tmp_path, capsys):

@@ -61,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--alat-dev", default="0", metavar="W[,W_RIVAL]",
                     help="weight of the smooth lateral-acceleration term of every planner (costs.CostParams.alat_dev; "
                          "0: off, the default); two values: the ego's planners, then the rival's")
+    ap.add_argument("--rival-lane", default=None, metavar="LO,HI",
+                    help="the rival's lane-preference weight ~ U[LO, HI] (default: the data's, 0,1; 0,0: a rival "
+                         "that holds the racing line; starts and block weights unchanged)")
     ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/); "
                     "default: the shipped nnod_planner/models")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
@@ -111,6 +114,16 @@ def main(argv=None) -> int:
     except ValueError:
         print(f"{prog}: --alat-dev wants one or two non-negative numbers, got {args.alat_dev!r}", file=sys.stderr)
         return 2
+    lane_range = None
+    if args.rival_lane is not None:
+        try:
+            lane_range = tuple(float(w) for w in args.rival_lane.split(","))
+            if len(lane_range) != 2 or not all(math.isfinite(w) for w in lane_range) \
+                    or not 0 <= lane_range[0] <= lane_range[1]:
+                raise ValueError
+        except ValueError:
+            print(f"{prog}: --rival-lane wants LO,HI with 0 <= LO <= HI, got {args.rival_lane!r}", file=sys.stderr)
+            return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]),
                       alat_dev=jnp.array(alat_dev * (3 - len(alat_dev)))[:n_cars])
     ctx = EvalContext(n_cars, cost, args.checkpoint_dir, "noisy" if args.setting == "noisy_data" else "")
@@ -126,7 +139,7 @@ def main(argv=None) -> int:
         return 2
 
     steps = int(round(args.duration / game.dt))
-    q0s, thetas, blocks = draw_trials(args.seed, args.trials, track, args.setting, n_cars)
+    q0s, thetas, blocks = draw_trials(args.seed, args.trials, track, args.setting, n_cars, lane_range)
     q0s = q0s.astype(jnp.result_type(float))
     thetas = thetas.astype(q0s.dtype)
     config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress")}

@@ -43,17 +43,20 @@ def _batched(policies: tuple, steps: int):
     return jax.jit(run)
 
 
-def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2):
+def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2, lane_range=None):
     """Per-trial starts q0 [n, N, 4] and rival weights theta_r [n, N, K], block weights [n]:
     trial t is `scenario.draw_scenario` of the key fold_in(PRNGKey(seed), t) (so trial t is the
-    same for any n, and the rival is drawn as in the training data)."""
+    same for any n, and the rival is drawn as in the training data). lane_range (lo, hi): the
+    rival's lane-preference weight draws (None: the data's, defaults.LANE_RANGE; (0, 0): a
+    rival that holds the racing line; the starts and block weights are the same either way)."""
     import jax
     import jax.numpy as jnp
 
     from ..scenario import draw_scenario
 
     base = jax.random.PRNGKey(seed)
-    sc = jax.vmap(lambda t: draw_scenario(jax.random.fold_in(base, t), track, n_cars, BLOCK_RANGE[setting]))(
+    kw = {} if lane_range is None else {"lane_range": tuple(lane_range)}
+    sc = jax.vmap(lambda t: draw_scenario(jax.random.fold_in(base, t), track, n_cars, BLOCK_RANGE[setting], **kw))(
         jnp.arange(trials))
     return sc["q0"], sc["theta_r"], sc["block"]
 
