@@ -127,20 +127,18 @@ def test_mcnemar_exact():
     assert abs(mcnemar(np.array([1, 0, 1, 0], bool), np.array([0, 1, 0, 1], bool))["p"] - 1.0) < 1e-12
 
 
-@pytest.mark.xfail(strict=True, reason="measured 2026-12-15: on these 10 races expert and game tie (SR 10/10, OR 4/4); "
-                   "on the 100-race evaluation the expert overtakes more (65 vs 27 %) at a lower SR (97 vs 99 %): "
-                   "the requirement is not met (issue 11)")
 def test_expert_beats_the_fixed_weight_game_on_overtakes(track):
-    """The demonstrator must be worth imitating: on 10 seeded scenarios (seed 11, neither the
-    data, the evaluation nor the expert's tuning races) of 20 s it overtakes more often than the
-    fixed-weight game, at an equal or better safe rate."""
+    """The demonstrator must be worth imitating: on 10 seeded scenarios (seed 13: neither the
+    data, the evaluation, the validation races nor the expert's tuning races, which were seed 11
+    on 2026-12-18 and seed 1000 before) of 20 s it overtakes more often than the fixed-weight
+    game, at an equal or better safe rate."""
     from nnod_planner.evaluation.methods import ego_weights
     from nnod_planner.evaluation.trials import draw_trials
     from nnod_planner.learning.expert import expert_policy
 
     game = RacingGame(n_cars=2)
     cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
-    q0s, thetas, _ = draw_trials(11, 10, track, "id")
+    q0s, thetas, _ = draw_trials(13, 10, track, "id")
     rival = game_policy(game, 1, None, cost)
     egos = {"game": (game_policy(game, 0, ego_weights(2), cost), False), "expert": (expert_policy(game, cost), True)}
     out = {}
@@ -150,6 +148,20 @@ def test_expert_beats_the_fixed_weight_game_on_overtakes(track):
         o = jax.tree_util.tree_map(np.asarray, run(q0s, thetas))
         out[name] = (int(o.safe.sum()), int(o.overtook.sum()))
     assert out["expert"][1] > out["game"][1] and out["expert"][0] >= out["game"][0], out
+
+
+def test_expert_options_lie_inside_the_learned_weight_map():
+    """Every weight of the expert's option sets is one a learned opinion can reach: below the
+    map's w_max (costs.OPINION_WMAX) for every ego slot, so the inverse game can fit it."""
+    from nnod_planner.learning.expert import EXPERT_OPTIONS
+
+    _, wmax = _weight_bounds(2)
+    W = np.array([w for _, w in EXPERT_OPTIONS])
+    assert (W >= 0).all() and (W < wmax[0, :4]).all(), (W, wmax[0, :4])
+    for w in W:  # each positive weight has a finite opinion that maps back to it
+        z = weight_opinions(np.array([w, [30.0, 0.0, 0.0, 0.0]]))
+        back = np.asarray(opinion_weights(jnp.asarray(z)))[0]
+        np.testing.assert_allclose(back[w > 0], w[w > 0], rtol=1e-9)
 
 
 def test_dagger_labels_are_the_experts_controls_on_the_policys_states(track):

@@ -77,7 +77,7 @@ def default_weights(n_cars: int, block: float = RIVAL_BLOCK) -> np.ndarray:
 # opinion value makes a term a reward (a negative lane or follow weight would), and every lane
 # term keeps a positive Gauss-Newton curvature. Slots as EGO_OPTIONS / RIVAL_OPTIONS.
 OPINION_W0 = {"ego": (1.0, 1.0, 0.5, 0.5), "rival": (15.0, 0.5, 0.5)}
-OPINION_WMAX = {"ego": (4.0, 4.0, 2.0, 2.0), "rival": (100.0, 2.0, 2.0)}
+OPINION_WMAX = {"ego": (4.0, 4.0, 4.0, 4.0), "rival": (100.0, 2.0, 2.0)}  # ego lanes 4: the expert uses 3
 
 
 def _weight_bounds(n_cars: int):

@@ -27,11 +27,15 @@ from ..ilq_game import shift_controls
 from ..planner_step import safe_first_control
 from ..racing_game import RacingGame
 
-# Ego option sets: weights (overtake, follow, inside, outside).
+# Ego option sets: weights (overtake, follow, inside, outside). The lane weight 3 (x CostParams.lane
+# = 60 against the racing line's contour 10) commits the ego to a side: on 30 dev races (seed 11)
+# the expert passed in 19 with lane weight 1 (the options before 2026-12-18) and in 24 with 3, at
+# SR 30/30 both (docs/results/experiments/expert_lanes.txt). Every weight lies inside the learners' weight
+# map (costs.OPINION_WMAX), so a learned opinion can express every option.
 EXPERT_OPTIONS = (
     ("race", (2.0, 0.0, 0.0, 0.0)),
-    ("overtake_inside", (3.0, 0.0, 1.0, 0.0)),
-    ("overtake_outside", (3.0, 0.0, 0.0, 1.0)),
+    ("overtake_inside", (3.0, 0.0, 3.0, 0.0)),
+    ("overtake_outside", (3.0, 0.0, 0.0, 3.0)),
     ("follow", (0.0, 2.0, 0.0, 0.0)),
 )
 # m-equivalents added to an option's score: leaving the racing line for a lane has to buy at
