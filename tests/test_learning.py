@@ -187,6 +187,34 @@ def test_masked_entries_contribute_nothing(block_problem, track):
         D.make_windows([ep], 4, 2)
 
 
+def test_interaction_windows_are_found_and_oversampled(track):
+    """Windows whose first state has the ego 0-20 m behind the rival (observed) are flagged,
+    and an epoch's order holds them `factor` times, every other window once."""
+    from race_sim.track import to_xy
+
+    S = 40  # ticks; windows of 4 steps every 4: starts 0, 4, ..., 36
+    gap = np.where(np.arange(S + 1) < 20, -10.0, 30.0)  # ego 10 m behind, then 30 m ahead
+    gap[8] = -25.0  # too far behind at the third window's start
+    s_r = 500.0 + 5.0 * np.arange(S + 1)
+    xy = np.asarray(to_xy(track, jnp.asarray(np.stack([s_r + gap, s_r], 1)), jnp.zeros((S + 1, 2))))
+    x = np.zeros((S + 1, 2, 4))
+    x[..., :2], x[..., 3] = xy, 20.0
+    x = x.reshape(S + 1, 8)
+    m = np.ones_like(x, bool)
+    m[12, 4:6] = False  # the rival's position unobserved at the fourth window's start
+    ep = D.Episode("race", x, m, np.zeros((S, 2, 2)), np.ones((S, 2, 2), bool))
+    w = D.make_windows([ep], 4, 4)
+    flag = D.interacting(w, track, 2)
+    np.testing.assert_array_equal(w.start, 4 * np.arange(10))
+    np.testing.assert_array_equal(flag, [True, True, False, False, True] + [False] * 5)
+    order = D.epoch_order(len(w), np.random.default_rng(0), flag, 3)
+    np.testing.assert_array_equal(np.bincount(order, minlength=len(w)), np.where(flag, 3, 1))
+    plain = D.epoch_order(len(w), np.random.default_rng(0))
+    np.testing.assert_array_equal(plain, np.random.default_rng(0).permutation(len(w)))  # factor 1: unchanged
+    with pytest.raises(ValueError, match="oversample must be >= 1"):
+        TR.train("nowhere", "nowhere", TR.TrainConfig(oversample=0))
+
+
 def test_checkpoint_round_trip_and_clear_errors(tmp_path, track):
     pred = make_predictor("neural_nod", 2, (8, 8))
     params = pred.init(jax.random.PRNGKey(1))

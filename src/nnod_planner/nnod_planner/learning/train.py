@@ -78,6 +78,7 @@ class TrainConfig(NamedTuple):
     sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
     sigma_u: tuple = (1.0, 0.02)
     devices: int = 0  # 0 = all
+    oversample: int = 1  # windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)
 
 
 def split_episodes(n: int, val_frac: float, seed: int) -> tuple[list, list]:
@@ -127,11 +128,13 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     from .dagger import dagger_episodes
     from .data.bags import load_dataset
     from .data.config import CollectConfig, cost_params
-    from .data.windows import (concat_windows, filled_races, make_windows, normalisation_stats, opinion_context,
-                               pad_windows)
+    from .data.windows import (concat_windows, epoch_order, filled_races, interacting, make_windows,
+                               normalisation_stats, opinion_context, pad_windows)
     from .select import VAL_SEED, closed_loop_table, select
     from .select import summary as selection_summary
 
+    if cfg.oversample < 1:
+        raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest, episodes = load_dataset(data_dir)
@@ -169,7 +172,9 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     best = jax.device_get(params)  # host copies: the step donates its parameter buffers
     if resume and (out / "state.json").exists():
         st = json.loads((out / "state.json").read_text())
-        same = lambda c: {k: v for k, v in (c or {}).items() if k not in RESUME_FREE}
+        # a key added to TrainConfig later reads as its default in an older state.json
+        same = lambda c: {k: v for k, v in {**TrainConfig(model=cfg.model)._asdict(), **(c or {})}.items()
+                          if k not in RESUME_FREE}
         if same(st.get("config")) != same(cfg_json) or st.get("data") != str(Path(data_dir).resolve()):
             raise CheckpointError(f"{out}/state.json was written by another configuration or dataset; "
                                   f"train into a new --out or drop --resume")
@@ -248,7 +253,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
             state["bad_epochs"] = 0
             continue
         t0 = time.perf_counter()
-        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(w_tr))
+        extra = interacting(w_tr, track, n_cars) if cfg.oversample > 1 else None
+        order = epoch_order(len(w_tr), np.random.default_rng([cfg.seed, epoch]), extra, cfg.oversample)
         Z = np.asarray(unroll(params)) if carry else None
         n_b = max(1, len(order) // B)
         losses = []
@@ -267,7 +273,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         bar.close()
         val = evaluate(params, w_va)
         rec = dict(epoch=epoch + 1, train=float(np.mean(losses)), val=val, seconds=time.perf_counter() - t0,
-                   dagger_round=r, train_windows=len(w_tr))
+                   dagger_round=r, train_windows=len(w_tr),
+                   interaction_windows=None if extra is None else int(extra.sum()))
         state["history"].append(rec)
         if np.isfinite(val) and val < state["best_val"]:
             state.update(best_val=val, best_epoch=epoch + 1, bad_epochs=0)
@@ -361,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="closed-loop validation races of checkpoint selection (learning/select.py; 0: by loss)")
     ap.add_argument("--select-duration", type=float, default=d.select_duration,
                     help="length of each closed-loop validation race (s)")
+    ap.add_argument("--oversample", type=int, default=d.oversample,
+                    help="windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -378,7 +387,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
                       weight_decay=a.weight_decay, select_races=a.select_races, select_duration=a.select_duration,
                       dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
-                      devices=a.devices, warm_start=a.warm_start)
+                      devices=a.devices, warm_start=a.warm_start, oversample=a.oversample)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:

@@ -66,6 +66,29 @@ def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = 
     return Windows(np.stack(xs), np.stack(mxs), np.stack(us), np.stack(mus), np.asarray(ep), np.asarray(st), skipped)
 
 
+def interacting(w: Windows, track, n_cars: int, behind: float = 20.0) -> np.ndarray:
+    """[B] bool: at the window's first state the ego is 0-`behind` m (along the track) behind
+    some rival whose position is observed there: the windows where a pass is decided."""
+    from race_sim.track import frenet, wrap_ds
+
+    q0 = w.x[:, 0].reshape(len(w), n_cars, 4)
+    seen = w.mask_x[:, 0].reshape(len(w), n_cars, 4)[..., :2].all(-1)  # [B, N]
+    s, _ = frenet(track, jax.numpy.asarray(q0[..., :2].reshape(-1, 2)))
+    s = np.asarray(s).reshape(len(w), n_cars)
+    lead = np.asarray(wrap_ds(track, jax.numpy.asarray(s[:, :1] - s[:, 1:])))  # [B, N-1]: ego ahead > 0
+    near = (lead < 0) & (lead > -behind) & seen[:, :1] & seen[:, 1:]
+    return near.any(-1)
+
+
+def epoch_order(n: int, rng: np.random.Generator, extra: np.ndarray | None = None, factor: int = 1) -> np.ndarray:
+    """One epoch's window order: a permutation of range(n) in which the windows flagged in
+    `extra` [n] bool appear `factor` times (oversampling; factor 1 = a plain permutation)."""
+    idx = np.arange(n)
+    if factor > 1 and extra is not None:
+        idx = np.concatenate([idx] + [np.flatnonzero(extra)] * (factor - 1))
+    return rng.permutation(idx)
+
+
 def concat_windows(a: Windows, b: Windows) -> Windows:
     """The windows of a then b (b's episode indices shifted past a's)."""
     off = int(a.episode.max()) + 1 if len(a) else 0
