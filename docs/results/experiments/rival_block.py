@@ -4,10 +4,10 @@ The id rival's block weight is drawn U[0, 30] per race (trials.draw_trials); the
 with the true value. Along the expert's own races on the first N id trials (seed 0, 20 s;
 teacher forcing: every learner sees the states the expert saw), compare the rival row's block
 weight each learner predicts (Neural NOD: costs.opinion_weights of the carried z; MLP-IG:
-theta = h(x)), averaged over the race's ticks, with the truth. Writes rival_block.json and
-rival_block.txt.
+theta = h(x)), averaged over the race's ticks, with the truth. Writes rival_block[_TAG].json
+and rival_block[_TAG].txt (CHECKPOINT_DIR: one with neural_nod/ and mlp_ig/; default the shipped).
 
-  .venv/bin/python docs/results/experiments/rival_block.py [N] [CHECKPOINT_DIR]
+  .venv/bin/python docs/results/experiments/rival_block.py [N] [CHECKPOINT_DIR TAG]
 """
 import json
 import pathlib
@@ -36,6 +36,7 @@ STEPS = 200
 def main():
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 20
     ck = sys.argv[2] if len(sys.argv) > 2 else None
+    tag = f"_{sys.argv[3]}" if len(sys.argv) > 3 else ""
     track = trk.load_track("default")
     cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
     game = RacingGame(n_cars=2, horizon=21)
@@ -53,7 +54,7 @@ def main():
     true = np.asarray(blocks)
     out = {"true_block": true.tolist()}
     lines = [f"rival block weight: truth U[0, 30] per race vs each learner's prediction along the expert's races "
-             f"(first {n} id trials, seed 0, 20 s; race means over ticks)"]
+             f"(first {n} id trials, seed 0, 20 s; race means over ticks; checkpoints {ck or 'shipped'})"]
     for k, w in W.items():
         b = w[:, :, 1, 0].mean(axis=1)  # [n]: the rival row's block (overtake-column) weight
         out[k] = {"block_mean": b.tolist(), "ego_row_mean": w[:, :, 0].mean(axis=(0, 1)).tolist()}
@@ -62,8 +63,8 @@ def main():
                      f"truth {true.min():5.2f} .. {true.max():5.2f} (mean {true.mean():5.2f}); correlation {r:+.2f}; "
                      f"ego row mean {np.round(out[k]['ego_row_mean'], 2).tolist()}")
     print("\n".join(lines))
-    (HERE / "rival_block.json").write_text(json.dumps(out))
-    (HERE / "rival_block.txt").write_text("\n".join(lines) + "\n")
+    (HERE / f"rival_block{tag}.json").write_text(json.dumps(out))
+    (HERE / f"rival_block{tag}.txt").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
