@@ -187,6 +187,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     params = jax.device_put(params, repl)
     opt_state = jax.device_put(opt_state, repl)
 
+    extra = None  # [len(w_tr)] bool: the interaction windows (--oversample)
+
     # neural_nod: every window carries the opinions of the race before it (OpinionContext),
     # from the races unrolled with the current parameters (refreshed every epoch).
     carry = cfg.model == "neural_nod"
@@ -253,7 +255,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
             state["bad_epochs"] = 0
             continue
         t0 = time.perf_counter()
-        extra = interacting(w_tr, track, n_cars) if cfg.oversample > 1 else None
+        if cfg.oversample > 1 and (extra is None or len(extra) != len(w_tr)):  # once, and after DAgger grows w_tr
+            extra = interacting(w_tr, track, n_cars)
         order = epoch_order(len(w_tr), np.random.default_rng([cfg.seed, epoch]), extra, cfg.oversample)
         Z = np.asarray(unroll(params)) if carry else None
         n_b = max(1, len(order) // B)

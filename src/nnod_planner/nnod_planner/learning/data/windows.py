@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import NamedTuple, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .bags import Episode
@@ -73,9 +74,9 @@ def interacting(w: Windows, track, n_cars: int, behind: float = 20.0) -> np.ndar
 
     q0 = w.x[:, 0].reshape(len(w), n_cars, 4)
     seen = w.mask_x[:, 0].reshape(len(w), n_cars, 4)[..., :2].all(-1)  # [B, N]
-    s, _ = frenet(track, jax.numpy.asarray(q0[..., :2].reshape(-1, 2)))
+    s, _ = frenet(track, jnp.asarray(q0[..., :2].reshape(-1, 2)))
     s = np.asarray(s).reshape(len(w), n_cars)
-    lead = np.asarray(wrap_ds(track, jax.numpy.asarray(s[:, :1] - s[:, 1:])))  # [B, N-1]: ego ahead > 0
+    lead = np.asarray(wrap_ds(track, jnp.asarray(s[:, :1] - s[:, 1:])))  # [B, N-1]: ego ahead > 0
     near = (lead < 0) & (lead > -behind) & seen[:, :1] & seen[:, 1:]
     return near.any(-1)
 
@@ -114,8 +115,6 @@ def pad_windows(w: Windows, horizon: int) -> Windows:
 def filled_races(episodes: Sequence[Episode], n_cars: int = 2) -> np.ndarray:
     """Every race's states with unobserved entries filled as the losses fill them
     (`inverse_game.fill_masked`) -> [E, S+1, N, 4] (races of equal length)."""
-    import jax.numpy as jnp
-
     from ..inverse_game import fill_masked
 
     lengths = {e.x.shape[0] for e in episodes}
@@ -141,9 +140,6 @@ def opinion_context(races: np.ndarray, Z: np.ndarray, episode, start, L: int):
 def normalisation_stats(windows: Windows, track, n_cars: int = 2, kind: str = "neural_nod") -> dict:
     """Feature mean/std over every state of the windows (filled as the losses fill them),
     and the observed controls' mean/std. -> dict of lists."""
-    import jax
-    import jax.numpy as jnp
-
     from ..inverse_game import fill_masked
     from ..networks import features, lookahead, std_floor
 
