@@ -46,12 +46,15 @@ ROS_FILES = {"test_record_replay.py", "test_viz.py", "test_demo_guide.py", "test
 SLOW_FILES = {"test_learning.py", "test_evaluation.py", "test_figures.py", "test_indecision_game.py",
               "test_laps.py", "test_tools_behave.py", "test_bag_repair.py", "test_opinion_learning.py"}
 SLOW_TESTS = {"test_faster_ego_passes_slower_rival_safely_in_a_20s_race"}  # test_racing_game.py
-# Files whose module-scoped fixtures are expensive (a race study, a compiled inverse game, the
-# two-device training run, the fuzzed planners, a written bag): all their tests run on one
-# pytest-xdist worker (`--dist loadgroup` in the Makefile), so each fixture is built once per run
-# instead of once per worker.
-ONE_WORKER_FILES = {"test_learning.py", "test_indecision_game.py", "test_planner_fuzz.py",
-                    "test_planner_poison.py", "test_bag.py"}
+# `make test` distributes whole files over the pytest-xdist workers (`--dist loadfile`), so an
+# expensive module fixture (the indecision study, the compiled inverse game, the two-device
+# training run, the fuzzed planners) is built once per run, not once per worker. (`loadgroup`
+# cannot do it here: pytest-xdist 3.8 marks a group by rewriting `item._nodeid`, which pytest 9
+# no longer reads.) The files that take longest go first, largest first, so that the small ones
+# fill the end of both workers instead of one long file running alone at the end.
+LONGEST_FILES = ("test_opinion_learning.py", "test_learning.py", "test_indecision_game.py",
+                 "test_tools_behave.py", "test_figures.py", "test_evaluation.py", "test_laps.py",
+                 "test_planner_fuzz.py", "test_racing_game.py", "test_aot.py", "test_planner_poison.py")
 
 
 def pytest_configure(config):
@@ -66,8 +69,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.ros)
         if name in SLOW_FILES or item.originalname in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
-        if name in ONE_WORKER_FILES:
-            item.add_marker(pytest.mark.xdist_group(name))
+    rank = {name: k for k, name in enumerate(LONGEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order
 
 
 @pytest.fixture
