@@ -47,6 +47,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import logsumexp
 from jax.sharding import PartitionSpec
 
 from race_sim import track as trk
@@ -197,6 +198,18 @@ def masked_gaussian(Qp, Up, w: Window, sigma: Sigma):
     return 0.5 * (jnp.sum(rx * rx) + jnp.sum(ru * ru)), n
 
 
+def mixture_nll(mu, logits, w: Window, sigma: Sigma):
+    """(sum over observed (tick, car) of -log sum_m pi_m exp(-0.5 |r_m|^2), number of observed
+    control entries) of one window for a control mixture: means mu [T, N, M, 2], logits
+    [T, N, M], r_m = (u - mu_m) / sigma.u over the observed entries; pi = softmax(logits).
+    With M = 1 this is the control part of `masked_gaussian`."""
+    u = jnp.where(w.mask_u, w.u, 0.0)
+    r = jnp.where(w.mask_u[..., None, :], (mu - u[..., None, :]) / jnp.asarray(sigma.u, mu.dtype), 0.0)
+    logp = jax.nn.log_softmax(logits, -1) - 0.5 * jnp.sum(r * r, -1)  # [T, N, M]
+    nll = -logsumexp(logp, -1)
+    return jnp.sum(jnp.where(jnp.any(w.mask_u, -1), nll, 0.0)), jnp.sum(w.mask_u)
+
+
 def _filled(game: RacingGame, track, w: Window):
     """Filled states Qf [T+1, N, 4] and the forward solve's warm start U0 [T, N, 2]: w.u_warm
     where w.warm, else the observed controls where observed and the centre-line cold start."""
@@ -320,7 +333,8 @@ def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams
 def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, track, batch: Window,
                predictions: bool = False, restarts: int = 8, mesh=None):
     """Mean NLL per observed entry over a batch (leading axis B) of windows: the inverse game
-    (neural_nod, mlp_ig) or behaviour cloning (e2e_bc, controls only). Returns (loss, aux) with
+    (neural_nod, mlp_ig) or behaviour cloning (e2e_bc, controls only; with control modes the
+    mixture's NLL, `mixture_nll`). Returns (loss, aux) with
     aux = (sse sum, observed count) and, with `predictions`, the predictions Q [B, T+1, N, 4],
     U [B, T, N, 2]. `restarts` bounds the forward solves (`forward_solve`); `mesh`: see
     `forward_batch`. Raises ValueError for a window with nothing observed when the masks are
@@ -330,7 +344,11 @@ def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, tr
     Qp, Up = model_predictions(pred, game, cost, params, track, batch, restarts, mesh)
     if pred.kind == "e2e_bc":
         batch = batch._replace(mask_x=jnp.zeros_like(batch.mask_x))
-    sse, n = jax.vmap(lambda q, u, w: masked_gaussian(q, u, w, sigma))(Qp, Up, batch)
+    if pred.kind == "e2e_bc" and pred.module.modes > 1:
+        mix = jax.vmap(lambda q: pred.mixture(params, track, q[:-1]))(Qp)
+        sse, n = jax.vmap(lambda m, lg, w: mixture_nll(m, lg, w, sigma))(*mix, batch)
+    else:
+        sse, n = jax.vmap(lambda q, u, w: masked_gaussian(q, u, w, sigma))(Qp, Up, batch)
     S, C = jnp.sum(sse), jnp.sum(n)
     aux = (S, C) + ((Qp, Up) if predictions else ())
     return S / jnp.maximum(C, 1), aux

@@ -203,21 +203,55 @@ class MLPIG(nn.Module):
         return opinion_weights(jnp.asarray(prior_opinions(self.n_cars), z.dtype) + z)
 
 
+def steer_feedforward(track: trk.Track, q: jax.Array, wheelbase: float) -> jax.Array:
+    """The steering that holds each car on the racing line's curvature at its position,
+    atan(L kappa_race(s_i)) (rad) [..., N], for joint states q [..., N, 4]."""
+    s, _ = trk.frenet(track, q[..., :2])
+    return jnp.arctan(wheelbase * trk.lookup(track, s).kappa_race)
+
+
 class E2EBC(nn.Module):
-    """features(x_t) -> u_t [N, 2] = centre + half_range * tanh(out), inside the actuator box."""
+    """features(x_t) -> u_t [N, 2] = centre + half_range * tanh(out), inside the actuator box.
+
+    With `feedforward` the network gives the steering relative to the racing line's
+    feed-forward `steer_feedforward` (passed as `ff` [..., N]; the sum is clipped to the box): a
+    steering error of 0.01 rad at 35 m/s is a lateral acceleration of 4 m/s^2, far below what a
+    regression on the absolute angle resolves. With `modes` M > 1 the head is a mixture
+    (`mixture=True` returns the M means [..., N, M, 2] and their logits [..., N, M]); the
+    control is the mean of the most probable mode. One mean regressed on demonstrations that
+    pass either side of a rival (or brake behind it) from the same state lands between them;
+    a mode picks one of them."""
 
     n_cars: int = 2
     hidden: Sequence[int] = DEFAULT_HIDDEN
+    modes: int = 1
+    feedforward: bool = False
     vehicle: VehicleParams = VehicleParams()
 
     @nn.compact
-    def __call__(self, f):
-        out = MLP(self.hidden, 2 * self.n_cars, out_std=1e-1, name="h_u")(f)
-        out = out.reshape(out.shape[:-1] + (self.n_cars, 2))
+    def __call__(self, f, ff=None, mixture: bool = False):
+        M, N = self.modes, self.n_cars
+        out = MLP(self.hidden, (2 if M == 1 else 3 * M) * N, out_std=1e-1, name="h_u")(f)
         vp = self.vehicle
         lo = jnp.array([vp.a_min, -vp.delta_max], out.dtype)
         hi = jnp.array([vp.a_max, vp.delta_max], out.dtype)
-        return 0.5 * (hi + lo) + 0.5 * (hi - lo) * jnp.tanh(out)
+
+        def box(o):  # o [..., N, (M,) 2]
+            u = 0.5 * (hi + lo) + 0.5 * (hi - lo) * jnp.tanh(o)
+            if not self.feedforward:
+                return u
+            off = ff.reshape(ff.shape + (1,) * (o.ndim - ff.ndim - 1))
+            return u.at[..., 1].set(jnp.clip(u[..., 1] + off, -vp.delta_max, vp.delta_max))
+
+        if M == 1:
+            u = box(out.reshape(out.shape[:-1] + (N, 2)))
+            return (u[..., None, :], jnp.zeros(u.shape[:-1] + (1,), u.dtype)) if mixture else u
+        out = out.reshape(out.shape[:-1] + (N, M, 3))
+        mu, logits = box(out[..., :2]), out[..., 2]
+        if mixture:
+            return mu, logits
+        k = jnp.argmax(logits, -1)
+        return jnp.take_along_axis(mu, k[..., None, None], -2)[..., 0, :]
 
 
 def prior_params(params):
@@ -247,7 +281,8 @@ class Norm(NamedTuple):
         return Norm(np.zeros(F), np.ones(F))
 
 
-def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN) -> nn.Module:
+def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN, modes: int = 1,
+                feedforward: bool = False) -> nn.Module:
     """The Flax module of a model kind (`MODEL_KINDS`)."""
     hidden = tuple(int(h) for h in hidden)
     if kind == "neural_nod":
@@ -255,7 +290,7 @@ def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDD
     if kind == "mlp_ig":
         return MLPIG(n_cars, hidden)
     if kind == "e2e_bc":
-        return E2EBC(n_cars, hidden)
+        return E2EBC(n_cars, hidden, modes, feedforward)
     raise ValueError(f"unknown model kind {kind!r}; known: {', '.join(MODEL_KINDS)}")
 
 
@@ -281,6 +316,8 @@ class Predictor(NamedTuple):
         f = jnp.zeros((F,), dtype)
         if self.kind == "neural_nod":
             return jax.jit(self.module.init)(key, f, f)["params"]
+        if self.kind == "e2e_bc" and self.module.feedforward:
+            return jax.jit(self.module.init)(key, f, jnp.zeros((self.module.n_cars,), dtype))["params"]
         return jax.jit(self.module.init)(key, f)["params"]
 
     def _f(self, track, q):
@@ -295,11 +332,22 @@ class Predictor(NamedTuple):
     def theta(self, params, track, Q):
         return self.module.apply({"params": params}, self._f(track, Q))
 
+    def _ff(self, track, Q):
+        return steer_feedforward(track, Q, self.module.vehicle.wheelbase) if self.module.feedforward else None
+
     def control(self, params, track, Q):
-        return self.module.apply({"params": params}, self._f(track, Q))
+        return self.module.apply({"params": params}, self._f(track, Q), self._ff(track, Q))
+
+    def mixture(self, params, track, Q):
+        """e2e_bc: (means [..., N, M, 2], logits [..., N, M]) of the control modes."""
+        return self.module.apply({"params": params}, self._f(track, Q), self._ff(track, Q), mixture=True)
 
 
 def make_predictor(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN,
-                   norm: Norm | None = None) -> Predictor:
+                   norm: Norm | None = None, modes: int = 1, feedforward: bool = False) -> Predictor:
+    """`modes`, `feedforward`: e2e_bc's control head (E2EBC); the game models have neither."""
+    if int(modes) < 1 or (kind != "e2e_bc" and (int(modes) != 1 or feedforward)):
+        raise ValueError(f"modes must be >= 1, and 1 without feedforward for {kind!r} (only e2e_bc has a "
+                         f"control head), got modes={modes!r}, feedforward={feedforward!r}")
     norm = Norm.identity_for(kind, n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
-    return Predictor(kind, make_module(kind, n_cars, hidden), norm)
+    return Predictor(kind, make_module(kind, n_cars, hidden, int(modes), bool(feedforward)), norm)

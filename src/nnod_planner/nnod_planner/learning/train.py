@@ -79,6 +79,8 @@ class TrainConfig(NamedTuple):
     sigma_u: tuple = (1.0, 0.02)
     devices: int = 0  # 0 = all
     oversample: int = 1  # windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)
+    modes: int = 1  # e2e_bc: control modes of a mixture head (networks.E2EBC; 1 = one mean, as before)
+    feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
 
 
 def split_episodes(n: int, val_frac: float, seed: int) -> tuple[list, list]:
@@ -135,6 +137,9 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     if cfg.oversample < 1:
         raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
+    if cfg.modes < 1 or (cfg.model != "e2e_bc" and (cfg.modes != 1 or cfg.feedforward)):
+        raise ValueError(f"--modes must be >= 1, and --modes / --feedforward are for e2e_bc only "
+                         f"(got {cfg.model}, modes {cfg.modes}, feedforward {cfg.feedforward})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest, episodes = load_dataset(data_dir)
@@ -153,7 +158,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     if cfg.model != "e2e_bc":
         w_tr, w_va = pad_windows(w_tr, horizon), pad_windows(w_va, horizon)
     pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
-                                                              np.asarray(stats["feature_std"])))
+                                                              np.asarray(stats["feature_std"])), cfg.modes,
+                          cfg.feedforward)
     game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol)
     sigma = Sigma(tuple(cfg.sigma_x), tuple(cfg.sigma_u))
     mesh = make_mesh(cfg.devices)
@@ -211,7 +217,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         return S / max(C, 1.0)
 
     sidecar_base = dict(
-        n_cars=n_cars, hidden=list(cfg.hidden), cars=manifest["cars"], norm=stats,
+        n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward, cars=manifest["cars"], norm=stats,
         game=None if game is None else dict(horizon=game.horizon, max_iter=game.max_iter, tol=game.tol,
                                             opinion=game.opinion, dt=game.dt, restarts=cfg.restarts),
         cost=dict(v_scale=[ccfg.ego_v_scale, ccfg.rival_v_scale]), sigma=sigma._asdict(),
@@ -373,6 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="length of each closed-loop validation race (s)")
     ap.add_argument("--oversample", type=int, default=d.oversample,
                     help="windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)")
+    ap.add_argument("--modes", type=int, default=d.modes,
+                    help="e2e_bc: control modes of a mixture head (the most probable mode drives; 1 = one mean)")
+    ap.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=d.feedforward,
+                    help="e2e_bc: the network gives the steering relative to the racing line's feed-forward")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -390,7 +400,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
                       weight_decay=a.weight_decay, select_races=a.select_races, select_duration=a.select_duration,
                       dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
-                      devices=a.devices, warm_start=a.warm_start, oversample=a.oversample)
+                      devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
+                      feedforward=a.feedforward)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:
