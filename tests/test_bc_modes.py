@@ -134,3 +134,30 @@ def test_feedforward_steering_is_the_racing_lines_at_the_prior(tmp_path):
     ck = load_checkpoint(tmp_path, kind="e2e_bc")
     assert (ck.predictor().module.modes, ck.predictor().module.feedforward) == (2, True)
     np.testing.assert_array_equal(np.asarray(ck.predictor().control(ck.params, track, Q)), u)
+
+
+def test_batch_loss_of_a_mixture_model_is_its_mixture_nll():
+    """inverse_game.batch_loss on a 2-mode E2E-BC: the mixture NLL per observed control entry of
+    the filled observed states, and the predicted controls are the driving ones (`control`)."""
+    from nnod_planner.costs import CostParams
+    from nnod_planner.learning.inverse_game import batch_loss
+    from race_sim import track as trk
+    from race_sim.track import load_track
+
+    track = load_track("default")
+    pred = make_predictor("e2e_bc", 2, (8,), modes=2, feedforward=True)
+    p = pred.init(jax.random.PRNGKey(2))
+    s = jnp.array([[300.0, 310.0], [303.0, 313.0], [306.0, 316.0]])  # [T+1 = 3, N]
+    xy = trk.to_xy(track, s, jnp.zeros_like(s))
+    Q = jnp.concatenate([xy, trk.lookup(track, s).heading[..., None], jnp.full(s.shape + (1,), 25.0)], -1)
+    rng = np.random.default_rng(4)
+    u = jnp.asarray(rng.normal(size=(2, 2, 2)) * [1.0, 0.02])
+    mask_u = jnp.asarray(rng.uniform(size=(2, 2, 2)) < 0.8)
+    w = Window(Q.reshape(3, 8), jnp.ones((3, 8), bool), u, mask_u)
+    batch = jax.tree_util.tree_map(lambda a: a[None], w)
+    loss, (S, C, Qp, Up) = batch_loss(pred, None, CostParams(), SIG, p, track, batch, predictions=True)
+    mu, lg = pred.mixture(p, track, Q[:-1])
+    want, n = mixture_nll(mu, lg, w, SIG)
+    np.testing.assert_allclose(float(loss), float(want) / int(n), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(Up[0]), np.asarray(pred.control(p, track, Q[:-1])), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(Qp[0]), np.asarray(Q), atol=1e-12)

@@ -57,7 +57,7 @@ from ..costs import CostParams, GameArgs, option_mask
 from ..ilq_game import GameSolution, feedback_rollout, lq_approximation, solve_lq_approximation
 from ..racing_game import RacingGame, planned_cost
 from .learned_policy import opinion_eta
-from .networks import Predictor
+from .networks import Predictor, mode_control
 
 
 class Sigma(NamedTuple):
@@ -341,13 +341,15 @@ def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, tr
     concrete (outside jit); under jit such a window simply contributes nothing."""
     if _concrete(batch.mask_x, batch.mask_u):
         check_observed(batch.mask_x, batch.mask_u)
-    Qp, Up = model_predictions(pred, game, cost, params, track, batch, restarts, mesh)
-    if pred.kind == "e2e_bc":
-        batch = batch._replace(mask_x=jnp.zeros_like(batch.mask_x))
-    if pred.kind == "e2e_bc" and pred.module.modes > 1:
-        mix = jax.vmap(lambda q: pred.mixture(params, track, q[:-1]))(Qp)
-        sse, n = jax.vmap(lambda m, lg, w: mixture_nll(m, lg, w, sigma))(*mix, batch)
+    if pred.kind == "e2e_bc" and pred.module.modes > 1:  # one network pass for the loss and the controls
+        Qp = jax.vmap(lambda w: fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], pred.n_cars, 4))(batch)
+        mu, logits = jax.vmap(lambda q: pred.mixture(params, track, q[:-1]))(Qp)
+        Up = mode_control(mu, logits)
+        sse, n = jax.vmap(lambda m, lg, w: mixture_nll(m, lg, w, sigma))(mu, logits, batch)
     else:
+        Qp, Up = model_predictions(pred, game, cost, params, track, batch, restarts, mesh)
+        if pred.kind == "e2e_bc":
+            batch = batch._replace(mask_x=jnp.zeros_like(batch.mask_x))
         sse, n = jax.vmap(lambda q, u, w: masked_gaussian(q, u, w, sigma))(Qp, Up, batch)
     S, C = jnp.sum(sse), jnp.sum(n)
     aux = (S, C) + ((Qp, Up) if predictions else ())

@@ -248,10 +248,13 @@ class E2EBC(nn.Module):
             return (u[..., None, :], jnp.zeros(u.shape[:-1] + (1,), u.dtype)) if mixture else u
         out = out.reshape(out.shape[:-1] + (N, M, 3))
         mu, logits = box(out[..., :2]), out[..., 2]
-        if mixture:
-            return mu, logits
-        k = jnp.argmax(logits, -1)
-        return jnp.take_along_axis(mu, k[..., None, None], -2)[..., 0, :]
+        return (mu, logits) if mixture else mode_control(mu, logits)
+
+
+def mode_control(mu, logits):
+    """The mean of the most probable mode [..., N, 2] of a control mixture (E2EBC)."""
+    k = jnp.argmax(logits, -1)
+    return jnp.take_along_axis(mu, k[..., None, None], -2)[..., 0, :]
 
 
 def prior_params(params):

@@ -137,9 +137,6 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     if cfg.oversample < 1:
         raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
-    if cfg.modes < 1 or (cfg.model != "e2e_bc" and (cfg.modes != 1 or cfg.feedforward)):
-        raise ValueError(f"--modes must be >= 1, and --modes / --feedforward are for e2e_bc only "
-                         f"(got {cfg.model}, modes {cfg.modes}, feedforward {cfg.feedforward})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest, episodes = load_dataset(data_dir)
