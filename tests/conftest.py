@@ -93,3 +93,26 @@ def procs(tmp_path):
             os.killpg(p.pid, signal.SIGKILL)
             p.wait(timeout=10)
         log.close()
+
+
+# Diagnostic: NNOD_COMPILE_REPORT=FILE appends "<s compiling> <s in all> <test id>" per test (this
+# process's XLA compiles, module fixtures included; not those of child processes).
+if os.environ.get("NNOD_COMPILE_REPORT"):
+    import jax.monitoring
+
+    _compile_s = [0.0]
+
+    def _on_duration(event, secs, **_):
+        if event.endswith("backend_compile_duration"):
+            _compile_s[0] += secs
+
+    jax.monitoring.register_event_duration_secs_listener(_on_duration)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        import time
+
+        _compile_s[0], t0 = 0.0, time.perf_counter()
+        yield
+        with open(os.environ["NNOD_COMPILE_REPORT"], "a") as f:
+            f.write(f"{_compile_s[0]:.2f} {time.perf_counter() - t0:.2f} {item.nodeid}\n")

@@ -139,14 +139,15 @@ def test_inverse_game_recovers_the_rival_block_weight(block_problem):
     p = model.init(24.0)
     tx = optax.adam(optax.exponential_decay(1.0, 25, 0.5))
     st = tx.init(p)
-    (loss0, _), _ = f(p, obs)
-    for _ in range(150):
-        (_, _), g = f(p, obs)
+    (loss0, _), g = f(p, obs)
+    for k in range(150):  # stops once both criteria below hold (each step costs a solve)
         up, st = tx.update(g, st, p)
         p = optax.apply_updates(p, up)
-    (loss1, _), _ = f(p, obs)
+        (loss1, _), g = f(p, obs)
+        if abs(float(p["theta"][0]) - TRUE_BLOCK) < 0.1 and float(loss1) < float(loss0) / 100:
+            break
     block = float(p["theta"][0])
-    print(f"recovered block weight {block:.4f} (true {TRUE_BLOCK}); loss {float(loss0):.3g} -> {float(loss1):.3g}")
+    print(f"recovered block weight {block:.4f} (true {TRUE_BLOCK}) in {k + 1} steps; loss {float(loss0):.3g} -> {float(loss1):.3g}")
     assert abs(block - TRUE_BLOCK) < 0.5, f"recovered block weight {block}, true {TRUE_BLOCK}"
     assert float(loss1) < float(loss0) / 10, (float(loss0), float(loss1))
 

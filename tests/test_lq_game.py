@@ -11,22 +11,44 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from nnod_planner.lq_game import solve_lq_game
+from nnod_planner import lq_game
+
+# One compile per shape, not one per primitive: op-by-op autodiff of the python-looped checks
+# below compiled hundreds of small kernels per test.
+solve_lq_game = jax.jit(lq_game.solve_lq_game, static_argnames=("return_value",))
 
 
-def random_game(key, N, n, m, T):
-    ks = jax.random.split(key, 8)
-    A = jnp.eye(n) + 0.3 * jax.random.normal(ks[0], (T, n, n))
-    B = 0.5 * jax.random.normal(ks[1], (T, N, n, m))
-    Lq = jax.random.normal(ks[2], (T + 1, N, n, n))
-    Q = jnp.einsum("tiab,tiac->tibc", Lq, Lq) / n  # symmetric PSD
-    l = jax.random.normal(ks[3], (T + 1, N, n))
-    Lr = jax.random.normal(ks[4], (T, N, N, m, m))
-    R = jnp.einsum("tijab,tijac->tijbc", Lr, Lr) / m  # PSD for every (i, j)
-    R = R + jnp.eye(N)[None, :, :, None, None] * jnp.eye(m)  # R^{ii} positive definite
-    r = jax.random.normal(ks[5], (T, N, N, m))
-    x0 = jax.random.normal(ks[6], (n,))
-    return A, B, Q, l, R, r, x0
+@jax.jit
+def best_response_qp(i, x0, game, P, alpha, H=None):
+    """Hessian [T m, T m] and gradient [T m] at 0 of player i's cost in its open-loop controls
+    (i traced: one compile serves every player)."""
+    T, m = P.shape[0], P.shape[2]
+    f = lambda Ui: cost_of_player(i, Ui.reshape(T, m), x0, game, P, alpha, H)
+    z = jnp.zeros(T * m, x0.dtype)
+    return jax.hessian(f)(z), jax.grad(f)(z)
+
+
+@jax.jit
+def deviation_costs(i, x0, game, P, alpha, U):
+    """Player i's cost [B] for each open-loop sequence U [B, T m]."""
+    T, m = P.shape[0], P.shape[2]
+    return jax.vmap(lambda u: cost_of_player(i, u.reshape(T, m), x0, game, P, alpha))(U)
+
+
+def random_game(seed, N, n, m, T):
+    """A random LQ game (numpy draws: op-by-op jax.random compiles a kernel per shape, ~9 s)."""
+    rng = np.random.default_rng(seed)
+    A = np.eye(n) + 0.3 * rng.normal(size=(T, n, n))
+    B = 0.5 * rng.normal(size=(T, N, n, m))
+    Lq = rng.normal(size=(T + 1, N, n, n))
+    Q = np.einsum("tiab,tiac->tibc", Lq, Lq) / n  # symmetric PSD
+    l = rng.normal(size=(T + 1, N, n))
+    Lr = rng.normal(size=(T, N, N, m, m))
+    R = np.einsum("tijab,tijac->tijbc", Lr, Lr) / m  # PSD for every (i, j)
+    R = R + np.eye(N)[None, :, :, None, None] * np.eye(m)  # R^{ii} positive definite
+    r = rng.normal(size=(T, N, N, m))
+    x0 = rng.normal(size=(n,))
+    return tuple(jnp.asarray(a) for a in (A, B, Q, l, R, r, x0))
 
 
 def stage_cost(i, x, us, Q, l, R, r, H=None):
@@ -45,12 +67,13 @@ def cost_of_player(i, Ui, x0, game, P, alpha, H=None):
     T, N = B.shape[0], B.shape[1]
     x, J = x0, 0.0
     for t in range(T):
-        us = [Ui[t] if j == i else -P[t, j] @ x - alpha[t, j] for j in range(N)]
+        us = [jnp.where(j == i, Ui[t], -P[t, j] @ x - alpha[t, j]) for j in range(N)]
         J += stage_cost(i, x, us, Q[t], l[t], R[t], r[t], None if H is None else H[t])
         x = A[t] @ x + sum(B[t, j] @ us[j] for j in range(N))
     return J + 0.5 * x @ Q[T, i] @ x + l[T, i] @ x
 
 
+@jax.jit
 def equilibrium_controls(x0, game, P, alpha):
     A, B, *_ = game
     T, N = B.shape[0], B.shape[1]
@@ -64,7 +87,7 @@ def equilibrium_controls(x0, game, P, alpha):
 
 @pytest.mark.parametrize("N,n,m,T,seed", [(2, 4, 2, 6, 0), (3, 5, 2, 5, 1), (3, 6, 1, 8, 2)])
 def test_strategies_solve_the_coupled_first_order_conditions(N, n, m, T, seed):
-    game = random_game(jax.random.PRNGKey(seed), N, n, m, T)
+    game = random_game(seed, N, n, m, T)
     A, B, Q, l, R, r, _ = game
     P, alpha, Z, zeta = solve_lq_game(A, B, Q, l, R, r, return_value=True)
     assert P.shape == (T, N, m, n) and alpha.shape == (T, N, m)
@@ -85,54 +108,49 @@ def test_strategies_solve_the_coupled_first_order_conditions(N, n, m, T, seed):
 
 @pytest.mark.parametrize("N,n,m,T,seed", [(2, 4, 2, 6, 3), (3, 5, 2, 5, 4)])
 def test_no_player_gains_by_a_unilateral_deviation(N, n, m, T, seed):
-    game = random_game(jax.random.PRNGKey(seed), N, n, m, T)
+    game = random_game(seed, N, n, m, T)
     A, B, Q, l, R, r, x0 = game
     P, alpha = solve_lq_game(A, B, Q, l, R, r)
     U_eq = equilibrium_controls(x0, game, P, alpha)
     for i in range(N):
-        f = lambda Ui, i=i: cost_of_player(i, Ui.reshape(T, m), x0, game, P, alpha)
-        z = jnp.zeros(T * m)
-        H, g = jax.hessian(f)(z), jax.grad(f)(z)
+        H, g = best_response_qp(i, x0, game, P, alpha)
         assert np.linalg.eigvalsh(H).min() > 0, "best-response QP must be strictly convex"
         U_best = jnp.linalg.solve(H, -g).reshape(T, m)
         np.testing.assert_allclose(U_eq[:, i], U_best, rtol=1e-7, atol=1e-9)
-        J_eq = f(U_eq[:, i].reshape(-1))
-        devs = 0.1 * jax.random.normal(jax.random.PRNGKey(10 + i), (20, T * m))
-        J_dev = jax.vmap(lambda d: f(U_eq[:, i].reshape(-1) + d))(devs)
-        assert (J_dev >= J_eq - 1e-9).all()
+        devs = 0.1 * np.random.default_rng(10 + i).normal(size=(20, T * m))
+        U = np.concatenate([np.zeros((1, T * m)), devs]) + np.asarray(U_eq[:, i]).reshape(1, -1)
+        J = deviation_costs(i, x0, game, P, alpha, jnp.asarray(U))  # J[0]: the equilibrium's
+        assert (J[1:] >= J[0] - 1e-9).all()
 
 
 @pytest.mark.parametrize("N,n,m,T,seed", [(2, 8, 2, 6, 5), (3, 5, 1, 5, 6)])
 def test_cross_terms_h_keep_the_best_response_property(N, n, m, T, seed):
     """The H extension of the recursion (module docstring) against the dense best response of a
     plain simulation whose stage costs carry du^j'H^{ij}dx."""
-    game = random_game(jax.random.PRNGKey(seed), N, n, m, T)
+    game = random_game(seed, N, n, m, T)
     A, B, Q, l, R, r, x0 = game
     Q = Q + jnp.eye(n)  # keeps every stage cost convex with the cross terms below
     game = (A, B, Q, l, R, r, x0)
-    H = 0.2 * jax.random.normal(jax.random.PRNGKey(100 + seed), (T, N, N, m, n))
+    H = jnp.asarray(0.2 * np.random.default_rng(100 + seed).normal(size=(T, N, N, m, n)))
     P, alpha = solve_lq_game(A, B, Q, l, R, r, H)
     P0, _ = solve_lq_game(A, B, Q, l, R, r)
     assert np.abs(P - P0).max() > 1e-3  # H matters here
     U_eq = equilibrium_controls(x0, game, P, alpha)
     for i in range(N):
-        f = lambda Ui, i=i: cost_of_player(i, Ui.reshape(T, m), x0, game, P, alpha, H)
-        z = jnp.zeros(T * m)
-        Hs, g = jax.hessian(f)(z), jax.grad(f)(z)
+        Hs, g = best_response_qp(i, x0, game, P, alpha, H)
         assert np.linalg.eigvalsh(Hs).min() > 0
         np.testing.assert_allclose(U_eq[:, i], jnp.linalg.solve(Hs, -g).reshape(T, m), rtol=1e-7, atol=1e-9)
 
 
 def test_regularisation_moves_the_solution_only_slightly_and_a_wrong_gain_fails_the_check():
-    game = random_game(jax.random.PRNGKey(7), 2, 4, 2, 5)
+    game = random_game(7, 2, 4, 2, 5)
     A, B, Q, l, R, r, x0 = game
     P, alpha = solve_lq_game(A, B, Q, l, R, r)
     P2, alpha2 = solve_lq_game(A, B, Q, l, R, r, reg=1e-6)
     np.testing.assert_allclose(P, P2, atol=1e-4)
     # The checker can fail: perturbing one gain breaks the best-response property.
     bad = P.at[2, 0, 0, 0].add(0.2)
-    f = lambda U0: cost_of_player(0, U0.reshape(5, 2), x0, game, bad, alpha)
-    H, g = jax.hessian(f)(jnp.zeros(10)), jax.grad(f)(jnp.zeros(10))
+    H, g = best_response_qp(0, x0, game, bad, alpha)
     U_best = jnp.linalg.solve(H, -g).reshape(5, 2)
     U_eq = equilibrium_controls(x0, game, bad, alpha)
     assert np.abs(U_eq[:, 0] - U_best).max() > 1e-4

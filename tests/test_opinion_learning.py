@@ -46,15 +46,21 @@ def test_weight_map_is_bounded_non_negative_and_keeps_lane_curvature(track):
     s0 = jnp.zeros(2)
     names = [f"{c}.{t}" for c in range(2) for t in ("inside", "outside")]
     layout = _term_layout(2)[0]
-    for zi in z[::20]:
-        Wz = opinion_weights(jnp.asarray(zi))
+
+    @jax.jit  # one compile for every opinion below (op by op it took ~50 s)
+    def lane_weights_and_curvature(zi):
+        Wz = opinion_weights(zi)
         args = GameArgs(track=track, s0=s0, cost=CostParams(), Z=Wz[None])
-        w = rc.weights(jnp.concatenate([q.reshape(-1), Wz.reshape(-1)]), 0, args)
+        x = jnp.concatenate([q.reshape(-1), Wz.reshape(-1)])
+        Q = quadratize(rc, x, jnp.zeros((2, 2)), 0, args)[0]
+        return rc.weights(x, 0, args), Q[:, :8, :8]
+
+    for zi in z[::20]:
+        w, Q = lane_weights_and_curvature(jnp.asarray(zi))
         for nm in names:
             car = int(nm[0])
             assert float(w[car, layout.index(nm)]) > 0.0, (nm, zi)
-        Q, _, R, _, _ = quadratize(rc, jnp.concatenate([q.reshape(-1), Wz.reshape(-1)]), jnp.zeros((2, 2)), 0, args)
-        assert np.all(np.linalg.eigvalsh(np.asarray(Q[:, :8, :8])) >= -1e-9)
+        assert np.all(np.linalg.eigvalsh(np.asarray(Q)) >= -1e-9)
 
 
 def _untrained_nnod(scale=30.0):
