@@ -333,11 +333,12 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
     models = tmp_path / "bc"
     targs = ["--model", "e2e_bc", "--data", str(out), "--out", str(models), "--window", "2", "--stride", "1",
              "--batch", "2", "--hidden", "8,8", "--select-races", "2", "--select-duration", "2", "--quiet"]
-    assert TR.main(targs + ["--epochs", "2"]) == 0
+    # (closed-loop selection, a compiled race per call, is checked once: in the DAgger run below)
+    assert TR.main(targs + ["--epochs", "2", "--select-races", "0"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f
     assert [h["epoch"] for h in json.loads((models / "history.json").read_text())] == [0, 1, 2]
-    assert TR.main(targs + ["--epochs", "3", "--resume"]) == 0
+    assert TR.main(targs + ["--epochs", "3", "--resume", "--select-races", "0"]) == 0
     hist = json.loads((models / "history.json").read_text())
     assert [h["epoch"] for h in hist] == [0, 1, 2, 3]
     ck = TR.load_checkpoint(models, kind="e2e_bc")

@@ -184,12 +184,16 @@ def test_dagger_labels_are_the_experts_controls_on_the_policys_states(track):
     th = jnp.asarray(np.array([[0, 0, 1.0, 0], [10.0, 0.5, 0, 0]]))
     rival = game_policy(game, 1, None, cost)
     res = run_race(track, q0, (shadow(bc, ex), rival), 5, params=((None, th), th))
-    solo = run_race(track, q0, (bc, rival), 5, params=(None, th))
-    np.testing.assert_array_equal(np.asarray(res.q), np.asarray(solo.q))  # the policy drives
-    # the label at tick k is what the expert does at the policy's state k (its memory carried)
-    mem = ex.init(th, q0, track)
-    act = jax.jit(lambda m, st: ex.act(th, m, st, track))  # one compile instead of op-by-op ticks
+    # At every tick k the policy drives (the applied control is its own at state k) and the
+    # label is what the expert does at the policy's state k, each with its memory carried.
+    # (One compile each instead of op-by-op ticks; no second race of the policy alone.)
+    act = jax.jit(lambda m, st: ex.act(th, m, st, track))
+    act_bc = jax.jit(lambda m, st: bc.act(None, m, st, track))
+    mem, mem_bc = ex.init(th, q0, track), bc.init(None, q0, track)
     for k in range(5):
         st = jax.tree_util.tree_map(lambda a: a[k], res.states)
+        u_bc, mem_bc, _ = act_bc(mem_bc, st)
+        np.testing.assert_allclose(np.asarray(res.u[k, 0]), np.asarray(u_bc), atol=1e-12)
         u, mem, _ = act(mem, st)
         np.testing.assert_allclose(np.asarray(res.info[0][k]), np.asarray(u), atol=1e-6)
+    assert np.abs(np.asarray(res.u[:, 0]) - np.asarray(res.info[0])).max() > 1e-3  # the two differ

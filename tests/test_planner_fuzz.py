@@ -3,7 +3,7 @@ extreme and non-finite joint states and warm starts, every control is finite and
 actuator limits of vehicle.clip_controls (|a| box, |delta| <= delta_max and
 |v^2 tan(delta) / L| <= a_lat_max), and the memory carried to the next cycle stays finite.
 
-Over 10^4 states: hypothesis batches (max_examples x BATCH) plus one vectorised batch of
+Over 10^4 states per planner: hypothesis batches (max_examples x BATCH) plus one vectorised batch of
 N_BATCH states through jit(vmap(step)). A small horizon and few iterations keep it fast.
 """
 from __future__ import annotations
@@ -26,7 +26,7 @@ CARS = ("ego", "rival")
 T = 4
 BATCH = 64
 EXAMPLES = 60
-N_BATCH = 8000
+N_BATCH = 6200  # with EXAMPLES x BATCH = 3840: 10^4 states per planner
 SPECIAL = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, -1e300, 1e154, -1e154, 1e9, -1e9, 5e-324,
            -5e-324, 40.0, -40.0, 1e-3, 3.5e3]
 ELEMS = st.one_of(st.sampled_from(SPECIAL), st.floats(-5e3, 5e3),
