@@ -67,8 +67,8 @@ def test_collision_penalty_gradient_matches_finite_differences(thunderhill):
     u = jnp.array([[1.0, 0.02], [-0.5, -0.01]])
     s0, _ = trk.frenet(thunderhill, q[:, :2])
     args = GameArgs(thunderhill, s0, CostParams())
-    f = lambda x: cost.stage(x, u, 0, args)
-    g = jax.jacfwd(f)(x)
+    f = jax.jit(lambda x: cost.stage(x, u, 0, args))  # compiled once, not primitive by primitive
+    g = jax.jit(jax.jacfwd(f))(x)
     h = 1e-6
     fd = np.stack([(f(x.at[k].add(h)) - f(x.at[k].add(-h))) / (2 * h) for k in range(8)], 1)
     np.testing.assert_allclose(g[:, :8], fd, rtol=1e-5, atol=1e-5)
@@ -88,7 +88,7 @@ def test_distant_rival_gives_finite_residual_jacobians(thunderhill, gap, dtype):
     s0, _ = trk.frenet(thunderhill, q[:, :2])
     args = jax.tree_util.tree_map(lambda a: jnp.asarray(a).astype(dtype) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a,
                                   GameArgs(thunderhill, s0, CostParams()))
-    Jx, Ju = jax.jacfwd(cost.residuals, argnums=(0, 1))(x, u, 0, args)
+    Jx, Ju = jax.jit(jax.jacfwd(cost.residuals, argnums=(0, 1)), static_argnums=2)(x, u, 0, args)
     assert bool(jnp.all(jnp.isfinite(Jx))) and bool(jnp.all(jnp.isfinite(Ju)))
 
 

@@ -3,6 +3,7 @@ verdicts (race_sim.lockstep), event edges, laps and respawn events (race_sim.boo
 shared step (race.drive) and the start poses (race_sim.sim_core)."""
 from types import SimpleNamespace
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -201,12 +202,13 @@ def test_drive_is_race_step_with_braking_cars_on_the_minimal_risk_control(defaul
     q0 = grid_start(default_track, 10.0, jnp.array([0.0, 15.0]), jnp.zeros(2), jnp.full(2, 12.0))
     st = init_race(default_track, q0)
     u = jnp.array([[12.0, 0.05], [1.0, -0.02]])  # the ego's accel beyond the limit: clipped
-    new, ev, applied = drive(default_track, st, u, 0.1)
-    ref, ref_ev = race_step(default_track, st, u, 0.1)
+    drive_ = jax.jit(drive, static_argnums=3)  # compiled once, not primitive by primitive
+    new, ev, applied = drive_(default_track, st, u, 0.1)
+    ref, ref_ev = jax.jit(race_step, static_argnums=3)(default_track, st, u, 0.1)
     assert np.array_equal(new.q, ref.q) and np.array_equal(ev.lap, ref_ev.lap)
     assert float(applied[0, 0]) == 10.0 and np.array_equal(applied[1], u[1])
-    new_b, _, applied_b = drive(default_track, st, u, 0.1, brake=jnp.array([False, True]))
-    assert np.array_equal(applied_b[1], minimal_risk_control(default_track, q0[1]))
+    new_b, _, applied_b = drive_(default_track, st, u, 0.1, brake=jnp.array([False, True]))
+    assert np.array_equal(applied_b[1], jax.jit(minimal_risk_control)(default_track, q0[1]))
     assert np.array_equal(new_b.q[0], new.q[0]) and float(new_b.q[1, 3]) < float(new.q[1, 3])
 
 
