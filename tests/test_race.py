@@ -5,8 +5,14 @@ import numpy as np
 import pytest
 
 from race_sim import track as trk
-from race_sim.race import init_race, outcome, race_step, wheels_outside
+from race_sim import race
+from race_sim.race import outcome
 from race_sim.runner import Policy, grid_start, run_race
+
+# Compiled once each for the whole file (op by op, the first test paid ~17 s of kernel compiles).
+race_step = jax.jit(race.race_step, static_argnums=3)
+init_race = jax.jit(race.init_race)
+wheels_outside = jax.jit(race.wheels_outside)
 
 
 @pytest.fixture(scope="module")
@@ -14,9 +20,14 @@ def default_track():
     return trk.load_track("default")
 
 
+@jax.jit
+def _pose(track, s, e):
+    return trk.to_xy(track, s, e), trk.lookup(track, s).heading
+
+
 def car_at(track, s, e, v=0.0):
-    xy = trk.to_xy(track, jnp.array(s), jnp.array(e))
-    return jnp.array([xy[0], xy[1], float(trk.lookup(track, s).heading), v])
+    xy, heading = _pose(track, jnp.asarray(s, float), jnp.asarray(e, float))
+    return jnp.array([xy[0], xy[1], float(heading), v])
 
 
 def test_off_track_needs_every_wheel_outside(default_track):
