@@ -121,11 +121,11 @@ def test_feedforward_steering_is_the_racing_lines_at_the_prior(tmp_path):
     p = prior_params(pred.init(jax.random.PRNGKey(0)))
     s = jnp.array([[150.0, 170.0], [900.0, 905.0]])
     from race_sim import track as trk
-    xy = trk.to_xy(track, s, jnp.zeros_like(s))
-    psi = trk.lookup(track, s).heading
+    pose = jax.jit(lambda s: (trk.to_xy(track, s, jnp.zeros_like(s)), trk.lookup(track, s).heading))
+    xy, psi = pose(s)  # (each jitted: op by op this test compiled ~12 s of kernels)
     Q = jnp.concatenate([xy, psi[..., None], jnp.full(s.shape + (1,), 20.0)], -1)  # [2 ticks, 2 cars, 4]
-    u = np.asarray(pred.control(p, track, Q))
-    ff = np.asarray(steer_feedforward(track, Q, 2.9))
+    u = np.asarray(jax.jit(pred.control)(p, track, Q))
+    ff = np.asarray(jax.jit(steer_feedforward, static_argnums=2)(track, Q, 2.9))
     assert np.abs(ff).max() > 1e-3  # the test points are in corners
     np.testing.assert_allclose(u[..., 1], ff, atol=1e-9)
     assert np.all(u[..., 0] < 0)  # mid-box acceleration: the prior brakes
@@ -133,7 +133,7 @@ def test_feedforward_steering_is_the_racing_lines_at_the_prior(tmp_path):
     save_checkpoint(tmp_path, "e2e_bc", p, dict(n_cars=2, hidden=[8], modes=2, feedforward=True, norm=stats))
     ck = load_checkpoint(tmp_path, kind="e2e_bc")
     assert (ck.predictor().module.modes, ck.predictor().module.feedforward) == (2, True)
-    np.testing.assert_array_equal(np.asarray(ck.predictor().control(ck.params, track, Q)), u)
+    np.testing.assert_array_equal(np.asarray(jax.jit(ck.predictor().control)(ck.params, track, Q)), u)
 
 
 def test_batch_loss_of_a_mixture_model_is_its_mixture_nll():
