@@ -70,15 +70,21 @@ def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = 
 def interacting(w: Windows, track, n_cars: int, behind: float = 20.0) -> np.ndarray:
     """[B] bool: at the window's first state the ego is 0-`behind` m (along the track) behind
     some rival whose position is observed there: the windows where a pass is decided."""
-    from race_sim.track import frenet, wrap_ds
-
     q0 = w.x[:, 0].reshape(len(w), n_cars, 4)
     seen = w.mask_x[:, 0].reshape(len(w), n_cars, 4)[..., :2].all(-1)  # [B, N]
-    s, _ = frenet(track, jnp.asarray(q0[..., :2].reshape(-1, 2)))
-    s = np.asarray(s).reshape(len(w), n_cars)
-    lead = np.asarray(wrap_ds(track, jnp.asarray(s[:, :1] - s[:, 1:])))  # [B, N-1]: ego ahead > 0
+    lead = np.asarray(_ego_lead(track, jnp.asarray(q0[..., :2])))  # [B, N-1]: ego ahead > 0
     near = (lead < 0) & (lead > -behind) & seen[:, :1] & seen[:, 1:]
     return near.any(-1)
+
+
+@jax.jit  # one compile per window count (op by op, the Frenet query compiled ~10 s of kernels)
+def _ego_lead(track, xy):
+    """[B, N-1] m along the track the ego (car 0) is ahead of each rival; xy [B, N, 2]."""
+    from race_sim.track import frenet, wrap_ds
+
+    s, _ = frenet(track, xy.reshape(-1, 2))
+    s = s.reshape(xy.shape[:2])
+    return wrap_ds(track, s[:, :1] - s[:, 1:])
 
 
 def epoch_order(n: int, rng: np.random.Generator, extra: np.ndarray | None = None, factor: int = 1) -> np.ndarray:
