@@ -210,11 +210,15 @@ def mixture_nll(mu, logits, w: Window, sigma: Sigma):
     return jnp.sum(jnp.where(jnp.any(w.mask_u, -1), nll, 0.0)), jnp.sum(w.mask_u)
 
 
+def filled_states(w: Window, n_cars: int):
+    """A window's states with the unobserved entries filled (`fill_masked`) -> [T+1, N, 4]."""
+    return fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], n_cars, 4)
+
+
 def _filled(game: RacingGame, track, w: Window):
     """Filled states Qf [T+1, N, 4] and the forward solve's warm start U0 [T, N, 2]: w.u_warm
     where w.warm, else the observed controls where observed and the centre-line cold start."""
-    N = game.n_cars
-    Qf = fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], N, 4)
+    Qf = filled_states(w, game.n_cars)
     U_cold = game.initial_controls(track, Qf[0])
     U0 = jnp.where(w.mask_u, jnp.where(w.mask_u, w.u, 0.0), U_cold)
     if w.u_warm is not None:  # amortised warm start: the window's equilibrium of a previous step
@@ -316,7 +320,7 @@ def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams
     N = pred.n_cars
     if pred.kind == "e2e_bc":
         def bc(w):
-            Qf = fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], N, 4)
+            Qf = filled_states(w, N)
             return Qf, pred.control(params, track, Qf[:-1])
 
         return jax.vmap(bc)(batch)
@@ -342,7 +346,7 @@ def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, tr
     if _concrete(batch.mask_x, batch.mask_u):
         check_observed(batch.mask_x, batch.mask_u)
     if pred.kind == "e2e_bc" and pred.module.modes > 1:  # one network pass for the loss and the controls
-        Qp = jax.vmap(lambda w: fill_masked(w.x, w.mask_x).reshape(w.x.shape[0], pred.n_cars, 4))(batch)
+        Qp = jax.vmap(lambda w: filled_states(w, pred.n_cars))(batch)
         mu, logits = jax.vmap(lambda q: pred.mixture(params, track, q[:-1]))(Qp)
         Up = mode_control(mu, logits)
         sse, n = jax.vmap(lambda m, lg, w: mixture_nll(m, lg, w, sigma))(mu, logits, batch)
