@@ -211,6 +211,38 @@ def test_jit_vmap_batch_shapes():
     np.testing.assert_allclose(np.asarray(e5), np.asarray(e), atol=1e-9)
 
 
+_compiles = []
+
+
+def _count_compile(event, secs, **_):
+    if event.endswith("backend_compile_duration"):
+        _compiles.append(secs)
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_compile)
+
+
+def test_queries_compile_once_on_the_host_and_trace_inline():
+    """Called from host code, a query is one compiled program (op by op, frenet alone compiled
+    ~50 kernels, seconds at every tool's start); traced inside jit, vmap or grad it is the
+    function itself, so callers' programs do not change (no nested jit in their jaxpr)."""
+    tr = _track("default")
+    xy = np.asarray(_surface_points(tr, 7 * 3, seed=11)).reshape(7, 3, 2)  # a shape no other test uses
+    for query, call in ((T.frenet, lambda: T.frenet(tr, xy)), (T.frenet_pose, lambda: T.frenet_pose(tr, xy, xy[..., 0])),
+                        (T.lookup, lambda: T.lookup(tr, xy[..., 0] + 0.25)), (T.to_xy, lambda: T.to_xy(tr, xy[..., 0], xy[..., 1]))):
+        del _compiles[:]
+        out = call()
+        assert len(_compiles) <= 1, (query.__name__, len(_compiles))
+        assert all(np.isfinite(np.asarray(a)).all() for a in jax.tree_util.tree_leaves(out))
+    jaxpr = jax.make_jaxpr(lambda t, p: T.frenet(t, p))(tr, jnp.asarray(xy))
+    assert "frenet" not in {e.params.get("name") for e in jaxpr.eqns}, "frenet was not traced inline"
+    assert "frenet" in {e.params.get("name") for e in jax.make_jaxpr(jax.jit(T.frenet))(tr, jnp.asarray(xy)).eqns}  # the check sees a nested jit
+    s_host, e_host = T.frenet(tr, xy)
+    s_jit, e_jit = jax.jit(lambda p: T.frenet(tr, p))(jnp.asarray(xy))
+    np.testing.assert_allclose(np.asarray(s_host), np.asarray(s_jit), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(e_host), np.asarray(e_jit), atol=1e-12)
+
+
 def test_start_finish_wrap():
     tr = _track("default")
     length = float(tr.length)

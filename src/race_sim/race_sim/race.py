@@ -25,6 +25,7 @@ from .vehicle import VehicleParams, clip_controls, footprint, footprints_overlap
 BRAKE = -6.0  # m/s^2 of the minimal-risk manoeuvre
 
 
+@trk.host_jit(static_argnames=("vp",))
 def minimal_risk_control(track: trk.Track, q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
     """Brake and hold the lane: steer along the centre line's curvature, correcting the heading
     error. q [4] (non-finite entries tolerated) -> u [2] within every limit."""
@@ -60,6 +61,7 @@ class StepEvents(NamedTuple):
     lap: jax.Array  # crossed the start/finish line forwards
 
 
+@trk.host_jit
 def init_race(track: trk.Track, q0: jax.Array) -> RaceState:
     """Race state at t = 0 from physical states q0 [N, 4]."""
     s, _ = trk.frenet(track, q0[:, :2])
@@ -149,6 +151,7 @@ def outcome(first: RaceState, last: RaceState) -> RaceOutcome:
 # bookkeeping (event edges, laps, lap time) is race_sim.bookkeeping.
 
 
+@trk.host_jit
 def place(track: trk.Track, s, e, v) -> jax.Array:
     """Cars at arc lengths s [n] (m, in [0, length)), lateral offsets e [n] (m, left +) and
     speeds v [n] (m/s), heading along the centre line. -> q [n, 4]."""

@@ -113,6 +113,7 @@ def run_race(track: trk.Track, q0: jax.Array, policies: tuple, steps: int, dt: f
                       rev)
 
 
+@trk.host_jit
 def grid_start(track: trk.Track, s_ego, gaps, offsets, speeds) -> jax.Array:
     """Cars placed on the track: the ego at arc length s_ego (m), car k at s_ego + gaps[k]
     (gaps [N], gaps[0] = 0), lateral offsets [N] (m, left +), speeds [N] (m/s), heading along
@@ -120,6 +121,7 @@ def grid_start(track: trk.Track, s_ego, gaps, offsets, speeds) -> jax.Array:
     return place(track, jnp.mod(s_ego + jnp.asarray(gaps), track.length), offsets, speeds)
 
 
+@trk.host_jit(static_argnames=("n_cars", "gap", "offset", "speed"))
 def random_start(key, track: trk.Track, n_cars: int = 2, gap=(8.0, 20.0), offset=3.0,
                  speed=(12.0, 18.0)) -> jax.Array:
     """A randomised start: the ego anywhere on the lap, each rival ahead of the car before it by

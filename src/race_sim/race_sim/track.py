@@ -15,7 +15,7 @@ import numpy as np
 
 from .reference import speed_profile  # noqa: F401 - re-exported (part of the track API)
 from .track_build import MIN_POINTS, TrackError, assemble, default_arrays, from_points, random_arrays
-from .track_geometry import (Track, TrackPoint, edges, frenet, frenet_pose, lookup, to_xy,  # noqa: F401 - re-exported
+from .track_geometry import (Track, TrackPoint, edges, frenet, frenet_pose, host_jit, lookup, to_xy,  # noqa: F401 - re-exported
                              wrap_angle, wrap_ds)
 
 __all__ = [

@@ -20,8 +20,8 @@ track's float dtype is jnp's default at load time). Building a Track is race_sim
 loading one race_sim.track (which re-exports this module's names).
 """
 from __future__ import annotations
-from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -63,11 +63,32 @@ class TrackPoint(NamedTuple):
 # JAX: Frenet map and lookups.
 # ----------------------------------------------------------------------------------------
 
+def host_jit(fun=None, *, static_argnames=()):
+    """`fun` compiled when it is called from host code, traced as it is inside a transformation.
+
+    Called with concrete arrays (start poses, the endurance lap, tools and nodes) it runs as one
+    compiled program per shape instead of op by op, which on a CPU compiles a kernel per
+    primitive (seconds at every process start). Called with any tracer argument (inside jit,
+    vmap, grad) it is `fun` itself, so the caller's program is exactly what it is without the
+    decorator. Use as @host_jit or @host_jit(static_argnames=(...))."""
+    if fun is None:
+        return functools.partial(host_jit, static_argnames=static_argnames)
+    jitted = jax.jit(fun, static_argnames=static_argnames)
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        if any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves((args, kwargs))):
+            return fun(*args, **kwargs)
+        return jitted(*args, **kwargs)
+
+    return call
+
 def wrap_angle(a: jax.Array) -> jax.Array:
     """Angle (rad) wrapped to (-pi, pi]."""
     return a - 2 * jnp.pi * jnp.ceil(a / (2 * jnp.pi) - 0.5)
 
 
+@host_jit
 def wrap_ds(track: Track, ds: jax.Array) -> jax.Array:
     """Signed arc-length difference ds (m) wrapped to (-length/2, length/2]."""
     return ds - track.length * jnp.ceil(ds / track.length - 0.5)
@@ -160,6 +181,7 @@ def _s_of(track: Track, i, t):
     return jnp.where(s >= track.length, s - track.length, s)
 
 
+@host_jit(static_argnames=("window",))
 def frenet(track: Track, xy: jax.Array, *, window: int = 1) -> tuple[jax.Array, jax.Array]:
     """Frenet coordinates of points xy [..., 2] (m): arc length s [...] in [0, length) and
     lateral offset e [...] from the centre line (m, left positive).
@@ -176,6 +198,7 @@ def frenet(track: Track, xy: jax.Array, *, window: int = 1) -> tuple[jax.Array, 
     return _s_of(track, i, t), e
 
 
+@host_jit(static_argnames=("window",))
 def frenet_pose(track: Track, xy: jax.Array, psi: jax.Array, *, window: int = 1
                 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """(s, e, dpsi) of poses xy [..., 2] (m), psi [...] (rad); dpsi = psi minus the
@@ -197,6 +220,7 @@ def _interp_index(track: Track, s):
     return i, jnp.mod(i + 1, m), t
 
 
+@host_jit
 def lookup(track: Track, s: jax.Array) -> TrackPoint:
     """Track quantities at arc lengths s [...] (m, any real value, wrapped mod length) by
     linear interpolation between samples (heading along the shorter way)."""
@@ -209,6 +233,7 @@ def lookup(track: Track, s: jax.Array) -> TrackPoint:
                       v_ref=lerp(track.v_ref), kappa_race=lerp(track.kappa_race))
 
 
+@host_jit
 def to_xy(track: Track, s: jax.Array, e: jax.Array) -> jax.Array:
     """Point [..., 2] (m) at arc length s [...] and lateral offset e [...] (left +); the
     exact inverse of `frenet` (same blended-normal chart)."""
