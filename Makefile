@@ -24,14 +24,14 @@ demo: $(STAMP)
 	mkdir -p bags
 	$(VENV)/bin/nnod-race --ego neural_nod --rival game --track default --duration 20 --seed 0 --lockstep --record bags/demo.mcap --rerun bags/demo.rrd
 
-# Two phases: the tests without ROS processes on TEST_WORKERS cores (pytest-xdist, whole files per
-# worker, longest first: tests/conftest.py), then the ROS integration tests one at a time, as
-# they always ran (their nodes, deadlines and DDS discovery get the machine to themselves). The
-# slowest tests of each phase are listed at the end.
+# Two phases: the tests without ROS processes, then the ROS integration tests (their nodes and
+# DDS discovery do not compete with the CPU-bound first phase). Each phase runs on TEST_WORKERS
+# pytest-xdist workers, whole files per worker, longest first (tests/conftest.py); every worker
+# has its own ROS domain. The slowest tests of each phase are listed at the end.
 TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not ros" --durations=15 tests
-	$(VPY) -m pytest -q -m ros --durations=10 tests
+	$(VPY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m ros --durations=10 tests
 
 # The fast tier (tests/conftest.py): pure-core tests, no ROS processes, no long races or training.
 test-fast: $(STAMP)

@@ -16,8 +16,12 @@ os.environ.setdefault("JAX_ENABLE_X64", "1")
 # Tests read the tracks shipped in the repository, whatever the caller's environment says.
 os.environ.pop("NNOD_TRACKS_DIR", None)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-# One DDS domain per test run so that parallel runs never hear each other.
-os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+# One DDS domain per test run, and per pytest-xdist worker (`make test` runs the ROS tests on
+# two), so that parallel runs and workers never hear each other. The run's base is chosen once,
+# in the first process (workers inherit it); a ROS_DOMAIN_ID the caller set is kept.
+if "ROS_DOMAIN_ID" not in os.environ or "NNOD_TEST_DOMAIN_BASE" in os.environ:
+    _base = int(os.environ.setdefault("NNOD_TEST_DOMAIN_BASE", str(100 + 4 * (os.getpid() % 25))))
+    os.environ["ROS_DOMAIN_ID"] = str(_base + int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:]) % 4)
 
 import jax  # noqa: E402
 
@@ -52,7 +56,8 @@ SLOW_TESTS = {"test_faster_ego_passes_slower_rival_safely_in_a_20s_race"}  # tes
 # cannot do it here: pytest-xdist 3.8 marks a group by rewriting `item._nodeid`, which pytest 9
 # no longer reads.) The files that take longest go first, largest first, so that the small ones
 # fill the end of both workers instead of one long file running alone at the end.
-LONGEST_FILES = ("test_opinion_learning.py", "test_learning.py", "test_indecision_game.py",
+LONGEST_FILES = ("test_ros_race.py", "test_ros_reverse.py",  # the ROS phase's longest
+                 "test_opinion_learning.py", "test_learning.py", "test_indecision_game.py",
                  "test_tools_behave.py", "test_figures.py", "test_evaluation.py", "test_laps.py",
                  "test_planner_fuzz.py", "test_racing_game.py", "test_aot.py", "test_planner_poison.py")
 
@@ -96,15 +101,22 @@ def procs(tmp_path):
 
 
 # Diagnostic: NNOD_COMPILE_REPORT=FILE appends "<s compiling> <s in all> <test id>" per test (this
-# process's XLA compiles, module fixtures included; not those of child processes).
+# process's XLA compiles, module fixtures included; not those of child processes), and
+# NNOD_COMPILE_LOG=FILE beside it "<s> <function> <test id>" per compiled program (a persistent
+# cache hit counts its retrieval).
 if os.environ.get("NNOD_COMPILE_REPORT"):
     import jax.monitoring
 
     _compile_s = [0.0]
+    _log = os.environ.get("NNOD_COMPILE_LOG")
+    _current = ["(collection)"]
 
-    def _on_duration(event, secs, **_):
+    def _on_duration(event, secs, fun_name="?", **_):
         if event.endswith("backend_compile_duration"):
             _compile_s[0] += secs
+            if _log:
+                with open(_log, "a") as f:
+                    f.write(f"{secs:.2f} {fun_name} {_current[0]}\n")
 
     jax.monitoring.register_event_duration_secs_listener(_on_duration)
 
@@ -113,6 +125,7 @@ if os.environ.get("NNOD_COMPILE_REPORT"):
         import time
 
         _compile_s[0], t0 = 0.0, time.perf_counter()
+        _current[0] = item.nodeid
         yield
         with open(os.environ["NNOD_COMPILE_REPORT"], "a") as f:
             f.write(f"{_compile_s[0]:.2f} {time.perf_counter() - t0:.2f} {item.nodeid}\n")
