@@ -3,11 +3,13 @@ extreme and non-finite joint states and warm starts, every control is finite and
 actuator limits of vehicle.clip_controls (|a| box, |delta| <= delta_max and
 |v^2 tan(delta) / L| <= a_lat_max), and the memory carried to the next cycle stays finite.
 
-Over 10^4 states per planner: hypothesis batches (max_examples x BATCH) plus one vectorised batch of
-N_BATCH states through jit(vmap(step)). A small horizon and few iterations keep it fast.
+Over 10^4 states per planner: hypothesis batches (max_examples x BATCH) plus N_BATCH vectorised
+states, all through jit(vmap(step)) in batches of BATCH (one compiled program per planner). A small
+horizon and few iterations keep it fast.
 """
 from __future__ import annotations
 
+import jax
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -26,7 +28,7 @@ CARS = ("ego", "rival")
 T = 4
 BATCH = 64
 EXAMPLES = 60
-N_BATCH = 6200  # with EXAMPLES x BATCH = 3840: 10^4 states per planner
+N_BATCH = 97 * BATCH  # with EXAMPLES x BATCH = 3840: 10^4 states per planner
 SPECIAL = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, -1e300, 1e154, -1e154, 1e9, -1e9, 5e-324,
            -5e-324, 40.0, -40.0, 1e-3, 3.5e3]
 ELEMS = st.one_of(st.sampled_from(SPECIAL), st.floats(-5e3, 5e3),
@@ -70,6 +72,14 @@ def check(core, u, mem, q):
     bad = fin & ~(np.abs(lat) <= VP.a_lat_max * (1 + 1e-9) + 1e-12)
     assert not bad.any(), list(zip(v[bad][:3], d[bad][:3], lat[bad][:3]))
     assert np.all(np.isfinite(np.asarray(mem.U))) and np.all(np.isfinite(np.asarray(mem.z)))
+
+
+def in_batches(batch, core, U, cold, q, t):
+    """batch() over the states in chunks of BATCH (the hypothesis test's compiled shape), the
+    outputs concatenated."""
+    outs = [batch(core.track, core.args, memories(core, U[k:k + BATCH], cold[k:k + BATCH]), q[k:k + BATCH], t[k:k + BATCH])
+            for k in range(0, q.shape[0], BATCH)]
+    return jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]), *outs)
 
 
 def memories(core, U, cold):
@@ -118,7 +128,7 @@ def test_fuzz_vectorised(planner, track):
     U = np.where(rng.uniform(size=U.shape) < 0.02, rng.choice(np.asarray(SPECIAL), size=U.shape), U)
     cold = rng.uniform(size=N_BATCH) < 0.5
     t = rng.uniform(0, 100, size=N_BATCH)
-    u, mem, info = batch(core.track, core.args, memories(core, U, cold), q, t)
+    u, mem, info = in_batches(batch, core, U, cold, q, t)
     check(core, u, mem, q)
     ok = np.all(np.isfinite(q), axis=(1, 2))
     assert np.all(np.asarray(info.fallback)[~ok])
