@@ -83,6 +83,7 @@ def host_jit(fun=None, *, static_argnames=()):
 
     return call
 
+
 def wrap_angle(a: jax.Array) -> jax.Array:
     """Angle (rad) wrapped to (-pi, pi]."""
     return a - 2 * jnp.pi * jnp.ceil(a / (2 * jnp.pi) - 0.5)
