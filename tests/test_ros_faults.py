@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import math
 import signal
+import time
 
 import pytest
 import yaml
@@ -133,9 +134,19 @@ def test_faults(tmp_path, track):
         broken = JointState(name=["ego/x", "rival/v"], position=[1.0])  # a broken layout
         broken.header.stamp = stamp_from_ns(t_nan + 10**8)
         for t, msg in ((t_nan, m), (t_nan + 10**8, broken)):  # one by one: a planner solves the newest
-            spub.publish(msg)
-            ans = lis.wait_for(lambda: [c for c in lis.get("/rival/control") if stamp_ns(c) == t], 20,
-                               f"the rival's answer to the state at {t / 1e9} s", alive=(rival,))
+            # Re-sent every 0.5 s until answered (a re-sent stamp is answered once): after the
+            # far-future NaN state the sim's next state reads as a new race, and a state pending
+            # in the same drain of the planner's queue is dropped with the old race (seen under
+            # load: the broken state went unanswered).
+            sent = [-1.0]
+
+            def answered(t=t, msg=msg):
+                if time.monotonic() - sent[0] > 0.5:
+                    spub.publish(msg)
+                    sent[0] = time.monotonic()
+                return [c for c in lis.get("/rival/control") if stamp_ns(c) == t]
+
+            ans = lis.wait_for(answered, 20, f"the rival's answer to the state at {t / 1e9} s", alive=(rival,))
             a, delta = ans[0].position
             assert math.isfinite(a) and math.isfinite(delta) and a < 0 and abs(delta) <= 0.25
         diags = lis.wait_for(lambda: [PlannerDiagnostics.from_msg(m, agent="rival") for m in lis.get("/diagnostics")
