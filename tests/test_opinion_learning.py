@@ -123,6 +123,31 @@ def test_checkpoint_selection_can_pick_the_untrained_prior(track):
     assert select(table) == "prior", table
 
 
+def test_rival_role_selection_scores_a_clone_that_races_like_the_rival():
+    from types import SimpleNamespace
+
+    from nnod_planner.learning.select import RIVAL_PACE, closed_loop_table, rival_metrics, select
+
+    ref = np.array([300.0, 300.0, 300.0, 300.0])
+
+    def final(progress, collided=(False,) * 4, off=(False,) * 4):
+        z = np.zeros(4, bool)
+        return SimpleNamespace(progress=np.stack([np.full(4, 250.0), progress], -1),
+                               collided=np.stack([z, collided], -1), off_track=np.stack([z, off], -1))
+
+    racing = rival_metrics(final(np.array([300.0, 290.0, 310.0, 250.0])), ref)
+    assert racing["rival_ok"] == 1.0 and 0.9 < racing["pace"] < 1.0
+    parked = rival_metrics(final(np.array([2.0, 0.0, 1.0, 3.0])), ref)  # clean but parked: not a rival
+    assert parked["rival_ok"] == 0.0
+    slow = rival_metrics(final(ref * (RIVAL_PACE - 0.01)), ref)
+    assert slow["rival_ok"] == 0.0
+    crashing = rival_metrics(final(ref, collided=(True, False, False, False), off=(False, True, False, False)), ref)
+    assert crashing["rival_ok"] == 0.5 and crashing["n_collided"] == 1 and crashing["n_off_track"] == 1
+    assert select({"prior": parked, "crashing": crashing, "last": racing}) == "last"
+    with pytest.raises(ValueError, match="role"):
+        closed_loop_table(None, {}, None, CostParams(), races=1, duration=1.0, role="referee")
+
+
 def test_mcnemar_exact():
     from nnod_planner.evaluation.metrics import mcnemar
 

@@ -48,7 +48,7 @@ import numpy as np
 from .checkpoint import CheckpointError, _atomic_write, _sha256, load_checkpoint, save_checkpoint
 from .steps import host_devices, make_mesh, make_steps, padded_batches, to_window
 
-RESUME_FREE = ("epochs", "patience", "devices", "select_races", "select_duration")  # may change between a run and its --resume
+RESUME_FREE = ("epochs", "patience", "devices", "select_races", "select_duration", "select_role")  # may change between a run and its --resume
 
 
 class TrainConfig(NamedTuple):
@@ -75,6 +75,7 @@ class TrainConfig(NamedTuple):
     dagger_epochs: int = 10  # epochs per DAgger round
     select_races: int = 20  # closed-loop validation races of checkpoint selection (0: by loss only)
     select_duration: float = 20.0  # s
+    select_role: str = "ego"  # the car the candidates drive in selection (select.py): "ego", or "rival" (bc_rival's E2E-BC)
     sigma_x: tuple = (0.5, 0.5, 0.05, 0.5)
     sigma_u: tuple = (1.0, 0.02)
     devices: int = 0  # 0 = all
@@ -132,7 +133,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     from .data.config import CollectConfig, cost_params
     from .data.windows import (concat_windows, epoch_order, filled_races, interacting, make_windows,
                                normalisation_stats, opinion_context, pad_windows)
-    from .select import VAL_SEED, closed_loop_table, select
+    from .select import VAL_SEED, closed_loop_table, describe, select
     from .select import summary as selection_summary
 
     if cfg.oversample < 1:
@@ -316,15 +317,16 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
                 cands[f"round{k}"] = load_checkpoint(out / f"round{k}.msgpack", cfg.model).params
         cands["last"] = jax.device_get(params)
         t0 = time.perf_counter()
-        table = closed_loop_table(ck.predictor(), cands, track, cost, cfg.select_races, cfg.select_duration)
+        table = closed_loop_table(ck.predictor(), cands, track, cost, cfg.select_races, cfg.select_duration,
+                                  role=cfg.select_role)
         pick = select(table)
         chosen = cands[pick]
-        side["selection"] = dict(chosen=pick, seed=VAL_SEED, races=cfg.select_races, duration_s=cfg.select_duration,
+        side["selection"] = dict(chosen=pick, role=cfg.select_role, seed=VAL_SEED, races=cfg.select_races, duration_s=cfg.select_duration,
                                  candidates=selection_summary(table), seconds=time.perf_counter() - t0)
         summary["selection"] = side["selection"]
         if progress:
             print(f"{cfg.model}: selected {pick!r} on {cfg.select_races} closed-loop races: " + ", ".join(
-                f"{n} SR {m['SR']:.2f} OR {m['OR']:.2f}" for n, m in table.items()), file=sys.stderr)
+                f"{n} {describe(m)}" for n, m in table.items()), file=sys.stderr)
     save_checkpoint(out, cfg.model, chosen, side)
     return summary
 
@@ -374,6 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="closed-loop validation races of checkpoint selection (learning/select.py; 0: by loss)")
     ap.add_argument("--select-duration", type=float, default=d.select_duration,
                     help="length of each closed-loop validation race (s)")
+    ap.add_argument("--select-role", choices=("ego", "rival"), default=d.select_role,
+                    help="the car the candidates drive in selection: ego, or rival (the bc_rival setting's clone)")
     ap.add_argument("--oversample", type=int, default=d.oversample,
                     help="windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)")
     ap.add_argument("--modes", type=int, default=d.modes,
@@ -396,7 +400,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
                       weight_decay=a.weight_decay, select_races=a.select_races, select_duration=a.select_duration,
-                      dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
+                      select_role=a.select_role,                       dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
                       feedforward=a.feedforward)
     try:
