@@ -172,3 +172,32 @@ def test_report_seed_table_means_over_the_training_seeds(tmp_path):
     assert "| Neural NOD | 0 | 90 % | 50 % | 30.0 | - |" in text and "| Neural NOD | 2 | 80 % | 70 % | 40.0 | - |" in text
     assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 %-90 %) | 60 % (50 %-70 %) | 35.0 (30.0-40.0) | |" in text
     assert "fixed-weight game" not in text
+
+
+def test_endurance_drawn_rivals_take_the_next_draw_at_each_respawn():
+    """--rival-draw: the rival counts its own respawns (a jump along the track) and plays draw k
+    after the k-th, started afresh; an ordinary tick keeps its draw and its memory."""
+    import jax.numpy as jnp
+
+    from race_sim.race import init_race, respawn
+    from race_sim.runner import Policy, grid_start
+    from race_sim.track import load_track
+
+    from nnod_planner.evaluation.endurance import drawn_rivals
+
+    track = load_track("default")
+    # a stand-in rival whose memory is (its weights, ticks since it started)
+    inner = Policy(lambda th, q0, tr: (th, 0), lambda th, m, s, tr: (jnp.zeros(2), (th, m[1] + 1), None))
+    pol, draws = drawn_rivals(inner, track, seed=3, n=3)
+    assert len(set(np.asarray(draws["block"]).round(6))) == 3 and np.all((0 <= draws["block"]) & (draws["block"] <= 30))
+    q0 = grid_start(track, 100.0, jnp.array([0.0, 30.0]), jnp.zeros(2), jnp.full(2, 15.0))
+    state = init_race(track, q0)
+    mem = pol.act(None, pol.init(None, q0, track), state, track)[1]
+    assert int(mem[1]) == 0 and float(mem[0][0][1, 0]) == pytest.approx(float(draws["block"][0]))
+    mem = pol.act(None, mem, state._replace(progress=state.progress + 3.0), track)[1]  # driven 3 m: the same rival
+    assert int(mem[1]) == 0 and int(mem[0][1]) == 2
+    for k in (1, 2, 2):  # respawned 40 m ahead each time; past the last draw it keeps the last
+        state = respawn(track, state, 1, state.position[1] + 40.0, 15.0)
+        mem = pol.act(None, mem, state, track)[1]
+        assert int(mem[1]) == k and int(mem[0][1]) == 1, k
+        assert float(mem[0][0][1, 0]) == pytest.approx(float(draws["block"][k]))

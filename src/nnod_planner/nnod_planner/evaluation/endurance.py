@@ -15,6 +15,12 @@ for a stall, where and how (`stall`: sim time, progress, speed, lateral offset, 
 off-track, gap to the rival). The race is race_sim.runner.run_race in chunks of CHUNK ticks (each continuing
 the last), respawning with race_sim.race.respawn_passed between ticks (the sim node's rule),
 until the lap is done, the ego stalls or --max-time passes.
+
+The rivals: by default every one plays the fixed-weight game blocking with
+--rival-block-weight and no lane preference (the hardest rival of the in-distribution range).
+With --rival-draw SEED rival k (k = 0 the first, then each respawn) is drawn as the
+evaluation's in-distribution rival (`scenario.draw_scenario`: block ~ U[0, 30], one lane
+preference), from fold_in(PRNGKey(SEED), k); the summary lists the draws raced.
 """
 from __future__ import annotations
 # JAX and the core are imported inside the functions that use them: main() sets JAX's precision
@@ -30,6 +36,8 @@ import numpy as np
 from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
 
 CHUNK = 100  # ticks per run_race call
+MAX_RIVALS = 64  # --rival-draw: draws made (rival k >= MAX_RIVALS plays the last one)
+RESPAWN_JUMP = 20.0  # m: a rival that moves this far in one tick was respawned (it drives < 5 m per tick)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--spawn-gap", type=float, default=30.0, help="m ahead of the ego where a rival spawns")
     ap.add_argument("--pass-margin", type=float, default=10.0, help="m the ego must lead to retire a rival")
     ap.add_argument("--rival-block-weight", type=float, default=RIVAL_BLOCK)
+    ap.add_argument("--rival-draw", type=int, metavar="SEED",
+                    help="draw each rival's weights as the in-distribution evaluation does, from SEED "
+                         "(default: every rival blocks with --rival-block-weight, no lane preference)")
     ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE)
     ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE)
     ap.add_argument("--start-speed", type=float, default=15.0, help="m/s of both cars at (re)spawn")
@@ -50,6 +61,37 @@ def build_parser() -> argparse.ArgumentParser:
                                       "folder runs/endurance_<track>_<method>_<time>/)")
     ap.add_argument("--json", help="also write the summary here")
     return ap
+
+
+def drawn_rivals(inner, track, seed: int, n: int = MAX_RIVALS):
+    """(Policy of car 1, draws): rival k is `inner` (a policy of car 1 whose params are its
+    weights theta [N, K], e.g. `planner_step.game_policy(game, 1)`) with the weights of draw k,
+    `scenario.draw_scenario(fold_in(PRNGKey(seed), k))`. The policy counts respawns itself (a
+    jump of its track position by more than RESPAWN_JUMP m) and then starts `inner` afresh, so
+    the race must not reset it. draws: dict of arrays [n] (block, lane, inside)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..scenario import draw_scenario
+
+    sc = jax.vmap(lambda k: draw_scenario(jax.random.fold_in(jax.random.PRNGKey(seed), k), track, 2))(jnp.arange(n))
+    thetas = sc["theta_r"].astype(jnp.result_type(float))
+
+    def init(_, q0, track):
+        return inner.init(thetas[0], q0, track), jnp.array(0), jnp.asarray(jnp.nan, q0.dtype)
+
+    def act(_, mem, state, track):
+        m, k, prev = mem
+        pos = state.position[1]
+        jumped = jnp.abs(pos - prev) > RESPAWN_JUMP  # False on the first tick (prev NaN)
+        k = jnp.minimum(k + jumped.astype(k.dtype), n - 1)
+        m = jax.tree_util.tree_map(lambda a, b: jnp.where(jumped, a, b), inner.init(thetas[k], state.q, track), m)
+        u, m, info = inner.act(thetas[k], m, state, track)
+        return u, (m, k, pos), info
+
+    from race_sim.runner import Policy
+
+    return Policy(init, act), {k: sc[k] for k in ("block", "lane", "inside")}
 
 
 def speed_profile_png(path, s, v, t, passes, lap_time, title):
@@ -105,12 +147,16 @@ def main(argv=None) -> int:
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
-    rival = game_policy(game, 1, default_weights(2, args.rival_block_weight), cost)
+    if args.rival_draw is None:
+        rival, draws = game_policy(game, 1, default_weights(2, args.rival_block_weight), cost), None
+    else:
+        rival, draws = drawn_rivals(game_policy(game, 1, None, cost), track, args.rival_draw)
     pols = (ego, rival)
 
     def between(track, state):  # a passed rival respawns ahead; both policies start afresh then
         state, moved = respawn_passed(track, state, args.pass_margin, args.spawn_gap, args.start_speed)
-        return state, jnp.broadcast_to(moved.any(), (len(pols),))
+        # (a drawn rival starts afresh by itself, with the next draw)
+        return state, jnp.stack([moved.any(), moved.any() & (draws is None)])
 
     dt = game.dt
     q0 = grid_start(track, 0.0, jnp.array([0.0, args.spawn_gap]), jnp.zeros(2), jnp.full(2, args.start_speed))
@@ -170,6 +216,11 @@ def main(argv=None) -> int:
         "progress_m": round(float(log_s[-1]), 1), "overtakes": len(passes),
         "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs,
         "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1),
+        "rivals": ({"block_weight": args.rival_block_weight, "lane_weight": 0.0} if draws is None else
+                   {"draw_seed": args.rival_draw, "raced": [
+                       {"block_weight": round(float(draws["block"][k]), 3), "lane_weight": round(float(draws["lane"][k]), 3),
+                        "lane": "inside" if bool(draws["inside"][k]) else "outside"}
+                       for k in range(min(len(passes) + 1, MAX_RIVALS))]}),
     }
     if args.out_dir:
         out_dir = pathlib.Path(args.out_dir)
