@@ -7,7 +7,7 @@ import pytest
 
 from nnod_planner.evaluation import metrics
 from nnod_planner.evaluation.eval import main
-from nnod_planner.evaluation.methods import METHODS, EvalContext, MethodUnavailable
+from nnod_planner.evaluation.methods import METHODS, EvalContext, MethodUnavailable, bc_rival
 from nnod_planner.evaluation.trials import draw_trials
 
 
@@ -84,6 +84,8 @@ def test_learned_methods_load_checkpoints(tmp_path):
     for kind in ("neural_nod", "mlp_ig", "e2e_bc"):
         pol = METHODS[kind](game, 0, EvalContext())
         assert callable(pol.init) and callable(pol.act)
+    pol = bc_rival(game, EvalContext())  # the bc_rival setting's rival ships too
+    assert callable(pol.init) and callable(pol.act)
     with pytest.raises(MethodUnavailable, match="needs a trained checkpoint.*nonexistent"):
         METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir="/nonexistent"))
     shutil.copytree(MODELS_DIR / "mlp_ig", tmp_path / "mlp_ig")
@@ -92,6 +94,7 @@ def test_learned_methods_load_checkpoints(tmp_path):
     with pytest.raises(MethodUnavailable, match="sha256"):
         METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir=str(tmp_path)))
     assert main(["--setting", "noisy_data", "--methods", "mlp_ig", "--trials", "2", "--checkpoint-dir", str(tmp_path)]) == 2
+    assert main(["--setting", "bc_rival", "--methods", "mlp_ig", "--trials", "2", "--checkpoint-dir", str(tmp_path)]) == 2
     assert main(["--methods", "nope"]) == 2
     for bad in ("-1", "nan", "1,2,3", "x"):
         assert main(["--methods", "game", "--alat-dev", bad]) == 2, bad
@@ -143,7 +146,12 @@ def test_report_rewrites_only_the_tables(tmp_path):
            "AELD_std": 1.5, "n_collided": 7, "n_off_track": 3}
     (res / "eval_id_100.json").write_text(json.dumps({"methods": {"mlp_ig": {"metrics": met}}}))
     doc = tmp_path / "R.md"
-    blocks = "".join(f"<!-- table:{n} -->\nold\n<!-- /table:{n} -->\n" for n in (*report.PAPER, "endurance"))
+    (res / "endurance_drawn").mkdir()
+    for k, (lap, ov) in enumerate([(180.04, 3), (None, 1)]):
+        (res / "endurance_drawn" / f"endurance_thunderhill_game_draw{k}.json").write_text(json.dumps(
+            {"rivals": {"draw_seed": k}, "finished": lap is not None, "lap_time_s": lap, "overtakes": ov, "crashes": k}))
+    blocks = "".join(f"<!-- table:{n} -->\nold\n<!-- /table:{n} -->\n"
+                     for n in (*report.PAPER, "endurance", "endurance_drawn"))
     doc.write_text("# keep me\n" + blocks + "commentary stays\n")
     assert report.main(["--results", str(res), "--doc", str(doc)]) == 0
     text = doc.read_text()
@@ -151,6 +159,8 @@ def test_report_rewrites_only_the_tables(tmp_path):
     assert "| MLP-IG | 95 % | 93.7 % | 42.9 | 90 % [80, 95] | 50 % [40, 60] | 3.2 +- 1.5 | 7 / 3 |" in text
     assert "| Neural NOD | 95 % | 96.8 % | 50.9 | not run |" in text
     assert "eval_ood_100.json missing" in text
+    assert "| fixed-weight game (ours only) | 0, 1 | 180.0 s, DNF | 3, 1 (mean 2.0) | 0, 1 | 1 / 2 |" in text
+    assert "| MLP-IG | not run |" in text
     doc.write_text("no markers")
     assert report.main(["--results", str(res), "--doc", str(doc)]) == 2
 

@@ -24,8 +24,10 @@ With --ros every trial is a lockstep `nnod-race` instead (the trial's start as t
 initial_state, the same weights, checkpoints and speed scales as parameters): the same races
 through the ROS nodes, one at a time, for checking that both paths give the same metrics.
 Checkpoints come from --checkpoint-dir (<dir>/<method>/; noisy_data: <dir>/noisy/<method>/),
-by default the shipped ones (nnod_planner/models). Setting "bc_rival" races the ego against the
-E2E-BC policy; "noisy_data" uses the models trained on the noisy-partial dataset.
+by default the shipped ones (nnod_planner/models). Setting "bc_rival" races the ego against an
+E2E-BC clone of the game rival (<dir>/bc_rival/: trained on the expert data like e2e_bc, selected
+as a rival, `nnod-train --select-role rival`); "noisy_data" uses the models trained on the
+noisy-partial dataset.
 """
 from __future__ import annotations
 # JAX and the core are imported inside the functions that use them: main() sets JAX's precision
@@ -39,7 +41,7 @@ import pathlib
 import sys
 
 from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
-from .methods import METHODS, EvalContext, MethodUnavailable, ego_weights, learned_method, method_label
+from .methods import METHODS, EvalContext, MethodUnavailable, bc_rival, ego_weights, method_label
 from .ros_trials import ROS_POLICY, ros_evaluate
 from .trials import BLOCK_RANGE, SETTINGS, build_egos, draw_trials, evaluate
 
@@ -130,7 +132,7 @@ def main(argv=None) -> int:
     game = RacingGame(n_cars=n_cars, horizon=args.horizon)
     try:
         if args.setting == "bc_rival":
-            rival = closed(learned_method("e2e_bc", game, 1, ctx._replace(subdir="")))  # the drawn theta unused
+            rival = closed(bc_rival(game, ctx))  # the drawn theta unused
         else:
             rival = game_policy(game, 1, None, cost)
         egos = build_egos(methods, game, ctx)

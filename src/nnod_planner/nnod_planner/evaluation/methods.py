@@ -18,6 +18,7 @@ from ..defaults import RIVAL_BLOCK
 EGO_OVERTAKE_WEIGHT = 2.0
 NOMINAL_BLOCK = RIVAL_BLOCK  # the ego's model of the rival's block weight
 CHECKPOINT_HINT = "needs a trained checkpoint (nnod-train, docs/LEARNING.md)"
+BC_RIVAL_FOLDER = "bc_rival"  # the bc_rival setting's rival: an e2e_bc checkpoint selected as a rival
 
 
 class MethodUnavailable(RuntimeError):
@@ -57,17 +58,24 @@ def method_checkpoint(kind: str, ctx: EvalContext) -> pathlib.Path:
     return path
 
 
-def learned_method(kind: str, game, car: int, ctx: EvalContext, guard: bool = True):
-    """The trained `kind` as car `car` (learning.learned_policy); MethodUnavailable without a
-    usable checkpoint."""
+def learned_method(kind: str, game, car: int, ctx: EvalContext, guard: bool = True, folder: str | None = None):
+    """The trained `kind` as car `car` (learning.learned_policy), from the checkpoint folder
+    `folder` (default: the kind's name); MethodUnavailable without a usable checkpoint."""
     from ..costs import CostParams
     from ..learning.checkpoint import CheckpointError
     from ..learning.learned_policy import learned_policy
 
     try:
-        return learned_policy(kind, method_checkpoint(kind, ctx), game, car, ctx.cost or CostParams(), guard=guard)
+        return learned_policy(kind, method_checkpoint(folder or kind, ctx), game, car, ctx.cost or CostParams(),
+                              guard=guard)
     except CheckpointError as e:
         raise MethodUnavailable(f"method {kind!r}: {e}") from None
+
+
+def bc_rival(game, ctx: EvalContext):
+    """The bc_rival setting's rival: an E2E-BC clone of the data's game rival (checkpoint folder
+    BC_RIVAL_FOLDER, selected in the rival role, learning/select.py) as car 1."""
+    return learned_method("e2e_bc", game, 1, ctx._replace(subdir=""), folder=BC_RIVAL_FOLDER)
 
 
 def _game(game, car, ctx: EvalContext):

@@ -9,7 +9,7 @@ import pathlib
 import sys
 import time
 
-from .methods import EvalContext, ego_weights, method_checkpoint
+from .methods import BC_RIVAL_FOLDER, EvalContext, ego_weights, method_checkpoint
 
 ROS_POLICY = {"game": "game", "neural_nod": "neural_nod", "mlp_ig": "mlp_ig", "e2e_bc": "e2e_bc",
               "neural_nod_unguarded": "neural_nod"}
@@ -37,7 +37,7 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
                                              "lockstep_timeout": 120.0}},
            "/ego_planner": {"ros__parameters": ego}}
     if bc_rival:
-        doc["/rival_planner"] = {"ros__parameters": {"checkpoint": str(method_checkpoint("e2e_bc", ctx._replace(subdir="")))}}
+        doc["/rival_planner"] = {"ros__parameters": {"checkpoint": str(method_checkpoint(BC_RIVAL_FOLDER, ctx._replace(subdir="")))}}
     elif theta_r is not None:
         doc["/rival_planner"] = {"ros__parameters": {"weights": np.asarray(theta_r, float).reshape(-1).tolist()}}
     return doc
