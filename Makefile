@@ -49,7 +49,7 @@ EVAL := $(VENV)/bin/nnod-eval --trials 100 --batch 10 --duration 20 --seed 0 --n
 eval: $(STAMP)
 	$(EVAL) --setting id --methods neural_nod,expert,game,nod_prior,neural_nod_unguarded,mlp_ig,e2e_bc --json docs/results/eval_id_100.json
 	$(EVAL) --setting ood --methods neural_nod,mlp_ig,e2e_bc,game,expert --json docs/results/eval_ood_100.json
-	$(EVAL) --setting bc_rival --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_bc_rival_100.json
+	$(EVAL) --setting bc_rival --methods neural_nod,mlp_ig,e2e_bc,game --json docs/results/eval_bc_rival_100.json
 	$(EVAL) --setting noisy_data --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_noisy_data_100.json
 	for s in 1 2; do \
 	  for m in neural_nod mlp_ig; do mkdir -p runs/seedsets/seed$$s; ln -sfn ../../models/expert/$$m/seed$$s runs/seedsets/seed$$s/$$m; done; \
@@ -61,6 +61,10 @@ eval: $(STAMP)
 	for m in game neural_nod mlp_ig e2e_bc; do \
 	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --json docs/results/endurance_thunderhill_$$m.json --out-dir docs/results || exit 1; \
 	done
+	for m in game neural_nod mlp_ig e2e_bc; do for k in 0 1 2; do \
+	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --rival-draw $$k --out-dir docs/results/endurance_drawn \
+	    --json docs/results/endurance_drawn/endurance_thunderhill_$${m}_draw$$k.json || exit 1; \
+	done; done  # rivals drawn as the id evaluation's (three draw seeds)
 	$(VPY) -m nnod_planner.evaluation.figures --out-dir docs/results
 	$(VPY) -m nnod_planner.evaluation.report --results docs/results --doc docs/RESULTS.md
 
@@ -68,11 +72,14 @@ eval: $(STAMP)
 # (expert, seed 0; noisy-partial, seed 1), then every model with training seeds 0, 1, 2 into
 # runs/models/<dataset>/<model>/seed<k> (each selected on closed-loop validation races, the
 # untrained prior a candidate); seed 0 is shipped (models/<m>, models/noisy/<m>), named in
-# its sidecar, whatever it scores. Seeded and resumable (collection per race, training per epoch).
+# its sidecar, whatever it scores; and the bc_rival setting's rival (models/bc_rival, seed 0).
+# Seeded and resumable (collection per race, training per epoch).
 MODELS := src/nnod_planner/nnod_planner/models
 SEEDS ?= 0 1 2
 GAME_TRAIN := --epochs 8 --patience 3 --batch 16 --lr 1e-3 --window 10 --horizon 21 --stride 10 --hidden 256x5 --devices 1
 BC_TRAIN := --epochs 30 --patience 5 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 256x5 --devices 1 --weight-decay 1e-4 --dagger-rounds 2 --dagger-races 20 --dagger-epochs 10
+# the bc_rival setting's rival: E2E-BC on the expert data (no DAgger: the expert relabels the ego), selected as a rival
+BC_RIVAL_TRAIN := --epochs 30 --patience 5 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 256x5 --devices 1 --weight-decay 1e-4 --select-role rival
 models: $(STAMP)
 	$(VENV)/bin/nnod-collect --races 100 --out bags/expert --seed 0 --duration 20 --workers 2
 	$(VENV)/bin/nnod-collect --races 100 --out bags/noisy --seed 1 --duration 20 --noisy --workers 2
@@ -82,6 +89,9 @@ models: $(STAMP)
 	  done; \
 	  $(VENV)/bin/nnod-train --model e2e_bc --data bags/$$d --out runs/models/$$d/e2e_bc/seed$$s $(BC_TRAIN) --seed $$s --resume || exit 1; \
 	done; done
+	$(VENV)/bin/nnod-train --model e2e_bc --data bags/expert --out runs/models/expert/bc_rival/seed0 $(BC_RIVAL_TRAIN) --seed 0 --resume
+	mkdir -p $(MODELS)/bc_rival
+	cp runs/models/expert/bc_rival/seed0/model.* runs/models/expert/bc_rival/seed0/curves.png runs/models/expert/bc_rival/seed0/history.json $(MODELS)/bc_rival/
 	for m in neural_nod mlp_ig e2e_bc; do \
 	  mkdir -p $(MODELS)/$$m $(MODELS)/noisy/$$m; \
 	  cp runs/models/expert/$$m/seed0/model.* runs/models/expert/$$m/seed0/curves.png runs/models/expert/$$m/seed0/history.json $(MODELS)/$$m/; \

@@ -234,7 +234,8 @@ def main(argv=None) -> int:
               f"{lap_len:.0f} m, e = {stall['lateral_offset_m']} m, collided={stall['collided']}, "
               f"off_track={stall['off_track']}, rival {stall['gap_to_rival_m']} m ahead)", file=sys.stderr)
     out_dir.mkdir(parents=True, exist_ok=True)
-    png = out_dir / f"endurance_{pathlib.Path(args.track).stem}_{args.method}.png"
+    drawn = "" if args.rival_draw is None else f"_draw{args.rival_draw}"
+    png = out_dir / f"endurance_{pathlib.Path(args.track).stem}_{args.method}{drawn}.png"
     speed_profile_png(png, log_s, log_v, log_t, passes, lap_time,
                       f"endurance lap, {args.track}: {label}, {len(passes)} overtakes, {crashes + offs} crashes")
     out["figure"] = str(png)

@@ -3,7 +3,8 @@
 Example: python -m nnod_planner.evaluation.report --results docs/results --doc docs/RESULTS.md
 
 Reads docs/results/eval_<setting>_100.json (nnod-eval --json),
-endurance_<track>_<method>.json (nnod-endurance --json) and laps_game.json, laps_learned.json
+endurance_<track>_<method>.json (nnod-endurance --json), endurance_drawn/ (the same with
+--rival-draw K: endurance_<track>_<method>_draw<K>.json) and laps_game.json, laps_learned.json
 (the lap tables, `python -m nnod_planner.evaluation.lap_table`), seeds/eval_id_100_seed<k>.json
 (the same trials with training seed k's checkpoints, `nnod-eval --checkpoint-dir`; seed 0 is
 eval_id_100.json) and rewrites the blocks between
@@ -81,6 +82,29 @@ def endurance_table(results: pathlib.Path, track: str = "thunderhill") -> str:
                 f"{r['lap_length_m']:.0f} m after {r['sim_time_s']:.0f} s")
         rows.append(f"| {NAMES.get(m, m)} | {' | '.join(ps)} | {lap} | {r['overtakes']} | {r['crashes']} | "
                     f"{note}, mean speed {r['ego_mean_speed_mps']:.1f} m/s |")
+    return "\n".join(rows)
+
+
+def endurance_drawn_table(results: pathlib.Path, track: str = "thunderhill") -> str:
+    """Endurance laps with drawn rivals (`nnod-endurance --rival-draw K`): one row per method,
+    its laps over the draw seeds found in <results>/endurance_drawn/endurance_<track>_<m>_draw<K>.json."""
+    rows = ["| method | draw seeds | lap times | overtakes (each seed) | crashes (each seed) | finished |",
+            "|---|---|---|---|---|---|"]
+    folder = results / "endurance_drawn"
+    for m in ("neural_nod", "mlp_ig", "e2e_bc", "game"):
+        runs = sorted(folder.glob(f"endurance_{track}_{m}_draw*.json"),
+                      key=lambda f: int(f.stem.rsplit("draw", 1)[1]))
+        if not runs:
+            rows.append(f"| {NAMES.get(m, m)} | not run | | | | |")
+            continue
+        rs = [json.loads(f.read_text()) for f in runs]
+        seeds = ", ".join(str(r["rivals"]["draw_seed"]) for r in rs)
+        laps = ", ".join(f"{r['lap_time_s']:.1f} s" if r.get("finished") else "DNF" for r in rs)
+        ov = [r["overtakes"] for r in rs]
+        mean_ov = sum(ov) / len(ov)
+        cr = [r["crashes"] for r in rs]
+        rows.append(f"| {NAMES.get(m, m)} | {seeds} | {laps} | {', '.join(map(str, ov))} (mean {mean_ov:.1f}) | "
+                    f"{', '.join(map(str, cr))} | {sum(bool(r.get('finished')) for r in rs)} / {len(rs)} |")
     return "\n".join(rows)
 
 
@@ -164,6 +188,8 @@ def main(argv=None) -> int:
         for setting in PAPER:
             text = replace_block(text, setting, eval_table(results, setting))
         text = replace_block(text, "endurance", endurance_table(results))
+        if "<!-- table:endurance_drawn -->" in text:  # optional, as the lap table
+            text = replace_block(text, "endurance_drawn", endurance_drawn_table(results))
         if "<!-- table:laps -->" in text:  # optional: a document may leave the lap table out
             text = replace_block(text, "laps", lap_table(results))
         if "<!-- table:seeds_id -->" in text:  # optional, as the lap table
