@@ -63,6 +63,26 @@ def test_progress_counts_laps_across_the_start_line(default_track):
     assert float(st.position[0]) > L  # the ego's track position keeps growing past the line
 
 
+def test_a_start_across_the_start_line_keeps_who_is_ahead(default_track):
+    L = float(default_track.length)
+    # the ego 5 m before the line, the rival 10 m ahead of it (5 m after the line)
+    q = jnp.stack([car_at(default_track, L - 5.0, 0.0, 10.0), car_at(default_track, 5.0, 0.0, 10.0)])
+    st = init_race(default_track, q)
+    assert float(st.position[1] - st.position[0]) == pytest.approx(10.0, abs=0.05)
+    assert float(outcome(st, st).leading_distance) == pytest.approx(-10.0, abs=0.05)
+    # the rival 10 m behind an ego just past the line
+    q = jnp.stack([car_at(default_track, 5.0, 0.0, 10.0), car_at(default_track, L - 5.0, 0.0, 10.0)])
+    assert float(outcome(*[init_race(default_track, q)] * 2).leading_distance) == pytest.approx(10.0, abs=0.05)
+    # on the line itself (s = 0 may read as s = L): the endurance start on Thunderhill
+    th = trk.load_track("thunderhill")
+    st = init_race(th, grid_start(th, 0.0, jnp.array([0.0, 30.0]), jnp.zeros(2), jnp.full(2, 15.0)))
+    assert float(st.position[1] - st.position[0]) == pytest.approx(30.0, abs=0.05)
+    # elsewhere the start positions are the arc lengths, bit for bit
+    s = np.array([[100.0, 130.5, 90.25], [3000.0, 3010.0, 2990.0]])
+    np.testing.assert_array_equal(race.start_positions(s, L), s)
+    np.testing.assert_array_equal(race.start_positions(np.array([3370.0, 2.0]), L), [3370.0, 2.0 + L])
+
+
 def test_overtake_event_and_the_papers_outcomes(default_track):
     # ego 10 m behind at 30 m/s, rival at 10 m/s in the other lane: the ego passes
     q = jnp.stack([car_at(default_track, 200.0, 2.5, 30.0), car_at(default_track, 210.0, -2.5, 10.0)])
@@ -100,3 +120,19 @@ def test_headless_races_vmap_over_starts(default_track):
     single = run_race(default_track, starts[1], (coast, coast), 20)
     np.testing.assert_allclose(batched.q[1], single.q, atol=1e-9)
     np.testing.assert_allclose(batched.outcome.leading_distance[1], single.outcome.leading_distance, atol=1e-9)
+
+
+def test_the_launchers_fallback_outcome_unwraps_the_start_like_the_sim():
+    """nnod-race's own outcome (when the sim wrote no summary) reads positions as the sim does:
+    a rival 10 m ahead across the start/finish line is ahead."""
+    from types import SimpleNamespace
+
+    from nnod_planner.launch_monitor import Monitor
+
+    L = 3372.3
+    first = SimpleNamespace(x=np.zeros((2, 4)), s=np.array([L - 5.0, 5.0]), progress=np.zeros(2),
+                            status=np.zeros(2, int), cars=("ego", "rival"), stamp_ns=0)
+    last = SimpleNamespace(x=np.zeros((2, 4)), s=np.array([25.0, 10.0]), progress=np.array([30.0, 5.0]),
+                           status=np.zeros(2, int), cars=("ego", "rival"), stamp_ns=int(3e9))
+    out = Monitor.summary_from_states(SimpleNamespace(first=first, last=last), L)
+    assert out["overtook"] and out["leading_distance_m"] == pytest.approx(15.0)

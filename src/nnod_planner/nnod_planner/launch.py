@@ -91,6 +91,16 @@ def parse_args(argv=None):
     return a
 
 
+def track_length(name: str | None) -> float | None:
+    """Lap length (m) of track `name` (None: the sim's default track); None if it does not load."""
+    from race_sim.track import load_track
+
+    try:
+        return float(load_track(name or "default").length)
+    except (OSError, ValueError):
+        return None
+
+
 def race_plan(a) -> tuple[list[str], dict, dict[str, list[str]]]:
     """(cars, params YAML document, {child name: extra ROS args}) for the arguments."""
     rivals = ["rival"] if a.rivals == 1 else [f"rival{k}" for k in range(1, a.rivals + 1)]
@@ -287,7 +297,7 @@ def main(argv=None) -> int:
             except ValueError:
                 summary = None
         if summary is None:
-            summary = monitor.summary_from_states()
+            summary = monitor.summary_from_states(track_length(a.track))
         if summary is not None:
             if handled and not outcome:
                 outcome = {"ended": "node_died", "dead_nodes": sorted(handled)}

@@ -74,16 +74,20 @@ class Monitor:
         except ValueError:
             pass
 
-    def summary_from_states(self) -> dict | None:
+    def summary_from_states(self, length: float | None = None) -> dict | None:
         """Outcome (race_sim.race.outcome) from the first and last states seen (positions
-        s_init + progress with s_init = s - progress of the first state)."""
+        s_init + progress with s_init = s - progress of the first state, each car within half a
+        lap of the ego as the sim has them (`race.start_positions`) if the lap `length` (m) is
+        given)."""
         from nnod_msgs_py.wrappers import CarStatus
-        from race_sim.race import RaceState, outcome
+        from race_sim.race import RaceState, outcome, start_positions
 
         if self.first is None or self.last is None or len(self.last.cars) < 2:
             return None
         f, l = self.first, self.last
         s_init = f.s - f.progress
+        if length is not None:
+            s_init = start_positions(s_init, length)
 
         def state(m):
             st = np.asarray(m.status, int)

@@ -8,7 +8,8 @@ RaceState (all arrays; car 0 is the ego):
   off_track [N]   bool, ever completely off the track (no wheel inside the limits)
   overtakes [N]   int, times the ego passed this car (ego's own entry is 0)
   t [] int        tick count
-The track position of a car is s_init + progress; "ahead" compares those.
+The track position of a car is s_init + progress (s_init: `start_positions`, each car within half
+a lap of the ego); "ahead" compares those.
 """
 from __future__ import annotations
 
@@ -62,12 +63,25 @@ class StepEvents(NamedTuple):
 
 
 @trk.host_jit
+def start_positions(s, length):
+    """Track positions at a race's start of cars at arc lengths s [..., N] (m, in [0, length)):
+    each car within half a lap of the ego (car 0), so that a start across the start/finish
+    line keeps who is ahead (a rival 30 m ahead of an ego at s = length - 1e-9 is at
+    length + 30 m, not at 30 m). Equal to s, bit for bit, where no car is more than half a lap
+    from the ego. Works on numpy and JAX arrays."""
+    d = s - s[..., :1]
+    half = 0.5 * length
+    return s + length * ((d < -half) * 1.0 - (d > half) * 1.0)
+
+
 def init_race(track: trk.Track, q0: jax.Array) -> RaceState:
-    """Race state at t = 0 from physical states q0 [N, 4]."""
+    """Race state at t = 0 from physical states q0 [N, 4]; track positions from
+    `start_positions`."""
     s, _ = trk.frenet(track, q0[:, :2])
     N = q0.shape[0]
     z = jnp.zeros((N,), bool)
-    return RaceState(q0, jnp.zeros((N,), q0.dtype), s, s, z, z, jnp.zeros((N,), jnp.int32), jnp.array(0))
+    return RaceState(q0, jnp.zeros((N,), q0.dtype), s, start_positions(s, track.length), z, z,
+                     jnp.zeros((N,), jnp.int32), jnp.array(0))
 
 
 def wheels_outside(track: trk.Track, q: jax.Array, vp: VehicleParams = VehicleParams()) -> jax.Array:
