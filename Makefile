@@ -55,6 +55,10 @@ eval: $(STAMP)
 	  for m in neural_nod mlp_ig; do mkdir -p runs/seedsets/seed$$s; ln -sfn ../../models/expert/$$m/seed$$s runs/seedsets/seed$$s/$$m; done; \
 	  $(EVAL) --setting id --methods neural_nod,mlp_ig --checkpoint-dir runs/seedsets/seed$$s --json docs/results/seeds/eval_id_100_seed$$s.json || exit 1; \
 	done  # training seeds 1, 2 (`make models`) on the same trials: the seed table
+	for s in 1 2; do \
+	  for m in neural_nod mlp_ig; do mkdir -p runs/seedsets_noisy/seed$$s/noisy; ln -sfn ../../../models/noisy/$$m/seed$$s runs/seedsets_noisy/seed$$s/noisy/$$m; done; \
+	  $(EVAL) --setting noisy_data --methods neural_nod,mlp_ig --checkpoint-dir runs/seedsets_noisy/seed$$s --json docs/results/seeds/eval_noisy_data_100_seed$$s.json || exit 1; \
+	done  # the same for the noisy-partial models
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods game --scales 0.7,1.0 --random 20 --json docs/results/laps_game.json --no-progress  # resumable
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods neural_nod,mlp_ig,e2e_bc --scales 0.7 --random 0 --json docs/results/laps_learned.json --no-progress

@@ -192,8 +192,9 @@ def main(argv=None) -> int:
             text = replace_block(text, "endurance_drawn", endurance_drawn_table(results))
         if "<!-- table:laps -->" in text:  # optional: a document may leave the lap table out
             text = replace_block(text, "laps", lap_table(results))
-        if "<!-- table:seeds_id -->" in text:  # optional, as the lap table
-            text = replace_block(text, "seeds_id", seed_table(results, "id"))
+        for setting in PAPER:  # optional, as the lap table: seeds_id, seeds_noisy_data, ...
+            if f"<!-- table:seeds_{setting} -->" in text:
+                text = replace_block(text, f"seeds_{setting}", seed_table(results, setting))
     except (OSError, ValueError) as e:
         print(f"nnod-report: {doc}: {e}", file=sys.stderr)
         return 2

@@ -25,9 +25,9 @@ import numpy as np
 from race_sim.runner import run_race
 
 from ..costs import CostParams
-from ..evaluation.trials import draw_trials
 from ..evaluation.methods import ego_weights
 from ..evaluation.metrics import race_metrics
+from ..evaluation.trials import draw_trials
 from ..planner_step import game_policy
 from ..racing_game import RacingGame
 from .learned_policy import model_policy
