@@ -72,6 +72,8 @@ def drawn_rivals(inner, track, seed: int, n: int = MAX_RIVALS):
     import jax
     import jax.numpy as jnp
 
+    from race_sim.runner import Policy
+
     from ..scenario import draw_scenario
 
     sc = jax.vmap(lambda k: draw_scenario(jax.random.fold_in(jax.random.PRNGKey(seed), k), track, 2))(jnp.arange(n))
@@ -88,8 +90,6 @@ def drawn_rivals(inner, track, seed: int, n: int = MAX_RIVALS):
         m = jax.tree_util.tree_map(lambda a, b: jnp.where(jumped, a, b), inner.init(thetas[k], state.q, track), m)
         u, m, info = inner.act(thetas[k], m, state, track)
         return u, (m, k, pos), info
-
-    from race_sim.runner import Policy
 
     return Policy(init, act), {k: sc[k] for k in ("block", "lane", "inside")}
 
