@@ -62,7 +62,6 @@ class StepEvents(NamedTuple):
     lap: jax.Array  # crossed the start/finish line forwards
 
 
-@trk.host_jit
 def start_positions(s, length):
     """Track positions at a race's start of cars at arc lengths s [..., N] (m, in [0, length)):
     each car within half a lap of the ego (car 0), so that a start across the start/finish
@@ -74,6 +73,7 @@ def start_positions(s, length):
     return s + length * ((d < -half) * 1.0 - (d > half) * 1.0)
 
 
+@trk.host_jit
 def init_race(track: trk.Track, q0: jax.Array) -> RaceState:
     """Race state at t = 0 from physical states q0 [N, 4]; track positions from
     `start_positions`."""
