@@ -321,8 +321,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
                                   role=cfg.select_role)
         pick = select(table)
         chosen = cands[pick]
-        side["selection"] = dict(chosen=pick, role=cfg.select_role, seed=VAL_SEED, races=cfg.select_races, duration_s=cfg.select_duration,
-                                 candidates=selection_summary(table), seconds=time.perf_counter() - t0)
+        side["selection"] = dict(chosen=pick, role=cfg.select_role, seed=VAL_SEED, races=cfg.select_races,
+                                 duration_s=cfg.select_duration, candidates=selection_summary(table), seconds=time.perf_counter() - t0)
         summary["selection"] = side["selection"]
         if progress:
             print(f"{cfg.model}: selected {pick!r} on {cfg.select_races} closed-loop races: " + ", ".join(
@@ -400,7 +400,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                       stride=a.stride, batch=a.batch, epochs=a.epochs, lr=a.lr, clip=a.clip, seed=a.seed,
                       val_frac=a.val_frac, patience=a.patience, max_iter=a.max_iter, restarts=a.restarts, carry=a.carry,
                       weight_decay=a.weight_decay, select_races=a.select_races, select_duration=a.select_duration,
-                      select_role=a.select_role,                       dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races, dagger_epochs=a.dagger_epochs,
+                      select_role=a.select_role, dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races,
+                      dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
                       feedforward=a.feedforward)
     try:
