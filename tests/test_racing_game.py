@@ -213,3 +213,35 @@ def test_alat_dev_weight_is_per_car_and_off_by_default(thunderhill):
         w = rc.weights(x, 0, GameArgs(track=thunderhill, s0=jnp.zeros(2), cost=cost))
         assert (float(w[0, k0]), float(w[1, k1])) == want
         assert float(w[0, k1]) == 0.0 and float(w[1, k0]) == 0.0  # each car pays only its own term
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_footprint_circles_cover_the_car_and_set_the_side_by_side_clearance(n):
+    """costs.footprint_cover(n): every point of the 5 x 2 m footprint lies inside one of the n
+    circles; the proximity residual then asks a car alongside for 2 r + margin between centres
+    (3.8 m with today's two circles, less with more circles), and its layout has n^2 pairs."""
+    import jax.numpy as jnp
+
+    from nnod_planner.costs import CostParams, GameArgs, _circles, _term_layout, footprint_cover, racing_cost
+    from race_sim.track import load_track
+
+    off, rad = footprint_cover(n)
+    p = CostParams(prox_offset=off, prox_radius=rad)
+    c = np.asarray(_circles(jnp.array([0.0, 0.0, 0.0, 10.0]), p, n))
+    gx, gy = np.meshgrid(np.linspace(-2.5, 2.5, 51), np.linspace(-1.0, 1.0, 21))
+    pts = np.stack([gx.ravel(), gy.ravel()], 1)
+    d = np.min(np.linalg.norm(pts[:, None] - c[None], axis=-1), axis=1)
+    assert d.max() <= rad + 1e-9
+    if n == 2:
+        assert (off, round(rad, 2)) == (1.25, 1.6)
+    names = _term_layout(2, n)[0]
+    assert sum(".prox" in m for m in names) == n * n
+    track = load_track("default")
+    rc = racing_cost(2, circles=n)
+    prox = [i for i, m in enumerate(names) if ".prox" in m]
+    d_safe = 2 * rad + p.prox_margin
+    for lateral, penalised in ((d_safe - 0.05, True), (d_safe + 0.05, False)):
+        q = jnp.array([0.0, 0.0, 0.0, 10.0, 0.0, lateral, 0.0, 10.0])
+        x = jnp.concatenate([q, jnp.zeros(8)])
+        r = np.asarray(rc.residuals(x, jnp.zeros((2, 2)), 0, GameArgs(track, jnp.zeros(2), p)))[prox]
+        assert (r.max() > 0) == penalised

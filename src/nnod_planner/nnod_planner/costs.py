@@ -127,8 +127,9 @@ class CostParams(NamedTuple):
     alat_margin: float = 0.5  # m/s^2
     speed_limit: float = 10.0  # on hinge(v - v_max)^2 and hinge(v_min - v)^2
     prox: float = 2000.0  # ego's collision penalty on hinge(d_safe - d)^2
-    prox_radius: float = 1.6  # m, two circles per car at +-prox_offset along the heading (cover the 5 x 2 m footprint)
-    prox_offset: float = 1.25  # m
+    prox_radius: float = 1.6  # m, RacingGame.prox_circles circles per car (two: at +-prox_offset along the
+    # heading, covering the 5 x 2 m footprint)
+    prox_offset: float = 1.25  # m, half the spacing of the circles (footprint_cover gives both for n circles)
     prox_margin: float = 0.6  # m
     lane: float = 20.0  # scale of the inside / outside terms (2 x contour, as KLGame: 100 vs 50)
     overtake_cap: float = 20.0  # m
@@ -146,15 +147,24 @@ class GameArgs(NamedTuple):
     Z: jax.Array | None = None  # [T+1, N, K] cost weights along the plan (RacingGame.weights of the opinions)
 
 
-def _circles(q, p: CostParams):
-    """Centres of a car's two collision circles. q [4] -> [2, 2]."""
+def footprint_cover(n: int, vp: VehicleParams = VehicleParams()) -> tuple[float, float]:
+    """(prox_offset, prox_radius) (m) of n equal circles along the heading that just cover the
+    car's length x width footprint: centres (n - 1 - 2k) * offset, offset = length / (2n),
+    radius = hypot(offset, width / 2). n = 2: (1.25, 1.6008); CostParams' 1.6 is that, rounded."""
+    off = vp.length / (2 * n)
+    return off, float(np.hypot(off, vp.width / 2))
+
+
+def _circles(q, p: CostParams, n: int = 2):
+    """Centres of a car's n collision circles, front first, 2 prox_offset apart. q [4] -> [n, 2]."""
     h = jnp.stack([jnp.cos(q[2]), jnp.sin(q[2])])
-    return q[None, :2] + jnp.array([[1.0], [-1.0]]) * p.prox_offset * h[None]
+    k = jnp.array(np.array(n - 1 - 2 * np.arange(n), float)[:, None])
+    return q[None, :2] + k * p.prox_offset * h[None]
 
 
-def _term_layout(n_cars: int):
-    """Static layout of the residual vector: per-car blocks, then ego-vs-rival terms.
-    Returns (names, kinds) tuples of the K residuals."""
+def _term_layout(n_cars: int, circles: int = 2):
+    """Static layout of the residual vector: per-car blocks, then ego-vs-rival terms (3 option
+    terms and circles^2 proximity pairs). Returns (names, kinds) tuples of the K residuals."""
     names, kinds = [], []
     per_car = [("contour", SQUARE), ("speed", SQUARE), ("progress", LINEAR), ("accel", SQUARE),
                ("steer", SQUARE), ("alat_hi", HINGE_SQ), ("alat_lo", HINGE_SQ), ("edge_left", HINGE_SQ),
@@ -164,22 +174,22 @@ def _term_layout(n_cars: int):
             names.append(f"{c}.{nm}")
             kinds.append(kd)
     for j in range(1, n_cars):
-        names += [f"0-{j}.overtake", f"0-{j}.follow", f"{j}-0.block"] + [f"0-{j}.prox{k}" for k in range(4)]
-        kinds += [LINEAR, LINEAR, SQUARE] + [HINGE_SQ] * 4
+        names += [f"0-{j}.overtake", f"0-{j}.follow", f"{j}-0.block"] + [f"0-{j}.prox{k}" for k in range(circles**2)]
+        kinds += [LINEAR, LINEAR, SQUARE] + [HINGE_SQ] * circles**2
     return tuple(names), tuple(kinds)
 
 
 N_PER_CAR = 14
-N_PER_PAIR = 7
 
 
-def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCost:
-    """The racing game's ResidualCost for n_cars cars.
+def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int = 2) -> ResidualCost:
+    """The racing game's ResidualCost for n_cars cars, each car's collision footprint `circles`
+    circles (CostParams.prox_offset / prox_radius; footprint_cover gives an exact cover).
 
     The game state is x = (physical states [N*4], opinions z [N*K]); controls u [N, 2];
     args is a GameArgs. Player i's option weights are read from z[i], so they follow the plan.
     """
-    names, kinds = _term_layout(n_cars)
+    names, kinds = _term_layout(n_cars, circles)
     N = n_cars
     nx = 4 * N
 
@@ -209,7 +219,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
             alat - q[:, 3] ** 2 * tp.kappa_race,
         ], axis=1)  # [N, N_PER_CAR]
         pairs = []
-        c0 = _circles(q[0], p)
+        c0 = _circles(q[0], p, circles)
         d_safe = 2 * p.prox_radius + p.prox_margin
         for j in range(1, N):
             ds = trk.wrap_ds(args.track, s[0] - s[j])
@@ -220,9 +230,9 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
             # below it, in value and derivative; elsewhere it is bit for bit what it was.
             live = gate > jnp.finfo(gate.dtype).tiny
             root_gate = jnp.where(live, jnp.sqrt(jnp.where(live, gate, 1.0)), 0.0)
-            cj = _circles(q[j], p)
+            cj = _circles(q[j], p, circles)
             diff = c0[:, None, :] - cj[None, :, :]
-            dist = jnp.sqrt(jnp.sum(diff**2, -1) + 1e-6).reshape(4)
+            dist = jnp.sqrt(jnp.sum(diff**2, -1) + 1e-6).reshape(circles**2)
             pairs.append(jnp.concatenate([
                 jnp.stack([
                     p.overtake_cap - jnp.clip(ds, -2 * p.overtake_cap, p.overtake_cap),
@@ -233,7 +243,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
             ]))
         return jnp.concatenate([car.reshape(-1)] + pairs)
 
-    fixed_sel, z_sel = _weight_selectors(N, len(kinds))
+    fixed_sel, z_sel = _weight_selectors(N, len(kinds), circles)
     alat_sel = np.zeros((N, len(kinds), N))  # car c's alat_dev slot <- CostParams.alat_dev[c]
     for c in range(N):
         alat_sel[c, c * N_PER_CAR + 13, c] = 1.0
@@ -253,7 +263,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCos
     return ResidualCost(residuals, weights, kinds, n_res=nx)
 
 
-def _weight_selectors(N: int, K: int):
+def _weight_selectors(N: int, K: int, circles: int = 2):
     """Constant tensors mapping cost parameters and opinions to the weight matrix [N, K].
     Returns fixed_sel [9, N, K] (contour, speed, progress, accel, steer, alat, edge,
     speed_limit, prox) and (unused, lane_sel, option_sel), each [N, K, N*K_OPTIONS]: lane terms
@@ -270,10 +280,10 @@ def _weight_selectors(N: int, K: int):
         lane[c, o + 11, c * K_OPTIONS + inside] = 1.0
         lane[c, o + 12, c * K_OPTIONS + outside] = 1.0
     for j in range(1, N):
-        o = N * N_PER_CAR + (j - 1) * N_PER_PAIR
+        o = N * N_PER_CAR + (j - 1) * (3 + circles**2)
         opt[0, o, 0] = 1.0  # ego overtake
         opt[0, o + 1, 1] = 1.0  # ego follow
         opt[j, o + 2, j * K_OPTIONS + 0] = 1.0  # rival j block
-        fixed[8, 0, o + 3:o + 7] = 1.0  # ego proximity
+        fixed[8, 0, o + 3:o + 3 + circles**2] = 1.0  # ego proximity
     return fixed, (None, lane, opt)
 

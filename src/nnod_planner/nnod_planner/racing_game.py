@@ -54,6 +54,7 @@ class RacingGame(NamedTuple):
     tol: float = 5e-3
     vehicle: VehicleParams = VehicleParams()
     weight_map: str = "identity"  # opinions -> weights: "identity" (the paper's z = theta) | "bounded"
+    prox_circles: int = 2  # collision circles per car (costs.racing_cost; CostParams.prox_offset / prox_radius)
 
     @property
     def nx(self) -> int:
@@ -127,10 +128,10 @@ class RacingGame(NamedTuple):
         return _initial_controls(self, track, q)
 
 
-def planned_cost(n_cars: int, vp: VehicleParams = VehicleParams()) -> ResidualCost:
+def planned_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int = 2) -> ResidualCost:
     """The racing cost over physical states x [N*4], every player's option weights read
     from the opinion trajectory args.Z [T+1, N, K] at step t (module docstring)."""
-    rc = racing_cost(n_cars, vp)
+    rc = racing_cost(n_cars, vp, circles)
     nq = 4 * n_cars
 
     def weights(x, t, args: GameArgs):
@@ -144,7 +145,7 @@ def _solve_impl(game: RacingGame, track, q, z, U0, cost, nod):
     s0, _ = trk.frenet(track, q[:, :2])
     args = GameArgs(track=track, s0=s0, cost=cost, nod=nod, Z=game.weights(Z))
     sol = solve_game(
-        game.physical_dynamics, planned_cost(game.n_cars, game.vehicle), q.reshape(-1), U0, args,
+        game.physical_dynamics, planned_cost(game.n_cars, game.vehicle, game.prox_circles), q.reshape(-1), U0, args,
         project_u=game.project_u, max_iter=game.max_iter, tol=game.tol,
     )
     return sol._replace(X=jnp.concatenate([sol.X, Z.reshape(Z.shape[0], -1).astype(sol.X.dtype)], -1))

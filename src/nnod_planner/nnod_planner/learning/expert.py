@@ -72,18 +72,18 @@ class ExpertInfo(NamedTuple):
     plan: jax.Array  # [N, T+1, 4]
 
 
-def plan_score(track, X, q_dim: int, cost: CostParams, cfg: ExpertConfig):
+def plan_score(track, X, q_dim: int, cost: CostParams, cfg: ExpertConfig, circles: int = 2):
     """Score of one plan X [T+1, nx] (module docstring) -> (J [], unsafe [] bool)."""
     q = X[:, :q_dim].reshape(X.shape[0], -1, 4)
     s, e = trk.frenet(track, q[:, :, :2].reshape(-1, 2))
     s, e = s.reshape(q.shape[:2]), e.reshape(q.shape[:2])
     tp = trk.lookup(track, s[:, 0])
     off = jnp.any((e[:, 0] > tp.w_left - cfg.edge_margin) | (e[:, 0] < -(tp.w_right - cfg.edge_margin)))
-    c0 = jax.vmap(lambda x: _circles(x, cost))(q[:, 0])  # [T+1, 2, 2]
+    c0 = jax.vmap(lambda x: _circles(x, cost, circles))(q[:, 0])  # [T+1, circles, 2]
     d_safe = 2 * cost.prox_radius + cfg.safety_margin
     close = jnp.zeros((), bool)
     for j in range(1, q.shape[1]):
-        cj = jax.vmap(lambda x: _circles(x, cost))(q[:, j])
+        cj = jax.vmap(lambda x: _circles(x, cost, circles))(q[:, j])
         d = jnp.sqrt(jnp.sum((c0[:, :, None] - cj[:, None]) ** 2, -1))
         close = close | jnp.any(d < d_safe)
     lead = trk.wrap_ds(track, s[-1, 0] - s[-1, 1])  # over rival 1, as the race is scored
@@ -109,7 +109,7 @@ def expert_policy(game: RacingGame, cost: CostParams = CostParams(), cfg: Expert
         qs = jnp.where(jnp.isfinite(q), q, 0.0)
         thetas = jnp.where(mask, cfg.thetas(jnp.asarray(theta_r, q.dtype)), 0.0)
         sols = jax.vmap(lambda th, U0: game.solve(track, q, th, U0, cost))(thetas, U)
-        J_now, unsafe = jax.vmap(lambda X: plan_score(track, X, nq, cost, cfg))(sols.X)
+        J_now, unsafe = jax.vmap(lambda X: plan_score(track, X, nq, cost, cfg, game.prox_circles))(sols.X)
         ok = jax.vmap(lambda X, Uc: jnp.all(jnp.isfinite(X)) & jnp.all(jnp.isfinite(Uc)))(sols.X, sols.U)
         J_now = jnp.where(ok, J_now + jnp.asarray(cfg.option_cost, J_now.dtype), jnp.inf)
         a = cfg.smoothing
