@@ -72,6 +72,31 @@ def test_trials_are_seeded_and_independent_of_their_number():
     assert np.all(np.asarray(th0[:, 1, 1:3]) == 0) and np.any(np.asarray(th4[:, 1, 1:3]) > 0)
 
 
+
+def test_settled_starts_put_the_ego_at_the_following_gap_behind_the_same_rival():
+    """--start settled: the rival keeps its drawn arc length, both cars sit on the racing line,
+    heading along the track, at the rival's target speed, the ego 10 m behind; weights unchanged."""
+    from race_sim import track as trk
+    from race_sim.track import load_track
+
+    track = load_track("default")
+    q, th, b = draw_trials(7, 4, track, "id")
+    qs, ths, bs = draw_trials(7, 4, track, "id", start="settled", rival_v_scale=0.5)
+    np.testing.assert_array_equal(np.asarray(ths), np.asarray(th))
+    np.testing.assert_array_equal(np.asarray(bs), np.asarray(b))
+    for k in range(4):
+        s_drawn, _ = trk.frenet(track, q[k, 1, :2])
+        s, e = trk.frenet(track, qs[k, :, :2])
+        tp = trk.lookup(track, s)
+        assert abs(float(trk.wrap_ds(track, s[1] - s_drawn))) < 0.05
+        assert abs(float(trk.wrap_ds(track, s[1] - s[0])) - 10.0) < 0.1
+        np.testing.assert_allclose(np.asarray(e), np.asarray(tp.e_race), atol=0.05)
+        v_r = 0.5 * float(trk.lookup(track, s[1]).v_ref)
+        np.testing.assert_allclose(np.asarray(qs[k, :, 3]), [v_r, v_r], rtol=1e-3)
+    assert not np.allclose(np.asarray(qs[:, :, 3]), np.asarray(q[:, :, 3]))
+    with pytest.raises(ValueError, match="start must be one of"):
+        draw_trials(7, 1, track, "id", start="parked")
+
 def test_learned_methods_load_checkpoints(tmp_path):
     """The shipped checkpoints build every learned method; a missing folder or a corrupt file
     is a MethodUnavailable that names it."""
@@ -100,6 +125,8 @@ def test_learned_methods_load_checkpoints(tmp_path):
         assert main(["--methods", "game", "--alat-dev", bad]) == 2, bad
     for bad in ("1", "1,0", "-1,1", "0,nan", "a,b"):
         assert main(["--methods", "game", f"--rival-lane={bad}"]) == 2, bad
+    for bad in (["--ego-circles", "1"], ["--ego-circles", "7"], ["--ego-circles", "3", "--ros"]):
+        assert main(["--methods", "game", *bad]) == 2, bad
 
 
 def test_four_race_evaluation_end_to_end(tmp_path, capsys):
@@ -182,6 +209,29 @@ def test_report_seed_table_means_over_the_training_seeds(tmp_path):
     assert "| Neural NOD | 0 | 90 % | 50 % | 30.0 | - |" in text and "| Neural NOD | 2 | 80 % | 70 % | 40.0 | - |" in text
     assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 %-90 %) | 60 % (50 %-70 %) | 35.0 (30.0-40.0) | |" in text
     assert "fixed-weight game" not in text
+
+
+def test_report_settled_table_has_a_row_per_track_and_method(tmp_path):
+    """The settled table reads every settled/eval_settled_<track>.json: one row per track and
+    method with its intervals and the paired p-values against Neural NOD (none for itself)."""
+    from nnod_planner.evaluation import report
+
+    res = tmp_path / "results"
+    assert "not run" in report.settled_table(res)
+    (res / "settled").mkdir(parents=True)
+    met = {"SR": 1.0, "SR_ci95": [0.9, 1.0], "OR": 0.25, "OR_ci95": [0.1, 0.4], "AELD_mean": 12.5,
+           "AELD_std": 2.0, "n_collided": 1, "n_off_track": 0}
+    for t in ("default", "thunderhill"):
+        (res / "settled" / f"eval_settled_{t}.json").write_text(json.dumps({
+            "config": {"trials": 50, "seed": 0, "duration": 30.0, "track": t},
+            "methods": {"neural_nod": {"metrics": met}, "game": {"metrics": met}},
+            "mcnemar_vs_neural_nod": {"game": {"SR": {"p": 1.0}, "OR": {"p": 0.03125}}}}))
+    text = report.settled_table(res)
+    assert "50 paired trials per track" in text and "races of 30.0 s" in text
+    for t in ("default", "thunderhill"):
+        assert f"| {t} | Neural NOD | 100 % [90, 100] | 25 % [10, 40] | 12.5 +- 2.0 | 1 / 0 | - |" in text
+        game_row = f"| {t} | fixed-weight game (ours only) | 100 % [90, 100] | 25 % [10, 40] | 12.5 +- 2.0 | 1 / 0 |"
+        assert game_row + " 1 / 0.031 |" in text
 
 
 def test_endurance_drawn_rivals_take_the_next_draw_at_each_respawn():

@@ -20,6 +20,10 @@ Methods (METHODS, each `(game, car, ctx) -> Policy`):
   nod_prior   the untrained Neural NOD (its prior: the fixed-weight game's weights as a stable
               opinion equilibrium, networks.prior_params): what neural_nod is without learning
   expert      the demonstrator (learning.expert): it knows the rival's weights; the ceiling
+--start settled keeps each trial's rival and weights but starts the ego settled behind it (10 m,
+both on the racing line at the rival's speed: trials.settled_start), which measures passing from
+following, the endurance lap's skill; --ego-circles N gives every ego planner's game N collision
+circles per car (costs.footprint_cover) instead of 2.
 With --ros every trial is a lockstep `nnod-race` instead (the trial's start as the sim's
 initial_state, the same weights, checkpoints and speed scales as parameters): the same races
 through the ROS nodes, one at a time, for checking that both paths give the same metrics.
@@ -43,7 +47,7 @@ import sys
 from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
 from .methods import METHODS, EvalContext, MethodUnavailable, bc_rival, ego_weights, method_label
 from .ros_trials import ROS_POLICY, ros_evaluate
-from .trials import BLOCK_RANGE, SETTINGS, build_egos, draw_trials, evaluate
+from .trials import BLOCK_RANGE, SETTINGS, STARTS, build_egos, draw_trials, evaluate
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,6 +70,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rival-lane", default=None, metavar="LO,HI",
                     help="the rival's lane-preference weight ~ U[LO, HI] (default: the data's, 0,1; 0,0: a rival "
                          "that holds the racing line; starts and block weights unchanged)")
+    ap.add_argument("--start", choices=STARTS, default="random",
+                    help="random: the drawn start (default); settled: the ego 10 m behind the rival, both on the "
+                         "racing line at the rival's speed (trials.settled_start; the same rivals): passing from "
+                         "following, as in the endurance lap")
+    ap.add_argument("--ego-circles", type=int, default=2, metavar="N",
+                    help="collision circles per car in the ego planners' games (costs.footprint_cover: an exact "
+                         "cover of the footprint with the same margin; 2, the default, is today's planner); the "
+                         "rival's game keeps 2")
     ap.add_argument("--checkpoint-dir", help="trained checkpoints (<dir>/<method>/, noisy_data: <dir>/noisy/<method>/); "
                     "default: the shipped nnod_planner/models")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
@@ -100,7 +112,7 @@ def main(argv=None) -> int:
     from ..cli import load_track_or_none
     from race_sim.runner import closed
 
-    from ..costs import CostParams
+    from ..costs import CostParams, footprint_cover
     from ..planner_step import game_policy
     from ..racing_game import RacingGame
     from .metrics import TABLE_HEADER, format_row, mcnemar, race_metrics
@@ -126,22 +138,34 @@ def main(argv=None) -> int:
         except ValueError:
             print(f"{prog}: --rival-lane wants LO,HI with 0 <= LO <= HI, got {args.rival_lane!r}", file=sys.stderr)
             return 2
+    if not 2 <= args.ego_circles <= 6:
+        print(f"{prog}: --ego-circles wants 2..6, got {args.ego_circles}", file=sys.stderr)
+        return 2
+    if args.ros and args.ego_circles != 2:
+        print(f"{prog}: --ego-circles runs headless only (the planner node plays 2 circles)", file=sys.stderr)
+        return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]),
                       alat_dev=jnp.array(alat_dev * (3 - len(alat_dev)))[:n_cars])
-    ctx = EvalContext(n_cars, cost, args.checkpoint_dir, "noisy" if args.setting == "noisy_data" else "")
     game = RacingGame(n_cars=n_cars, horizon=args.horizon)
+    ego_cost, ego_game = cost, game
+    if args.ego_circles != 2:
+        off, rad = footprint_cover(args.ego_circles, game.vehicle)
+        ego_cost = cost._replace(prox_offset=off, prox_radius=rad)
+        ego_game = game._replace(prox_circles=args.ego_circles)
+    ctx = EvalContext(n_cars, ego_cost, args.checkpoint_dir, "noisy" if args.setting == "noisy_data" else "")
     try:
         if args.setting == "bc_rival":
             rival = closed(bc_rival(game, ctx))  # the drawn theta unused
         else:
             rival = game_policy(game, 1, None, cost)
-        egos = build_egos(methods, game, ctx)
+        egos = build_egos(methods, ego_game, ctx)
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
 
     steps = int(round(args.duration / game.dt))
-    q0s, thetas, blocks = draw_trials(args.seed, args.trials, track, args.setting, n_cars, lane_range)
+    q0s, thetas, blocks = draw_trials(args.seed, args.trials, track, args.setting, n_cars, lane_range, args.start,
+                                      args.rival_speed)
     q0s = q0s.astype(jnp.result_type(float))
     thetas = thetas.astype(q0s.dtype)
     config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress")}

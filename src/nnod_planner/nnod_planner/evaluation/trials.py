@@ -16,6 +16,7 @@ from ..defaults import BLOCK_RANGE as SCENARIO_BLOCK
 from .methods import METHODS, PRIVILEGED, EvalContext
 
 SETTINGS = ("id", "ood", "bc_rival", "noisy_data")
+STARTS = ("random", "settled")  # draw_trials' start kinds
 BLOCK_RANGE = {"id": SCENARIO_BLOCK["id"], "ood": SCENARIO_BLOCK["ood"], "bc_rival": SCENARIO_BLOCK["id"],
                "noisy_data": SCENARIO_BLOCK["id"]}
 
@@ -43,12 +44,15 @@ def _batched(policies: tuple, steps: int):
     return jax.jit(run)
 
 
-def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2, lane_range=None):
+def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2, lane_range=None,
+                start: str = "random", rival_v_scale: float | None = None):
     """Per-trial starts q0 [n, N, 4] and rival weights theta_r [n, N, K], block weights [n]:
     trial t is `scenario.draw_scenario` of the key fold_in(PRNGKey(seed), t) (so trial t is the
     same for any n, and the rival is drawn as in the training data). lane_range (lo, hi): the
     rival's lane-preference weight draws (None: the data's, defaults.LANE_RANGE; (0, 0): a
-    rival that holds the racing line; the starts and block weights are the same either way)."""
+    rival that holds the racing line; the starts and block weights are the same either way).
+    start "settled": each drawn start made `settled_start` at the rival's speed scale
+    rival_v_scale (the same rivals and weights)."""
     import jax
     import jax.numpy as jnp
 
@@ -56,9 +60,35 @@ def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2, la
 
     base = jax.random.PRNGKey(seed)
     kw = {} if lane_range is None else {"lane_range": tuple(lane_range)}
+    if start not in STARTS:
+        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
     sc = jax.vmap(lambda t: draw_scenario(jax.random.fold_in(base, t), track, n_cars, BLOCK_RANGE[setting], **kw))(
         jnp.arange(trials))
-    return sc["q0"], sc["theta_r"], sc["block"]
+    q0 = sc["q0"] if start == "random" else jax.vmap(lambda q: settled_start(track, q, v_scale=rival_v_scale))(sc["q0"])
+    return q0, sc["theta_r"], sc["block"]
+
+
+def settled_start(track, q0, gap: float | None = None, v_scale: float | None = None):
+    """The ego settled behind the rival, from a drawn start q0 [N, 4] (N = 2): the rival keeps
+    its arc length, both cars on the racing line heading along the track, at the rival's target
+    speed v_scale * v_ref(s_rival) (m/s; default defaults.RIVAL_V_SCALE), the ego `gap` m behind
+    (default CostParams.follow_gap, 10 m between centres). What an endurance lap looks like after
+    the ego has caught its rival; the random start's closing speed and offsets are gone."""
+    import jax.numpy as jnp
+
+    from race_sim import track as trk
+    from race_sim.runner import grid_start
+
+    from ..costs import CostParams
+    from ..defaults import RIVAL_V_SCALE
+
+    gap = CostParams().follow_gap if gap is None else gap
+    v_scale = RIVAL_V_SCALE if v_scale is None else v_scale
+    s_r, _ = trk.frenet(track, q0[1, :2])
+    s_e = jnp.mod(s_r - gap, track.length)
+    tp_r, tp_e = trk.lookup(track, s_r), trk.lookup(track, s_e)
+    v = v_scale * tp_r.v_ref
+    return grid_start(track, s_e, jnp.array([0.0, gap]), jnp.stack([tp_e.e_race, tp_r.e_race]), jnp.stack([v, v]))
 
 
 def build_egos(methods, game, ctx: EvalContext) -> dict:
