@@ -290,15 +290,36 @@ def test_noisy_observation_model_becomes_masks(tmp_path):
     assert not ep.mask_u[3:6, 0].any() and ep.mask_u[:3, 0].all() and ep.mask_u[6:, 0].all() and ep.mask_u[:, 1].all()
 
 
+def test_settled_races_keep_their_rival_and_the_config_of_older_datasets():
+    """--settled-every K: race i % K == 0 starts settled (its rival's weights as drawn), every
+    other race is drawn exactly as without it; at 0 the config's JSON is what it was before."""
+    from nnod_planner.learning.data.config import CollectConfig
+    from nnod_planner.learning.data.races import race_draws
+
+    plain, mixed = CollectConfig(), CollectConfig(settled_every=2)
+    assert "settled_every" not in plain.to_json() and CollectConfig.from_json(plain.to_json()) == plain
+    assert CollectConfig.from_json(mixed.to_json()) == mixed
+    for i in (0, 1, 2, 3):
+        a, b = race_draws(plain, 5, i), race_draws(mixed, 5, i)
+        np.testing.assert_array_equal(a["theta_r"], b["theta_r"])
+        assert b["start"] == ("settled" if i % 2 == 0 else "random") and a["start"] == "random"
+        if i % 2:
+            np.testing.assert_array_equal(a["q0"], b["q0"])
+        else:
+            assert b["q0"][0, 3] == b["q0"][1, 3] and not np.array_equal(a["q0"], b["q0"])
+
+
 def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkeypatch):
     from rosbags.highlevel import AnyReader
 
     out = tmp_path / "ds"
-    args = ["--out", str(out), "--seed", "3", "--duration", "0.5", "--horizon", "4", "--quiet"]
+    args = ["--out", str(out), "--seed", "3", "--duration", "0.5", "--horizon", "4", "--settled-every", "2", "--quiet"]
     assert D.main(args + ["--races", "2"]) == 0
     m = json.loads((out / "manifest.json").read_text())
     assert m["format"] == "nnod-dataset" and m["seed"] == 3 and m["config"]["horizon"] == 4
     assert sorted(m["races"]) == ["race_00000.mcap", "race_00001.mcap"]
+    assert [r["start"] for r in m["races"].values()] == ["settled", "random"]  # race 0 % 2 == 0
+    assert m["races"]["race_00000.mcap"]["start_gap_m"] == pytest.approx(10.0, abs=1e-6)
     want = {"/clock": ("rosgraph_msgs/msg/Clock", 6), "/race/state": ("sensor_msgs/msg/JointState", 6),
             "/ego/control": ("sensor_msgs/msg/JointState", 5), "/rival/control": ("sensor_msgs/msg/JointState", 5),
             "/ego/cost_weights": ("sensor_msgs/msg/JointState", 5)}

@@ -50,7 +50,7 @@ VARIANTS = {
 
 
 def settled_starts(track, n):
-    """q0 [n, 2, 4]: trial t's rival from draw_trials, the start made settled (trials.settled_start)."""
+    """q0 [n, 2, 4]: trial t's rival from draw_trials, the start made settled (scenario.settled_start)."""
     q0s, thetas, blocks = draw_trials(SEED, n, track, "id", 2, start="settled", rival_v_scale=RIVAL_V_SCALE)
     return q0s, thetas, np.asarray(blocks)
 

@@ -5,17 +5,19 @@ offsets within 3 m, 12-18 m/s) and the rival's weights theta_r [N, K] for its ow
   ego row    what the rival assumes of the ego: the default weights (inside 1)
   rival row  block ~ U[block_range], one lane preference (inside or outside, fair coin) with
              weight ~ U[lane_range]
-Drawn from one key, so trial t of a seed is the same whichever tool draws it.
+Drawn from one key, so trial t of a seed is the same whichever tool draws it. `settled_start`
+turns a drawn start into the ego settled behind the rival (passing from following).
 """
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
-from race_sim.runner import random_start
+from race_sim import track as trk
+from race_sim.runner import grid_start, random_start
 
-from .costs import default_weights
-from .defaults import BLOCK_RANGE, LANE_RANGE
+from .costs import CostParams, default_weights
+from .defaults import BLOCK_RANGE, LANE_RANGE, RIVAL_V_SCALE
 
 
 def rival_theta(block, inside, lane, n_cars: int = 2):
@@ -36,3 +38,18 @@ def draw_scenario(key, track, n_cars: int = 2, block_range=BLOCK_RANGE["id"], la
     inside = jax.random.bernoulli(k_side)
     lane = jax.random.uniform(k_lane, (), minval=lane_range[0], maxval=lane_range[1])
     return dict(q0=q0, theta_r=rival_theta(block, inside, lane, n_cars), block=block, inside=inside, lane=lane)
+
+
+def settled_start(track, q0, gap: float | None = None, v_scale: float | None = None):
+    """The ego settled behind the rival, from a drawn start q0 [N, 4] (N = 2): the rival keeps
+    its arc length, both cars on the racing line heading along the track, at the rival's target
+    speed v_scale * v_ref(s_rival) (m/s; default defaults.RIVAL_V_SCALE), the ego `gap` m behind
+    (default CostParams.follow_gap, 10 m between centres). What an endurance lap looks like after
+    the ego has caught its rival; the random start's closing speed and offsets are gone."""
+    gap = CostParams().follow_gap if gap is None else gap
+    v_scale = RIVAL_V_SCALE if v_scale is None else v_scale
+    s_r, _ = trk.frenet(track, q0[1, :2])
+    s_e = jnp.mod(s_r - gap, track.length)
+    tp_r, tp_e = trk.lookup(track, s_r), trk.lookup(track, s_e)
+    v = v_scale * tp_r.v_ref
+    return grid_start(track, s_e, jnp.array([0.0, gap]), jnp.stack([tp_e.e_race, tp_r.e_race]), jnp.stack([v, v]))

@@ -21,7 +21,7 @@ Methods (METHODS, each `(game, car, ctx) -> Policy`):
               opinion equilibrium, networks.prior_params): what neural_nod is without learning
   expert      the demonstrator (learning.expert): it knows the rival's weights; the ceiling
 --start settled keeps each trial's rival and weights but starts the ego settled behind it (10 m,
-both on the racing line at the rival's speed: trials.settled_start), which measures passing from
+both on the racing line at the rival's speed: scenario.settled_start), which measures passing from
 following, the endurance lap's skill; --ego-circles N gives every ego planner's game N collision
 circles per car (costs.footprint_cover) instead of 2.
 With --ros every trial is a lockstep `nnod-race` instead (the trial's start as the sim's
@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "that holds the racing line; starts and block weights unchanged)")
     ap.add_argument("--start", choices=STARTS, default="random",
                     help="random: the drawn start (default); settled: the ego 10 m behind the rival, both on the "
-                         "racing line at the rival's speed (trials.settled_start; the same rivals): passing from "
+                         "racing line at the rival's speed (scenario.settled_start; the same rivals): passing from "
                          "following, as in the endurance lap")
     ap.add_argument("--ego-circles", type=int, default=2, metavar="N",
                     help="collision circles per car in the ego planners' games (costs.footprint_cover: an exact "

@@ -51,7 +51,7 @@ def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2, la
     same for any n, and the rival is drawn as in the training data). lane_range (lo, hi): the
     rival's lane-preference weight draws (None: the data's, defaults.LANE_RANGE; (0, 0): a
     rival that holds the racing line; the starts and block weights are the same either way).
-    start "settled": each drawn start made `settled_start` at the rival's speed scale
+    start "settled": each drawn start made `scenario.settled_start` at the rival's speed scale
     rival_v_scale (the same rivals and weights)."""
     import jax
     import jax.numpy as jnp
@@ -64,31 +64,11 @@ def draw_trials(seed: int, trials: int, track, setting: str, n_cars: int = 2, la
         raise ValueError(f"start must be one of {STARTS}, got {start!r}")
     sc = jax.vmap(lambda t: draw_scenario(jax.random.fold_in(base, t), track, n_cars, BLOCK_RANGE[setting], **kw))(
         jnp.arange(trials))
-    q0 = sc["q0"] if start == "random" else jax.vmap(lambda q: settled_start(track, q, v_scale=rival_v_scale))(sc["q0"])
-    return q0, sc["theta_r"], sc["block"]
+    if start == "settled":
+        from ..scenario import settled_start
 
-
-def settled_start(track, q0, gap: float | None = None, v_scale: float | None = None):
-    """The ego settled behind the rival, from a drawn start q0 [N, 4] (N = 2): the rival keeps
-    its arc length, both cars on the racing line heading along the track, at the rival's target
-    speed v_scale * v_ref(s_rival) (m/s; default defaults.RIVAL_V_SCALE), the ego `gap` m behind
-    (default CostParams.follow_gap, 10 m between centres). What an endurance lap looks like after
-    the ego has caught its rival; the random start's closing speed and offsets are gone."""
-    import jax.numpy as jnp
-
-    from race_sim import track as trk
-    from race_sim.runner import grid_start
-
-    from ..costs import CostParams
-    from ..defaults import RIVAL_V_SCALE
-
-    gap = CostParams().follow_gap if gap is None else gap
-    v_scale = RIVAL_V_SCALE if v_scale is None else v_scale
-    s_r, _ = trk.frenet(track, q0[1, :2])
-    s_e = jnp.mod(s_r - gap, track.length)
-    tp_r, tp_e = trk.lookup(track, s_r), trk.lookup(track, s_e)
-    v = v_scale * tp_r.v_ref
-    return grid_start(track, s_e, jnp.array([0.0, gap]), jnp.stack([tp_e.e_race, tp_r.e_race]), jnp.stack([v, v]))
+        sc["q0"] = jax.vmap(lambda q: settled_start(track, q, v_scale=rival_v_scale))(sc["q0"])
+    return sc["q0"], sc["theta_r"], sc["block"]
 
 
 def build_egos(methods, game, ctx: EvalContext) -> dict:

@@ -97,17 +97,22 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=1, help="parallel processes (spawned)")
     ap.add_argument("--horizon", type=int, default=HORIZON, help="planning horizon of both players (steps)")
     ap.add_argument("--track", default="default")
+    ap.add_argument("--settled-every", type=int, default=0, metavar="K",
+                    help="start every K-th race (i %% K == 0) settled: the ego 10 m behind the rival, both on the "
+                         "racing line at the rival's speed (scenario.settled_start; default 0: none)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    if a.races < 0 or a.duration <= 0 or a.horizon < 1:
-        print("nnod-collect: --races >= 0, --duration > 0 and --horizon >= 1 required", file=sys.stderr)
+    if a.races < 0 or a.duration <= 0 or a.horizon < 1 or a.settled_every < 0:
+        print("nnod-collect: --races >= 0, --duration > 0, --horizon >= 1 and --settled-every >= 0 required",
+              file=sys.stderr)
         return 2
     worker_init()
-    cfg = CollectConfig(track=a.track, duration=a.duration, horizon=a.horizon, noisy=a.noisy)
+    cfg = CollectConfig(track=a.track, duration=a.duration, horizon=a.horizon, noisy=a.noisy,
+                        settled_every=a.settled_every)
     try:
         m = collect(Path(a.out), a.races, a.seed, cfg, a.workers, progress=not a.quiet)
     except ValueError as exc:

@@ -60,6 +60,7 @@ class CollectConfig(NamedTuple):
     expert: ExpertConfig = ExpertConfig()
     noisy: bool = False
     noise: NoisyConfig = NoisyConfig()
+    settled_every: int = 0  # race i starts settled (scenario.settled_start) if i % settled_every == 0; 0: none
 
     @property
     def steps(self) -> int:
@@ -70,6 +71,8 @@ class CollectConfig(NamedTuple):
         d["noise"] = self.noise._asdict()
         d["expert"] = self.expert._asdict()
         d["expert"]["options"] = [[k, list(v)] for k, v in self.expert.options]  # ordered: option indices
+        if not self.settled_every:  # left out at its default: datasets made before it still resume
+            del d["settled_every"]
         return json.loads(json.dumps(d))
 
     @staticmethod

@@ -27,15 +27,21 @@ from .config import CollectConfig, cost_params, race_game, race_track
 
 def race_draws(cfg: CollectConfig, seed: int, index: int) -> dict:
     """The random draws of race `index` of dataset `seed` (host values; `key` for the race):
-    the scenario (`scenario.draw_scenario`, as the evaluation draws it) and the reaction delay."""
-    from ...scenario import draw_scenario
+    the scenario (`scenario.draw_scenario`, as the evaluation draws it; every cfg.settled_every-th
+    race's start made `scenario.settled_start`) and the reaction delay."""
+    from ...scenario import draw_scenario, settled_start
 
     key = jax.random.fold_in(jax.random.PRNGKey(seed), index)
     k_scn, k_delay, k_run = jax.random.split(key, 3)
-    sc = jax.tree_util.tree_map(np.asarray, draw_scenario(k_scn, race_track(cfg.track), 2, cfg.block_range))
+    track = race_track(cfg.track)
+    sc = jax.tree_util.tree_map(np.asarray, draw_scenario(k_scn, track, 2, cfg.block_range))
+    settled = bool(cfg.settled_every) and index % cfg.settled_every == 0
+    if settled:
+        sc["q0"] = np.asarray(settled_start(track, jax.numpy.asarray(sc["q0"]), v_scale=cfg.rival_v_scale))
     delay = int(jax.random.randint(k_delay, (), 0, cfg.noise.delay_max + 1)) if cfg.noisy else 0
     return dict(q0=sc["q0"], theta_r=sc["theta_r"], block=float(sc["block"]),
-                side="inside" if bool(sc["inside"]) else "outside", lane=float(sc["lane"]), delay=delay, key=k_run)
+                side="inside" if bool(sc["inside"]) else "outside", lane=float(sc["lane"]), delay=delay, key=k_run,
+                start="settled" if settled else "random")
 
 
 
@@ -130,5 +136,7 @@ def simulate(cfg: CollectConfig, seed: int, index: int) -> dict:
         end_leading_distance_m=float(pos_end[0] - pos_end[1]),
         fallbacks=int(out["fallback"].sum()), finite=bool(np.isfinite(out["q"]).all()),
     )
+    if cfg.settled_every:  # only then: datasets without settled starts stay as they were
+        meta["start"] = draws["start"]
     return dict(q=cat("q"), s=cat("s"), e=cat("e"), progress=cat("progress"), status=status,
                 u=out["u"], theta=out["theta"], option=opt, meta=meta)
