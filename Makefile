@@ -59,6 +59,10 @@ eval: $(STAMP)
 	  for m in neural_nod mlp_ig; do mkdir -p runs/seedsets_noisy/seed$$s/noisy; ln -sfn ../../../models/noisy/$$m/seed$$s runs/seedsets_noisy/seed$$s/noisy/$$m; done; \
 	  $(EVAL) --setting noisy_data --methods neural_nod,mlp_ig --checkpoint-dir runs/seedsets_noisy/seed$$s --json docs/results/seeds/eval_noisy_data_100_seed$$s.json || exit 1; \
 	done  # the same for the noisy-partial models
+	for t in default thunderhill; do \
+	  $(VENV)/bin/nnod-eval --setting id --start settled --track $$t --methods neural_nod,mlp_ig,e2e_bc,game,expert \
+	    --trials 50 --batch 10 --duration 30 --seed 0 --no-progress --json docs/results/settled/eval_settled_$$t.json || exit 1; \
+	done  # passing from following: the id rivals, the ego settled 10 m behind (the settled table)
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods game --scales 0.7,1.0 --random 20 --json docs/results/laps_game.json --no-progress  # resumable
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods neural_nod,mlp_ig,e2e_bc --scales 0.7 --random 0 --json docs/results/laps_learned.json --no-progress
