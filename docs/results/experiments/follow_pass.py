@@ -30,6 +30,7 @@ from nnod_planner.evaluation.methods import EGO_OVERTAKE_WEIGHT  # noqa: E402
 from nnod_planner.evaluation.trials import draw_trials  # noqa: E402
 from nnod_planner.planner_step import game_policy  # noqa: E402
 from nnod_planner.racing_game import RacingGame  # noqa: E402
+from nnod_planner.scenario import settled_start  # noqa: E402
 from race_sim import track as trk  # noqa: E402
 from race_sim.runner import closed, run_race  # noqa: E402
 
@@ -46,17 +47,22 @@ VARIANTS = {
     "assume_block3": dict(block=3.0),
     "h31": dict(horizon=31),
     "overtake4": dict(overtake=4.0),
+    "gap6.3": dict(gap=6.3),  # the start already on the proximity hinge, as a long-settled follower
+    "gap6.3_60s": dict(gap=6.3, duration=60.0),
 }
 
 
-def settled_starts(track, n):
-    """q0 [n, 2, 4]: trial t's rival from draw_trials, the start made settled (scenario.settled_start)."""
-    q0s, thetas, blocks = draw_trials(SEED, n, track, "id", 2, start="settled", rival_v_scale=RIVAL_V_SCALE)
+def settled_starts(track, n, gap=None):
+    """q0 [n, 2, 4]: trial t's rival from draw_trials, the start made settled `gap` m behind it
+    (scenario.settled_start; None: its 10 m)."""
+    q0s, thetas, blocks = draw_trials(SEED, n, track, "id", 2)
+    q0s = jax.vmap(lambda q: settled_start(track, q, gap, RIVAL_V_SCALE))(q0s)
     return q0s, thetas, np.asarray(blocks)
 
 
-def run_variant(track, q0s, thetas, name):
+def run_variant(track, n, name):
     spec = VARIANTS[name]
+    q0s, thetas, _ = settled_starts(track, n, spec.get("gap"))
     cost = BASE._replace(**spec.get("cost", {}))
     n_c = spec.get("circles", 2)
     if n_c != 2:
@@ -67,7 +73,7 @@ def run_variant(track, q0s, thetas, name):
     theta[0, 0] = spec.get("overtake", EGO_OVERTAKE_WEIGHT)
     ego = closed(game_policy(game, 0, theta, cost))
     rival = game_policy(RacingGame(n_cars=2, horizon=21), 1, None, BASE)
-    steps = int(round(DURATION / game.dt))
+    steps = int(round(spec.get("duration", DURATION) / game.dt))
     t0 = time.time()
     out = jax.jit(jax.vmap(lambda q0, th: run_race(track, q0, (ego, rival), steps, params=(th, th))))(q0s, thetas)
     o = jax.tree.map(np.asarray, out.outcome)
@@ -82,12 +88,12 @@ def main():
     name, n = sys.argv[1], int(sys.argv[2])
     variants = sys.argv[3:] or list(VARIANTS)
     track = trk.load_track(name)
-    q0s, thetas, blocks = settled_starts(track, n)
+    blocks = settled_starts(track, n)[2]
     path = HERE / f"follow_pass_{name}.json"
     res = json.loads(path.read_text()) if path.exists() else {}
     res["blocks"] = blocks.round(2).tolist()
     for v in variants:
-        r = run_variant(track, q0s, thetas, v)
+        r = run_variant(track, n, v)
         res[v] = r
         print(f"{name} {v:14s} SR {np.mean(r['safe']):.2f} OR {np.mean(r['overtook']):.2f} "
               f"coll {sum(r['collided'])} off {sum(r['off_track'])} mean lead {np.mean(r['lead_end']):6.1f} m "
