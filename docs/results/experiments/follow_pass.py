@@ -49,6 +49,8 @@ VARIANTS = {
     "overtake4": dict(overtake=4.0),
     "gap6.3": dict(gap=6.3),  # the start already on the proximity hinge, as a long-settled follower
     "gap6.3_60s": dict(gap=6.3, duration=60.0),
+    "h41_gap6.3_60s": dict(horizon=41, gap=6.3, duration=60.0),  # a 4.1 s plan: long enough to see a pass end
+    "block3_gap6.3_60s": dict(block=3.0, gap=6.3, duration=60.0),
 }
 
 
