@@ -96,6 +96,9 @@ def test_settled_starts_put_the_ego_at_the_following_gap_behind_the_same_rival()
     assert not np.allclose(np.asarray(qs[:, :, 3]), np.asarray(q[:, :, 3]))
     with pytest.raises(ValueError, match="start must be one of"):
         draw_trials(7, 1, track, "id", start="parked")
+    with pytest.raises(ValueError, match="N = 2"):
+        draw_trials(7, 1, track, "id", n_cars=3, start="settled")
+
 
 def test_learned_methods_load_checkpoints(tmp_path):
     """The shipped checkpoints build every learned method; a missing folder or a corrupt file

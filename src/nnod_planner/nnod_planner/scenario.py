@@ -46,6 +46,8 @@ def settled_start(track, q0, gap: float | None = None, v_scale: float | None = N
     speed v_scale * v_ref(s_rival) (m/s; default defaults.RIVAL_V_SCALE), the ego `gap` m behind
     (default CostParams.follow_gap, 10 m between centres). What an endurance lap looks like after
     the ego has caught its rival; the random start's closing speed and offsets are gone."""
+    if q0.shape[0] != 2:
+        raise ValueError(f"settled_start places one ego behind one rival (N = 2), got N = {q0.shape[0]}")
     gap = CostParams().follow_gap if gap is None else gap
     v_scale = RIVAL_V_SCALE if v_scale is None else v_scale
     s_r, _ = trk.frenet(track, q0[1, :2])

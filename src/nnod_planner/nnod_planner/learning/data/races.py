@@ -37,7 +37,7 @@ def race_draws(cfg: CollectConfig, seed: int, index: int) -> dict:
     sc = jax.tree_util.tree_map(np.asarray, draw_scenario(k_scn, track, 2, cfg.block_range))
     settled = bool(cfg.settled_every) and index % cfg.settled_every == 0
     if settled:
-        sc["q0"] = np.asarray(settled_start(track, jax.numpy.asarray(sc["q0"]), v_scale=cfg.rival_v_scale))
+        sc["q0"] = np.asarray(settled_start(track, sc["q0"], v_scale=cfg.rival_v_scale))
     delay = int(jax.random.randint(k_delay, (), 0, cfg.noise.delay_max + 1)) if cfg.noisy else 0
     return dict(q0=sc["q0"], theta_r=sc["theta_r"], block=float(sc["block"]),
                 side="inside" if bool(sc["inside"]) else "outside", lane=float(sc["lane"]), delay=delay, key=k_run,
