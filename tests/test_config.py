@@ -24,4 +24,5 @@ def test_planner_yaml_game_defaults_are_the_code_defaults():
     y = yaml_defaults(PLANNER_YAML)
     assert y["horizon"] == HORIZON == RacingGame().horizon
     assert y["block_weight"] == RIVAL_BLOCK == default_weights(2)[1, 0]
-    assert RacingGame().dt == DT == 1.0 / CONTROL_HZ
+    assert y["plan_dt"] == RacingGame().dt == DT == 1.0 / CONTROL_HZ
+    assert y["contact_guard"] == RacingGame().contact_guard == 0.0

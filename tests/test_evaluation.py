@@ -128,7 +128,9 @@ def test_learned_methods_load_checkpoints(tmp_path):
         assert main(["--methods", "game", "--alat-dev", bad]) == 2, bad
     for bad in ("1", "1,0", "-1,1", "0,nan", "a,b"):
         assert main(["--methods", "game", f"--rival-lane={bad}"]) == 2, bad
-    for bad in (["--ego-circles", "1"], ["--ego-circles", "7"], ["--ego-circles", "3", "--ros"]):
+    for bad in (["--ego-circles", "1"], ["--ego-circles", "7"], ["--ego-circles", "3", "--ros"],
+                ["--plan-dt", "0.05"], ["--plan-dt", "nan"], ["--plan-dt", "2"],
+                ["--contact-guard", "-1"], ["--contact-guard", "nan"], ["--contact-guard", "1", "--ros"]):
         assert main(["--methods", "game", *bad]) == 2, bad
 
 
@@ -141,7 +143,7 @@ def test_four_race_evaluation_end_to_end(tmp_path, capsys):
     rep = json.loads(out.read_text())
     g = rep["methods"]["game"]
     m, trials = g["metrics"], g["trials"]
-    assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"]
+    assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"] and "plan_dt" not in rep["config"]
     assert m["n_safe"] == sum(t["safe"] for t in trials)
     assert m["n_overtake"] == sum(t["overtook"] for t in trials) <= m["n_safe"]
     assert m["n_collided"] == sum(t["collided"] for t in trials)
@@ -150,6 +152,19 @@ def test_four_race_evaluation_end_to_end(tmp_path, capsys):
         assert t["safe"] == (not t["collided"] and not t["off_track"])
         assert not t["overtook"] or (t["safe"] and t["leading_distance"] > 0)
         assert 0.0 <= t["block_weight"] <= 30.0
+        assert np.isfinite(t["leading_distance"]) and t["ego_mean_speed"] > 0
+
+
+def test_longer_plan_steps_race_the_same_control_ticks(tmp_path):
+    """--plan-dt 0.2: the games plan in 0.2 s steps, the race still ticks every 0.1 s for its
+    whole duration, and the config says both (a config without it reads as before)."""
+    out = tmp_path / "eval.json"
+    rc = main(["--methods", "game", "--trials", "2", "--batch", "2", "--duration", "3", "--horizon", "11",
+               "--seed", "1", "--plan-dt", "0.2", "--no-progress", "--json", str(out)])
+    assert rc == 0
+    rep = json.loads(out.read_text())
+    assert rep["config"]["plan_dt"] == 0.2 and rep["config"]["dt"] == 0.1 and rep["config"]["steps"] == 30
+    for t in rep["methods"]["game"]["trials"]:
         assert np.isfinite(t["leading_distance"]) and t["ego_mean_speed"] > 0
 
 

@@ -80,3 +80,16 @@ def test_gauss_newton_quadratisation_gradient_is_exact_and_hessian_psd():
     for i in range(N):
         assert np.linalg.eigvalsh(Q[i]).min() > -1e-12
         assert np.linalg.eigvalsh(R[i, i]).min() > -1e-12
+
+
+def test_shift_controls_integer_and_fractional():
+    """Whole steps shift exactly (the last control repeated); a fraction interpolates: a plan
+    of 0.2 s steps replanned every 0.1 s advances half a step."""
+    from nnod_planner.ilq_game import shift_controls
+
+    U = jnp.arange(10.0).reshape(5, 1, 2)  # [T, N, m], linear in t: U[t] = (2t, 2t + 1)
+    assert np.array_equal(shift_controls(U), jnp.concatenate([U[1:], U[-1:]], 0))
+    assert np.array_equal(shift_controls(U, 2.0), jnp.concatenate([U[2:], U[-1:], U[-1:]], 0))
+    half = shift_controls(U, 0.5)
+    assert np.allclose(half[:4], U[:4] + 1.0)  # halfway to the next step: +0.5 step of slope 2
+    assert np.array_equal(half[4], U[4])  # the end held

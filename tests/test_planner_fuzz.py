@@ -140,9 +140,12 @@ def test_fuzz_vectorised(planner, track):
     assert np.mean(~np.asarray(info.fallback)[plausible]) > 0.5
 
 
-def test_host_step_sequence(track):
-    """The node's host path: a few cycles through good, garbage and good states again."""
-    core = PlannerCore(track, CARS, "ego", "game", horizon=T, max_iter=3)
+@pytest.mark.parametrize("plan_dt", [0.1, 0.2])
+def test_host_step_sequence(track, plan_dt):
+    """The node's host path: a few cycles through good, garbage and good states again (plans of
+    0.1 s steps, and of 0.2 s steps replanned every 0.1 s)."""
+    core = PlannerCore(track, CARS, "ego", "game", horizon=T, max_iter=3, plan_dt=plan_dt)
+    assert core.game.dt == plan_dt
     rng = np.random.default_rng(0)
     good = near_track(track, np.clip(rng.uniform(size=(len(CARS), 4)) * [1, 0.2, 0.2, 0.3] + [0, 0.4, 0.4, 0.3], 0, 1))
     for q in (good, np.full((2, 4), np.nan), good * 1e300, np.where([[1, 1, 1, 1], [0, 1, 1, 1]], good, np.inf), good):
@@ -193,3 +196,9 @@ def test_policy_errors(track, tmp_path):
         PlannerCore(track, CARS, "ego", "neural_nod", checkpoint=str(default_checkpoint("mlp_ig")))
     with pytest.raises(PlannerConfigError):
         check_policy("nonsense")
+    for bad in (0.05, 1.5, float("nan")):
+        with pytest.raises(PlannerConfigError, match="plan_dt"):
+            PlannerCore(track, CARS, "ego", "game", plan_dt=bad)
+    for bad in (-1.0, 11.0, float("nan")):
+        with pytest.raises(PlannerConfigError, match="contact_guard"):
+            PlannerCore(track, CARS, "ego", "game", contact_guard=bad)

@@ -222,12 +222,12 @@ def test_footprint_circles_cover_the_car_and_set_the_side_by_side_clearance(n):
     (3.8 m with today's two circles, less with more circles), and its layout has n^2 pairs."""
     import jax.numpy as jnp
 
-    from nnod_planner.costs import CostParams, GameArgs, _circles, _term_layout, footprint_cover, racing_cost
+    from nnod_planner.costs import CostParams, GameArgs, collision_circles, _term_layout, footprint_cover, racing_cost
     from race_sim.track import load_track
 
     off, rad = footprint_cover(n)
     p = CostParams(prox_offset=off, prox_radius=rad)
-    c = np.asarray(_circles(jnp.array([0.0, 0.0, 0.0, 10.0]), p, n))
+    c = np.asarray(collision_circles(jnp.array([0.0, 0.0, 0.0, 10.0]), p, n))
     gx, gy = np.meshgrid(np.linspace(-2.5, 2.5, 51), np.linspace(-1.0, 1.0, 21))
     pts = np.stack([gx.ravel(), gy.ravel()], 1)
     d = np.min(np.linalg.norm(pts[:, None] - c[None], axis=-1), axis=1)
@@ -245,3 +245,33 @@ def test_footprint_circles_cover_the_car_and_set_the_side_by_side_clearance(n):
         x = jnp.concatenate([q, jnp.zeros(8)])
         r = np.asarray(rc.residuals(x, jnp.zeros((2, 2)), 0, GameArgs(track, jnp.zeros(2), p)))[prox]
         assert (r.max() > 0) == penalised
+
+
+def _straight_plan(track, s_ego, s_rival, v_ego, v_rival, T, dt):
+    """Joint plan [T+1, 2, 4] of two cars on the centre line at constant speeds."""
+    t = np.arange(T + 1) * dt
+    s = np.stack([s_ego + v_ego * t, s_rival + v_rival * t], -1)  # [T+1, 2]
+    xy = np.asarray(trk.to_xy(track, jnp.asarray(s), jnp.zeros_like(jnp.asarray(s))))
+    psi = np.asarray(trk.lookup(track, jnp.asarray(s)).heading)
+    v = np.broadcast_to([v_ego, v_rival], s.shape)
+    return jnp.asarray(np.concatenate([xy, psi[..., None], v[..., None]], -1))
+
+
+@pytest.mark.parametrize("plan_dt", [0.1, 0.2])
+def test_contact_guard_sees_a_plan_into_the_car_ahead(plan_dt):
+    """planned_contact: an ego 8 m behind and 4 m/s faster reaches the rival's circles (centres
+    2.5 m apart, 2 x 1.6 m radii: contact when the cars are 5.7 m apart) after 0.575 s: seen
+    with a 1 s guard, not with a 0.3 s one. The cap closes the speed gap in CONTACT_TAU. A car
+    behind, or a plan that keeps its distance, is no contact."""
+    from nnod_planner.planner_step import CONTACT_TAU, planned_contact
+
+    track = trk.load_track("default")
+    s0 = 100.0
+    for guard, s_r, v_e, v_r, want in ((1.0, s0 + 8.0, 24.0, 20.0, True), (0.3, s0 + 8.0, 24.0, 20.0, False),
+                                       (1.0, s0 + 8.0, 20.0, 20.0, False), (1.0, s0 - 8.0, 20.0, 24.0, False)):
+        game = RacingGame(n_cars=2, horizon=21, dt=plan_dt, contact_guard=guard)
+        plan = _straight_plan(track, s0, s_r, v_e, v_r, game.horizon, plan_dt)
+        contact, a_cap = planned_contact(track, plan[0], plan, 0, CostParams(), game)
+        assert bool(contact) == want, (guard, s_r, v_e, v_r)
+        if want:
+            assert float(a_cap) == pytest.approx((v_r - v_e) / CONTACT_TAU)

@@ -33,6 +33,7 @@ from nnod_planner.racing_game import RacingGame  # noqa: E402
 from nnod_planner.scenario import settled_start  # noqa: E402
 from race_sim import track as trk  # noqa: E402
 from race_sim.runner import closed, run_race  # noqa: E402
+from race_sim.timing import DT  # noqa: E402
 
 HERE = pathlib.Path(__file__).parent
 SEED = 21  # not an evaluation (0), validation (7) or dev (11) seed
@@ -51,6 +52,8 @@ VARIANTS = {
     "gap6.3_60s": dict(gap=6.3, duration=60.0),
     "h41_gap6.3_60s": dict(horizon=41, gap=6.3, duration=60.0),  # a 4.1 s plan: long enough to see a pass end
     "block3_gap6.3_60s": dict(block=3.0, gap=6.3, duration=60.0),
+    # 21 plan steps of 0.2 s: horizon 41's 4.1 s of preview at horizon 21's solve cost
+    "dt0.2_gap6.3_60s": dict(plan_dt=0.2, gap=6.3, duration=60.0),
 }
 
 
@@ -70,12 +73,12 @@ def run_variant(track, n, name):
     if n_c != 2:
         off, rad = footprint_cover(n_c)
         cost = cost._replace(prox_offset=off, prox_radius=rad)
-    game = RacingGame(n_cars=2, horizon=spec.get("horizon", 21), prox_circles=n_c)
+    game = RacingGame(n_cars=2, horizon=spec.get("horizon", 21), dt=spec.get("plan_dt", DT), prox_circles=n_c)
     theta = default_weights(2, spec.get("block", 30.0))
     theta[0, 0] = spec.get("overtake", EGO_OVERTAKE_WEIGHT)
     ego = closed(game_policy(game, 0, theta, cost))
     rival = game_policy(RacingGame(n_cars=2, horizon=21), 1, None, BASE)
-    steps = int(round(spec.get("duration", DURATION) / game.dt))
+    steps = int(round(spec.get("duration", DURATION) / DT))
     t0 = time.time()
     out = jax.jit(jax.vmap(lambda q0, th: run_race(track, q0, (ego, rival), steps, params=(th, th))))(q0s, thetas)
     o = jax.tree.map(np.asarray, out.outcome)

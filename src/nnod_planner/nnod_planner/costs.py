@@ -155,7 +155,7 @@ def footprint_cover(n: int, vp: VehicleParams = VehicleParams()) -> tuple[float,
     return off, float(np.hypot(off, vp.width / 2))
 
 
-def _circles(q, p: CostParams, n: int = 2):
+def collision_circles(q, p: CostParams, n: int = 2):
     """Centres of a car's n collision circles, front first, 2 prox_offset apart. q [4] -> [n, 2]."""
     h = jnp.stack([jnp.cos(q[2]), jnp.sin(q[2])])
     k = jnp.array(np.array(n - 1 - 2 * np.arange(n), float)[:, None])
@@ -219,7 +219,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
             alat - q[:, 3] ** 2 * tp.kappa_race,
         ], axis=1)  # [N, N_PER_CAR]
         pairs = []
-        c0 = _circles(q[0], p, circles)
+        c0 = collision_circles(q[0], p, circles)
         d_safe = 2 * p.prox_radius + p.prox_margin
         for j in range(1, N):
             ds = trk.wrap_ds(args.track, s[0] - s[j])
@@ -230,7 +230,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
             # below it, in value and derivative; elsewhere it is bit for bit what it was.
             live = gate > jnp.finfo(gate.dtype).tiny
             root_gate = jnp.where(live, jnp.sqrt(jnp.where(live, gate, 1.0)), 0.0)
-            cj = _circles(q[j], p, circles)
+            cj = collision_circles(q[j], p, circles)
             diff = c0[:, None, :] - cj[None, :, :]
             dist = jnp.sqrt(jnp.sum(diff**2, -1) + 1e-6).reshape(circles**2)
             pairs.append(jnp.concatenate([

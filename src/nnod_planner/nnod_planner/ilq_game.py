@@ -263,7 +263,17 @@ def solve_game(
     return GameSolution(s["X"], s["U"], s["P"], s["alpha"], s["c"], s["it"], s["conv"])
 
 
-def shift_controls(U: jax.Array, steps: int = 1) -> jax.Array:
-    """Warm start for the next receding-horizon solve: U [T, N, m] advanced by `steps`, the last
-    control repeated at the end."""
-    return jnp.concatenate([U[steps:], jnp.repeat(U[-1:], steps, axis=0)], 0)
+def shift_controls(U: jax.Array, steps: float = 1) -> jax.Array:
+    """Warm start for the next receding-horizon solve: U [T, N, m] advanced by `steps` plan
+    steps, the last control repeated at the end. An integer `steps` shifts exactly; a fraction
+    (a plan step longer than the control period, e.g. 0.5 for 0.2 s steps replanned at 10 Hz)
+    interpolates linearly between neighbouring steps."""
+    if float(steps) == int(steps):
+        steps = int(steps)
+        return jnp.concatenate([U[steps:], jnp.repeat(U[-1:], steps, axis=0)], 0)
+    T = U.shape[0]
+    tq = jnp.minimum(jnp.arange(T) + float(steps), T - 1)
+    i0 = jnp.floor(tq).astype(jnp.int32)
+    i1 = jnp.minimum(i0 + 1, T - 1)
+    w = (tq - i0).astype(U.dtype).reshape((T,) + (1,) * (U.ndim - 1))
+    return (1 - w) * U[i0] + w * U[i1]

@@ -124,7 +124,8 @@ class PlannerCore:
     step(q [N, 4], t) -> (u [2] numpy, info dict); `fn(track, args, mem, q, t)` is the pure
     step (jit/vmap it: `batch_fn`), built by STEP_BUILDERS[policy]."""
 
-    def __init__(self, track, cars, agent, policy="game", *, horizon=HORIZON, max_iter=15, tol=5e-3,
+    def __init__(self, track, cars, agent, policy="game", *, horizon=HORIZON, plan_dt=DT, contact_guard=0.0,
+                 max_iter=15, tol=5e-3,
                  block_weight=RIVAL_BLOCK, weights=None, cost=None, nod_params=None, nod_method="euler",
                  break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0,
                  checkpoint=""):
@@ -134,6 +135,10 @@ class PlannerCore:
             raise PlannerConfigError(f"agent {agent!r} is not one of cars {list(cars)}")
         if int(horizon) < 1:
             raise PlannerConfigError(f"horizon must be >= 1, got {horizon}")
+        if not DT <= float(plan_dt) <= 1.0:
+            raise PlannerConfigError(f"plan_dt must be in [{DT}, 1] s, got {plan_dt}")
+        if not 0.0 <= float(contact_guard) <= 10.0:
+            raise PlannerConfigError(f"contact_guard must be in [0, 10] s, got {contact_guard}")
         self.track, self.cars, self.agent, self.policy = track, cars, agent, policy
         self.car = cars.index(agent)
         N = len(cars)
@@ -142,7 +147,8 @@ class PlannerCore:
         self.labels = option_labels(cars)
         theta = self.theta = parse_weights(N, weights, block_weight, self.labels)
         opinion = "nod" if policy == "neural_nod" else "fixed"
-        self.game = RacingGame(n_cars=N, horizon=int(horizon), dt=DT, opinion=opinion, nod_method=nod_method,
+        self.game = RacingGame(n_cars=N, horizon=int(horizon), dt=float(plan_dt), contact_guard=float(contact_guard),
+                               opinion=opinion, nod_method=nod_method,
                                max_iter=int(max_iter), tol=float(tol))
         self.nod_params = nod_T = model = self.checkpoint = self.predictor = None
         if uses_network(policy, checkpoint):

@@ -44,7 +44,7 @@ unreadable, out_of_order, backlog, new_race), and each reason is logged at least
 episode.
 
 Parameters (defaults in nnod_planner/config/planner.yaml): agent, cars, policy, track, horizon,
-max_iter, tol, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
+plan_dt, contact_guard, max_iter, tol, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
 break_indecision}, bag, replay_car, replay_lookahead, lockstep, deadline_ms, diverge_margin,
 float32, and cost.<field> for every costs.CostParams field (cost.v_scale and cost.alat_dev: a scalar or one
 value per car). The solve is compiled (warm-up)
@@ -176,7 +176,8 @@ class PlannerNode:
                                          f"got {getattr(cost, f).tolist()}")
         nod = {k: p[f"nod.{k}"] for k in ("d", "b", "alpha", "gamma", "beta", "delta", "lam")}
         self.core = PlannerCore(
-            track, self.cars, self.agent, p["policy"], horizon=p["horizon"], max_iter=p["max_iter"],
+            track, self.cars, self.agent, p["policy"], horizon=p["horizon"], plan_dt=p["plan_dt"],
+            contact_guard=p["contact_guard"], max_iter=p["max_iter"],
             tol=p["tol"], block_weight=p["block_weight"], weights=weights, cost=cost,
             nod_params=nod, nod_method=p["nod.method"], break_indecision=p["nod.break_indecision"],
             replay=replay, replay_lookahead=p["replay_lookahead"], diverge_margin=p["diverge_margin"],
@@ -334,6 +335,9 @@ class PlannerNode:
         if REASONS[reason] in STALL_TEXT:  # stall.py: counted, never silent
             self.count("stalls", REASONS[reason], f"at {stamp / 1e9:.1f} s, v = {float(q[self.core.car, 3]):.2f} m/s: "
                        + STALL_TEXT[REASONS[reason]])
+        if REASONS[reason] == "contact_guard":  # planner_step.planned_contact: counted, logged
+            self.count("guards", "contact_guard", f"at {stamp / 1e9:.1f} s: the plan runs into the car ahead; "
+                       "acceleration capped")
         if self.deadline_ms > 0 and (time.perf_counter() - t_recv) * 1e3 > self.deadline_ms:
             self.deadline_misses += 1
             u = self.core.minimal_risk(q[self.core.car])

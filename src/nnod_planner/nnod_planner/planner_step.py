@@ -10,6 +10,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from race_sim import track as trk
 from race_sim.race import minimal_risk_control
@@ -20,18 +21,19 @@ from race_sim.vehicle import clip_controls
 from . import nod as nodm
 from . import stall
 from .aot import register_pytrees
-from .costs import K_OPTIONS, CostParams, option_mask
+from .costs import K_OPTIONS, CostParams, collision_circles, option_mask
 from .ilq_game import shift_controls
 from .racing_game import RacingGame, constant_nod
 
 REASONS = ("ok", "non_finite_state", "non_finite_solution", "diverged", "deadline",
            "idle", "outside_recording", "implausible_heading", "implausible_speed", "off_map",
-           "malformed_state", "stall_recovery", "no_way_forward", "reverse_recovery")
+           "malformed_state", "stall_recovery", "no_way_forward", "reverse_recovery", "contact_guard")
 # Plausibility gate on every joint state a planner acts on (`state_gate`): a state outside
 # these bounds is physically impossible for the simulated cars, so it is rejected like NaN.
 V_TOL = 5.0        # m/s: speeds outside [v_min - V_TOL, v_max + V_TOL] are implausible
 PSI_MAX = 1e5      # rad: |heading| beyond this (~16000 turns) is implausible
 OFF_MAP = 30.0     # m: a car farther than this from the track surface is off the map
+CONTACT_TAU = 0.5  # s: the contact guard's acceleration cap closes the speed gap to the car ahead in this time
 
 
 class Memory(NamedTuple):
@@ -91,6 +93,25 @@ def state_gate(track, q, vp):
         ~speed_ok, REASONS.index("implausible_speed"), jnp.where(~on_map, REASONS.index("off_map"), 0))))
 
 
+def planned_contact(track, q, plan, car, cost: CostParams, game: RacingGame):
+    """The contact guard's test (RacingGame.contact_guard > 0). plan [T+1, N, 4], the solve's
+    joint plan from q [N, 4]. Returns (contact [] bool, a_cap [] m/s^2): within the plan's first
+    contact_guard s, a collision circle of `car` comes closer than 2 prox_radius (the circles
+    overlap) to one of a car that is ahead of it now; a_cap = (v_ahead - v) / CONTACT_TAU over
+    such cars (the smallest), the acceleration that stops closing in on them."""
+    N = game.n_cars
+    k = min(int(np.ceil(game.contact_guard / game.dt - 1e-9)), game.horizon)
+    circ = jax.vmap(jax.vmap(lambda x: collision_circles(x, cost, game.prox_circles)))(plan[1:k + 1])  # [k, N, n, 2]
+    own = circ[:, car]  # [k, n, 2]
+    d = jnp.sqrt(jnp.sum((own[:, None, :, None] - circ[:, :, None, :]) ** 2, -1))  # [k, N, n, n]
+    dmin = jnp.min(d, axis=(0, 2, 3))  # [N]
+    s, _ = trk.frenet(track, q[:, :2])
+    ahead = (trk.wrap_ds(track, s - s[car]) > 0) & (jnp.arange(N) != car)
+    hit = ahead & (dmin < 2 * cost.prox_radius)
+    a_cap = jnp.min(jnp.where(hit, (q[:, 3] - q[car, 3]) / CONTACT_TAU, jnp.inf))
+    return jnp.any(hit), a_cap
+
+
 def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     """One game-planner cycle. q [N, 4] joint physical state, t [] sim time (unused).
     Returns (u [2] this car's control within every limit, Memory, StepInfo)."""
@@ -111,7 +132,7 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     reason = jnp.where(~state_ok, gate, jnp.where(~sol_ok, 2, jnp.where(diverged, 3, 0)))
     # No silent stalls (stall.py): creep forward, else back up, else brake and say there is no
     # way forward.
-    rec = stall.check(track, q, car, jnp.moveaxis(qp, 1, 0), game.dt, vp, args.cost.v_scale)
+    rec = stall.check(track, q, car, jnp.moveaxis(qp, 1, 0), DT, vp, args.cost.v_scale)
     stalled = rec.stalled & (reason == 0)
     creep, back = stalled & rec.can_creep, stalled & rec.can_reverse
     reason = jnp.where(stalled, jnp.where(creep, REASONS.index("stall_recovery"), jnp.where(
@@ -119,14 +140,21 @@ def game_step(game, track, args: StepArgs, mem: Memory, q, t):
     fallback = (reason > 0) & ~creep & ~back
     u = jnp.where(fallback, minimal_risk_control(track, q[car], vp), sol.U[0, car])
     u = jnp.where(creep, rec.u_creep, jnp.where(back, rec.u_reverse, u))
+    if game.contact_guard > 0:  # a plan that runs into the car ahead: keep its steering, stop closing in
+        contact, a_cap = planned_contact(track, jnp.where(jnp.isfinite(q), q, 0.0), qp, car, args.cost, game)
+        guarded = contact & (reason == 0)
+        u = jnp.where(guarded, u.at[0].min(a_cap), u)
+        reason = jnp.where(guarded, REASONS.index("contact_guard"), reason)
     u = clip_controls(q[car], u, vp)
     mask = option_mask(game.n_cars)
     if game.opinion == "nod":
-        z_next = jnp.where(jnp.isfinite(zp[1]), zp[1], mem.z)
+        r = DT / game.dt  # the opinions advance one control period (plan steps may be longer)
+        z1 = zp[1] if r == 1 else zp[0] + r * (zp[1] - zp[0])
+        z_next = jnp.where(jnp.isfinite(z1), z1, mem.z)
     else:
         z_next = mem.z
     z_next = jnp.where(fallback, args.z0, jnp.where(mask, z_next, 0.0))
-    U_next = jnp.where(fallback, jnp.zeros_like(mem.U), shift_controls(sol.U))
+    U_next = jnp.where(fallback, jnp.zeros_like(mem.U), shift_controls(sol.U, DT / game.dt))
     # After a creep step the next solve starts from a plan that keeps accelerating.
     U_next = jnp.where(creep, U_next.at[:, car, 0].max(stall.CREEP_ACCEL), U_next)
     info = StepInfo(jnp.moveaxis(qp, 1, 0), mem.z, sol.iterations, sol.converged, fallback, reason, reverse=back)

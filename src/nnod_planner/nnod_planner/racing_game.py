@@ -55,6 +55,7 @@ class RacingGame(NamedTuple):
     vehicle: VehicleParams = VehicleParams()
     weight_map: str = "identity"  # opinions -> weights: "identity" (the paper's z = theta) | "bounded"
     prox_circles: int = 2  # collision circles per car (costs.racing_cost; CostParams.prox_offset / prox_radius)
+    contact_guard: float = 0.0  # s of plan checked for contact with a car ahead (planner_step.planned_contact); 0: off
 
     @property
     def nx(self) -> int:

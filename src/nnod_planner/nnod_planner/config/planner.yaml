@@ -7,7 +7,11 @@
     cars: [ego, rival]         # all cars, car 0 = the ego; the game is N = len(cars) players
     policy: game               # game | neural_nod | mlp_ig | e2e_bc | replay | idle
     track: default
-    horizon: 21                # control steps T of the game (dt = 0.1 s)
+    horizon: 21                # plan steps T of the game
+    plan_dt: 0.1               # s per plan step, in [0.1, 1]: the control period, or longer to look
+    #                          # further ahead at the same solve cost (warm starts shift by 0.1 / plan_dt)
+    contact_guard: 0.0         # s: > 0 checks that much of each plan for contact with a car ahead and then
+    #                          # caps the acceleration (planner_step.planned_contact; /diagnostics guards.*)
     max_iter: 15               # ILQ iterations per solve
     tol: 0.005                 # relative change of the summed cost that ends a solve
     block_weight: 30.0         # game: the rivals' block weight theta_bl (in this agent's game)

@@ -46,6 +46,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--method", default="neural_nod", help="a method of nnod_planner.evaluation.methods.METHODS")
     ap.add_argument("--checkpoint-dir")
     ap.add_argument("--horizon", type=int, default=HORIZON)
+    ap.add_argument("--plan-dt", type=float, default=None, metavar="S",
+                    help="seconds per plan step of both games (default: the control period, 0.1 s)")
+    ap.add_argument("--contact-guard", type=float, default=0.0, metavar="S",
+                    help="the ego's game checks the first S s of its plans for contact with a car ahead "
+                         "(planner_step.planned_contact; 0, the default: off; the rivals' games keep it off)")
     ap.add_argument("--spawn-gap", type=float, default=30.0, help="m ahead of the ego where a rival spawns")
     ap.add_argument("--pass-margin", type=float, default=10.0, help="m the ego must lead to retire a rival")
     ap.add_argument("--rival-block-weight", type=float, default=RIVAL_BLOCK)
@@ -125,6 +130,7 @@ def main(argv=None) -> int:
 
     from race_sim.race import init_race, lap_fraction, respawn_passed, rising
     from race_sim.runner import grid_start, run_race
+    from race_sim.timing import DT
 
     from ..cli import emit_summary, load_track_or_none
     from ..costs import CostParams, default_weights
@@ -136,14 +142,20 @@ def main(argv=None) -> int:
     if args.method not in METHODS:
         print(f"{prog}: unknown method {args.method!r}; choose from {', '.join(METHODS)}", file=sys.stderr)
         return 2
+    if args.plan_dt is not None and not (0.1 <= args.plan_dt <= 1.0):
+        print(f"{prog}: --plan-dt wants seconds in [0.1, 1], got {args.plan_dt}", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.contact_guard <= 10.0:
+        print(f"{prog}: --contact-guard wants seconds in [0, 10], got {args.contact_guard}", file=sys.stderr)
+        return 2
     track = load_track_or_none(prog, args.track)
     if track is None:
         return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
     ctx = EvalContext(2, cost, args.checkpoint_dir)
-    game = RacingGame(n_cars=2, horizon=args.horizon)
+    game = RacingGame(n_cars=2, horizon=args.horizon, dt=DT if args.plan_dt is None else args.plan_dt)
     try:
-        ego = METHODS[args.method](game, 0, ctx)
+        ego = METHODS[args.method](game._replace(contact_guard=args.contact_guard), 0, ctx)
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
@@ -158,7 +170,7 @@ def main(argv=None) -> int:
         # (a drawn rival starts afresh by itself, with the next draw)
         return state, jnp.stack([moved.any(), moved.any() & (draws is None)])
 
-    dt = game.dt
+    dt = DT  # the control period (the plan's steps may be longer)
     q0 = grid_start(track, 0.0, jnp.array([0.0, args.spawn_gap]), jnp.zeros(2), jnp.full(2, args.start_speed))
     state = init_race(track, q0)
     mems = tuple(p.init(None, q0, track) for p in pols)

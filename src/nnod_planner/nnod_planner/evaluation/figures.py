@@ -91,7 +91,7 @@ def replay_rival(game, t0: float, lookahead: float = LOOKAHEAD):
     """Car 1 following a recording; params (rec_t [M] s, rec_q [M, 4]), tick k at t0 + k dt."""
     from ..planner_step import replay_policy
 
-    return replay_policy(game, 1, lookahead, t0, game.dt)
+    return replay_policy(game, 1, lookahead, t0, DT)
 
 
 def simulate(track, q0, ego, rival, rival_params, steps: int, t0: float = 0.0, dt: float = DT) -> Rollout:
@@ -326,9 +326,9 @@ def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) ->
     ego = neural_nod_ego(game, cost)
     q0s, thetas, blocks = draw_trials(seed, 1, track, "id")
     q0 = q0s[0].astype(jnp.result_type(float))
-    steps = max(int(round(duration / game.dt)), 1)
+    steps = max(int(round(duration / DT)), 1)
     ro = simulate(track, q0, ego, game_rival(game, cost), thetas[0].astype(q0.dtype), steps, dt=game.dt)
-    snaps = sorted({min(max(int(round(f * duration / game.dt)), 0), steps - 1) for f in SNAPSHOT_FRACTIONS})
+    snaps = sorted({min(max(int(round(f * duration / DT)), 0), steps - 1) for f in SNAPSHOT_FRACTIONS})
     lead = lambda k: _lead(track, ro.q[k])
     title = (f"Neural NOD ego vs fixed-weight game rival (block weight {float(blocks[0]):.1f}), track "
              f"{track_name}, seed {seed}: ego lead {lead(0):+.1f} m -> {lead(-1):+.1f} m, "
@@ -362,12 +362,12 @@ def make_fig4(out: pathlib.Path, track_name: str, bag: pathlib.Path | None, dura
     track, cost, game = _setup(track_name)
     ego = neural_nod_ego(game, cost)
     span = min(t[-1] for t in rec_t) - t0
-    steps = max(int(np.floor((span if duration is None else min(duration, span)) / game.dt + 1e-9)), 1)
+    steps = max(int(np.floor((span if duration is None else min(duration, span)) / DT + 1e-9)), 1)
     q0 = np.stack([interp_state(t0, t, q) for t, q in zip(rec_t, rec_q)])
     rec = (np.asarray(rec_t[1]), np.asarray(rec_q[1]))
-    ro = simulate(track, q0, ego, replay_rival(game, float(t0)), rec, steps, t0=t0, dt=game.dt)
+    ro = simulate(track, q0, ego, replay_rival(game, float(t0)), rec, steps, t0=t0, dt=DT)
     title = (f"recorded ({bag.name}) vs simulated (ego Neural NOD, rival replayed), track {track_name}{note}: "
-             f"{steps * game.dt:.1f} s, ego lead at the end {_lead(track, ro.q[-1]):+.1f} m simulated, "
+             f"{steps * DT:.1f} s, ego lead at the end {_lead(track, ro.q[-1]):+.1f} m simulated, "
              f"{_lead(track, np.stack([interp_state(ro.t[-1], t, q) for t, q in zip(rec_t, rec_q)])):+.1f} m "
              f"recorded")
     path = out / "fig4_replay.png"

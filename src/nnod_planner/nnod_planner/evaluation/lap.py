@@ -43,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--budget", type=float, default=1.3,
                     help="simulate at most this many times the limit lap time (+ 20 s)")
     ap.add_argument("--checkpoint-dir")
+    ap.add_argument("--plan-dt", type=float, default=None, metavar="S",
+                    help="seconds per plan step of every game (default: the control period, 0.1 s)")
     ap.add_argument("--out-dir", default="runs/lap", help="folder of the figure (created)")
     ap.add_argument("--no-figure", action="store_true")
     ap.add_argument("--json", help="also write the summary here")
@@ -204,12 +206,13 @@ def figure(path, track, summary: dict, v_scale: float, title: str) -> None:
 
 def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: int = 1,
             rival_speed: float = 0.55, start_speed: float = 10.0, budget: float = 1.3,
-            checkpoint_dir: str | None = None, horizon: int = 21):
+            checkpoint_dir: str | None = None, horizon: int = 21, plan_dt: float | None = None):
     """Drive the lap (module docstring). Returns (summary dict, RaceResult, label)."""
     import jax
     import jax.numpy as jnp
 
     from race_sim.runner import run_race
+    from race_sim.timing import DT
 
     from ..costs import CostParams, default_weights
     from ..planner_step import game_policy
@@ -223,13 +226,13 @@ def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: 
     n = q0.shape[0]
     cost = CostParams(v_scale=jnp.array([v_scale] + [rival_speed] * (n - 1)))
     ctx = EvalContext(n, cost, checkpoint_dir)
-    game = RacingGame(n_cars=n, horizon=horizon)
+    game = RacingGame(n_cars=n, horizon=horizon, dt=DT if plan_dt is None else plan_dt)
     ego = METHODS[method](game, 0, ctx)
     others = tuple(game_policy(game, k, default_weights(n), cost) for k in range(1, n))
-    steps = int(np.ceil((budget * laps * limit_profile(track, v_scale)[2][-1] + 20.0) / game.dt))
+    steps = int(np.ceil((budget * laps * limit_profile(track, v_scale)[2][-1] + 20.0) / DT))
     res = run_race(track, q0, (ego,) + others, steps)
     jax.block_until_ready(res.q)
-    return analyse(track, res, v_scale, laps, game.dt), res, method_label(method, ctx)
+    return analyse(track, res, v_scale, laps, DT), res, method_label(method, ctx)
 
 
 def main(argv=None) -> int:
@@ -244,6 +247,9 @@ def main(argv=None) -> int:
     if args.laps < 1 or args.rivals < 0 or not (0.0 < args.speed <= 1.0):
         print(f"{prog}: need --laps >= 1, --rivals >= 0 and 0 < --speed <= 1", file=sys.stderr)
         return 2
+    if args.plan_dt is not None and not (0.1 <= args.plan_dt <= 1.0):
+        print(f"{prog}: --plan-dt wants seconds in [0.1, 1], got {args.plan_dt}", file=sys.stderr)
+        return 2
     track = load_track_or_none(prog, args.track)
     if track is None:
         return 2
@@ -251,7 +257,7 @@ def main(argv=None) -> int:
     try:
         summ, _, label = run_lap(track, args.method, v_scale=args.speed, rivals=args.rivals, laps=args.laps,
                                  rival_speed=args.rival_speed, start_speed=args.start_speed,
-                                 budget=args.budget, checkpoint_dir=args.checkpoint_dir)
+                                 budget=args.budget, checkpoint_dir=args.checkpoint_dir, plan_dt=args.plan_dt)
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2

@@ -24,6 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tracks", default="named", help="'named' (every track load_track knows by name) or a comma list")
     ap.add_argument("--random", type=int, default=20, help="also random:0 .. random:N-1")
     ap.add_argument("--json", required=True, help="rows file (read first: finished rows are skipped)")
+    ap.add_argument("--plan-dt", type=float, default=None, metavar="S",
+                    help="seconds per plan step of every game (default: the control period, 0.1 s); rows "
+                         "record it when given")
     ap.add_argument("--no-progress", action="store_true")
     return ap
 
@@ -52,11 +55,13 @@ def main(argv=None) -> int:
     for t, m, v in tqdm(todo, desc="laps", disable=args.no_progress):
         t0 = time.perf_counter()
         try:
-            summ, _, label = run_lap(load_track(t), m, v_scale=v)
+            summ, _, label = run_lap(load_track(t), m, v_scale=v, plan_dt=args.plan_dt)
         except MethodUnavailable as e:
             print(f"nnod-lap-table: {t} {m}: {e}", file=sys.stderr)
             continue
         row = {"track": t, "method": m, "label": label, "speed_scale": v}
+        if args.plan_dt is not None:
+            row["plan_dt"] = args.plan_dt
         row.update({k: x for k, x in summ.items() if not k.startswith("_")})
         row["wall_s"] = round(time.perf_counter() - t0, 1)
         rows.append(row)

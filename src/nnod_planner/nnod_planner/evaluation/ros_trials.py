@@ -18,14 +18,17 @@ OUTCOME_KEYS = {"safe": "safe", "overtook": "overtook", "leading_distance": "lea
 
 
 def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, float32: bool, bc_rival: bool,
-                     theta_r=None) -> dict:
+                     theta_r=None, plan_dt: float | None = None) -> dict:
     """The params YAML document of one --ros trial: the trial's start for the sim, the ego's
     weights / checkpoint, the rival's drawn weights theta_r [N, K] (its game) and every
-    planner's cost (per-car speed scales and alat_dev weights) and horizon."""
+    planner's cost (per-car speed scales and alat_dev weights), horizon and plan step (None: the
+    node's default)."""
     import numpy as np
 
     common = {"horizon": int(horizon), "float32": bool(float32),
               "cost": {f: np.asarray(getattr(cost, f), float).reshape(-1).tolist() for f in ("v_scale", "alat_dev")}}
+    if plan_dt is not None:
+        common["plan_dt"] = float(plan_dt)
     ego = {"weights": ego_weights(ctx.n_cars).reshape(-1).tolist()}
     if method in ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded"):
         ego["checkpoint"] = str(method_checkpoint(ROS_POLICY[method], ctx))
@@ -64,7 +67,7 @@ def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_riva
         for i in tqdm([i for i in range(len(q0s)) if i not in done], desc=f"{method} (ros)",
                       disable=not progress, unit="race"):
             doc = ros_trial_params(method, ctx, q0s[i], cost, args.horizon, args.float32, bc_rival,
-                                   None if thetas is None else thetas[i])
+                                   None if thetas is None else thetas[i], getattr(args, "plan_dt", None))
             pfile = os.path.join(work, f"trial{i}.yaml")
             with open(pfile, "w") as f:
                 yaml.safe_dump(doc, f)

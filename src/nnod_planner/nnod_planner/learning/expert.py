@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from race_sim import track as trk
 from race_sim.runner import Policy
 
-from ..costs import CostParams, _circles, option_mask
+from ..costs import CostParams, collision_circles, option_mask
 from ..ilq_game import shift_controls
 from ..planner_step import safe_first_control
 from ..racing_game import RacingGame
@@ -79,11 +79,11 @@ def plan_score(track, X, q_dim: int, cost: CostParams, cfg: ExpertConfig, circle
     s, e = s.reshape(q.shape[:2]), e.reshape(q.shape[:2])
     tp = trk.lookup(track, s[:, 0])
     off = jnp.any((e[:, 0] > tp.w_left - cfg.edge_margin) | (e[:, 0] < -(tp.w_right - cfg.edge_margin)))
-    c0 = jax.vmap(lambda x: _circles(x, cost, circles))(q[:, 0])  # [T+1, circles, 2]
+    c0 = jax.vmap(lambda x: collision_circles(x, cost, circles))(q[:, 0])  # [T+1, circles, 2]
     d_safe = 2 * cost.prox_radius + cfg.safety_margin
     close = jnp.zeros((), bool)
     for j in range(1, q.shape[1]):
-        cj = jax.vmap(lambda x: _circles(x, cost, circles))(q[:, j])
+        cj = jax.vmap(lambda x: collision_circles(x, cost, circles))(q[:, j])
         d = jnp.sqrt(jnp.sum((c0[:, :, None] - cj[:, None]) ** 2, -1))
         close = close | jnp.any(d < d_safe)
     lead = trk.wrap_ds(track, s[-1, 0] - s[-1, 1])  # over rival 1, as the race is scored

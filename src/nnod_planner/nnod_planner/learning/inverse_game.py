@@ -51,6 +51,7 @@ from jax.scipy.special import logsumexp
 from jax.sharding import PartitionSpec
 
 from race_sim import track as trk
+from race_sim.timing import DT
 
 from .. import nod as nodm
 from ..costs import CostParams, GameArgs, option_mask
@@ -234,7 +235,7 @@ def carried_opinions(pred: Predictor, game: RacingGame, params, track, ctx: Opin
 
     def body(z, inp):
         q, valid = inp
-        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, game.dt, game.nod_method)
+        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, DT  # one tick of the recorded race, game.nod_method)
         return jnp.where(valid, zn, z), None
 
     # a context that reaches back to the race's tick 0 starts there from h_z0 (the ticks before

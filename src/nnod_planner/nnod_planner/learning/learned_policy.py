@@ -27,6 +27,7 @@ import jax.numpy as jnp
 
 from race_sim.race import minimal_risk_control
 from race_sim.runner import Policy
+from race_sim.timing import DT
 from race_sim.vehicle import clip_controls
 
 from .. import nod as nodm
@@ -67,7 +68,7 @@ def opinion_unroll(pred: Predictor, game: RacingGame, params, track, Q, guard: b
     z0 = pred.z0(params, track, Q[0]) if z_start is None else z_start
 
     def body(z, q):
-        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, game.dt, game.nod_method)
+        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, DT, game.nod_method)
         return zn, zn
 
     _, Z = jax.lax.scan(body, z0, Q[:-1])

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from race_sim.runner import run_race
+from race_sim.timing import DT
 
 from ..costs import CostParams
 from ..evaluation.methods import ego_weights
@@ -67,7 +68,7 @@ def closed_loop_table(pred, candidates: dict, track, cost: CostParams, races: in
     q0s, thetas, _ = draw_trials(seed, races, track, "id", game.n_cars)
     dt = jnp.result_type(float)
     q0s, thetas = q0s.astype(dt), thetas.astype(dt)
-    steps = int(round(duration / game.dt))
+    steps = int(round(duration / DT))  # control ticks (plan steps may be longer)
     if role == "ego":
         policies = (model_policy(pred, None, game, 0, cost), game_policy(game, 1, None, cost))
         order = lambda params, t: (params, t)  # noqa: E731
