@@ -247,11 +247,13 @@ def test_footprint_circles_cover_the_car_and_set_the_side_by_side_clearance(n):
         assert (r.max() > 0) == penalised
 
 
-def _straight_plan(track, s_ego, s_rival, v_ego, v_rival, T, dt):
-    """Joint plan [T+1, 2, 4] of two cars on the centre line at constant speeds."""
+def _straight_plan(track, s_ego, s_rival, v_ego, v_rival, T, dt, e_rival=0.0):
+    """Joint plan [T+1, 2, 4] of two cars along the centre line at constant speeds, the rival
+    e_rival m to its left."""
     t = np.arange(T + 1) * dt
     s = np.stack([s_ego + v_ego * t, s_rival + v_rival * t], -1)  # [T+1, 2]
-    xy = np.asarray(trk.to_xy(track, jnp.asarray(s), jnp.zeros_like(jnp.asarray(s))))
+    e = np.broadcast_to([0.0, e_rival], s.shape)
+    xy = np.asarray(trk.to_xy(track, jnp.asarray(s), jnp.asarray(e)))
     psi = np.asarray(trk.lookup(track, jnp.asarray(s)).heading)
     v = np.broadcast_to([v_ego, v_rival], s.shape)
     return jnp.asarray(np.concatenate([xy, psi[..., None], v[..., None]], -1))
@@ -261,9 +263,10 @@ def _straight_plan(track, s_ego, s_rival, v_ego, v_rival, T, dt):
 def test_contact_guard_sees_a_plan_into_the_car_ahead(plan_dt):
     """planned_contact: an ego 8 m behind and 4 m/s faster reaches the rival's circles (centres
     2.5 m apart, 2 x 1.6 m radii: contact when the cars are 5.7 m apart) after 0.575 s: seen
-    with a 1 s guard, not with a 0.3 s one. The cap closes the speed gap in CONTACT_TAU. A car
+    with a 1 s guard, not with a 0.3 s one. The cap closes the speed gap in CONTACT_TAU and
+    brakes CONTACT_OPEN more. A car
     behind, or a plan that keeps its distance, is no contact."""
-    from nnod_planner.planner_step import CONTACT_TAU, planned_contact
+    from nnod_planner.planner_step import CONTACT_OPEN, CONTACT_TAU, planned_contact
 
     track = trk.load_track("default")
     s0 = 100.0
@@ -274,4 +277,12 @@ def test_contact_guard_sees_a_plan_into_the_car_ahead(plan_dt):
         contact, a_cap = planned_contact(track, plan[0], plan, 0, CostParams(), game)
         assert bool(contact) == want, (guard, s_r, v_e, v_r)
         if want:
-            assert float(a_cap) == pytest.approx((v_r - v_e) / CONTACT_TAU)
+            assert float(a_cap) == pytest.approx((v_r - v_e) / CONTACT_TAU - CONTACT_OPEN)
+    # alongside, 0.5 m ahead and 2.5 m to the left at the same speed: contact; 4 m to the left: none
+    game = RacingGame(n_cars=2, horizon=21, dt=plan_dt, contact_guard=1.0)
+    for e_r, want in ((2.5, True), (4.0, False)):
+        plan = _straight_plan(track, s0, s0 + 0.5, 20.0, 20.0, game.horizon, plan_dt, e_r)
+        contact, a_cap = planned_contact(track, plan[0], plan, 0, CostParams(), game)
+        assert bool(contact) == want, e_r
+        if want:
+            assert float(a_cap) == pytest.approx(-CONTACT_OPEN)

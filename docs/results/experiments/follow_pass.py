@@ -54,6 +54,7 @@ VARIANTS = {
     "block3_gap6.3_60s": dict(block=3.0, gap=6.3, duration=60.0),
     # 21 plan steps of 0.2 s: horizon 41's 4.1 s of preview at horizon 21's solve cost
     "dt0.2_gap6.3_60s": dict(plan_dt=0.2, gap=6.3, duration=60.0),
+    "dt0.2_guard1_gap6.3_60s": dict(plan_dt=0.2, guard=1.0, gap=6.3, duration=60.0),  # + planner_step.planned_contact
 }
 
 
@@ -73,7 +74,8 @@ def run_variant(track, n, name):
     if n_c != 2:
         off, rad = footprint_cover(n_c)
         cost = cost._replace(prox_offset=off, prox_radius=rad)
-    game = RacingGame(n_cars=2, horizon=spec.get("horizon", 21), dt=spec.get("plan_dt", DT), prox_circles=n_c)
+    game = RacingGame(n_cars=2, horizon=spec.get("horizon", 21), dt=spec.get("plan_dt", DT), prox_circles=n_c,
+                      contact_guard=spec.get("guard", 0.0))
     theta = default_weights(2, spec.get("block", 30.0))
     theta[0, 0] = spec.get("overtake", EGO_OVERTAKE_WEIGHT)
     ego = closed(game_policy(game, 0, theta, cost))

@@ -34,6 +34,7 @@ V_TOL = 5.0        # m/s: speeds outside [v_min - V_TOL, v_max + V_TOL] are impl
 PSI_MAX = 1e5      # rad: |heading| beyond this (~16000 turns) is implausible
 OFF_MAP = 30.0     # m: a car farther than this from the track surface is off the map
 CONTACT_TAU = 0.5  # s: the contact guard's acceleration cap closes the speed gap to the car ahead in this time
+CONTACT_OPEN = 2.0  # m/s^2 more braking than that, so that a car alongside drops back instead of staying there
 
 
 class Memory(NamedTuple):
@@ -97,8 +98,9 @@ def planned_contact(track, q, plan, car, cost: CostParams, game: RacingGame):
     """The contact guard's test (RacingGame.contact_guard > 0). plan [T+1, N, 4], the solve's
     joint plan from q [N, 4]. Returns (contact [] bool, a_cap [] m/s^2): within the plan's first
     contact_guard s, a collision circle of `car` comes closer than 2 prox_radius (the circles
-    overlap) to one of a car that is ahead of it now; a_cap = (v_ahead - v) / CONTACT_TAU over
-    such cars (the smallest), the acceleration that stops closing in on them."""
+    overlap) to one of a car that is ahead of it now (by any margin: alongside counts);
+    a_cap = (v_ahead - v) / CONTACT_TAU - CONTACT_OPEN over such cars (the smallest): stop closing
+    in, and open a gap (matching the speed of a car alongside would keep the car there)."""
     N = game.n_cars
     k = min(int(np.ceil(game.contact_guard / game.dt - 1e-9)), game.horizon)
     circ = jax.vmap(jax.vmap(lambda x: collision_circles(x, cost, game.prox_circles)))(plan[1:k + 1])  # [k, N, n, 2]
@@ -108,7 +110,7 @@ def planned_contact(track, q, plan, car, cost: CostParams, game: RacingGame):
     s, _ = trk.frenet(track, q[:, :2])
     ahead = (trk.wrap_ds(track, s - s[car]) > 0) & (jnp.arange(N) != car)
     hit = ahead & (dmin < 2 * cost.prox_radius)
-    a_cap = jnp.min(jnp.where(hit, (q[:, 3] - q[car, 3]) / CONTACT_TAU, jnp.inf))
+    a_cap = jnp.min(jnp.where(hit, (q[:, 3] - q[car, 3]) / CONTACT_TAU - CONTACT_OPEN, jnp.inf))
     return jnp.any(hit), a_cap
 
 
