@@ -29,7 +29,7 @@ from .aot import aot_jit
 from .costs import EGO_OPTIONS, K_OPTIONS, RIVAL_OPTIONS, CostParams, default_weights, option_labels, option_mask
 from .defaults import HORIZON, RIVAL_BLOCK
 from .planner_step import Memory, StepArgs, game_step, idle_step, replay_step
-from .racing_game import RacingGame, constant_nod
+from .racing_game import RacingGame, constant_nod, timing_problem
 
 
 class PlannerConfigError(ValueError):
@@ -135,10 +135,9 @@ class PlannerCore:
             raise PlannerConfigError(f"agent {agent!r} is not one of cars {list(cars)}")
         if int(horizon) < 1:
             raise PlannerConfigError(f"horizon must be >= 1, got {horizon}")
-        if not DT <= float(plan_dt) <= 1.0:
-            raise PlannerConfigError(f"plan_dt must be in [{DT}, 1] s, got {plan_dt}")
-        if not 0.0 <= float(contact_guard) <= 10.0:
-            raise PlannerConfigError(f"contact_guard must be in [0, 10] s, got {contact_guard}")
+        problem = timing_problem(float(plan_dt), float(contact_guard))
+        if problem:
+            raise PlannerConfigError(problem)
         self.track, self.cars, self.agent, self.policy = track, cars, agent, policy
         self.car = cars.index(agent)
         N = len(cars)

@@ -21,6 +21,7 @@ compiled once per (game, shapes).
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -37,9 +38,21 @@ from .defaults import HORIZON
 from .ilq_game import GameSolution, ResidualCost, solve_game
 
 
+PLAN_DT_MAX = 1.0  # s, the longest plan step
+CONTACT_GUARD_MAX = 10.0  # s, the longest contact-guard window
 COLD_SPEED = 0.6  # fraction of Track.v_ref the cold start tracks
 COLD_GAIN = 1.0  # 1/s
 COLD_ACCEL = 5.0  # m/s^2
+
+
+def timing_problem(plan_dt: float = DT, contact_guard: float = 0.0) -> str | None:
+    """Why a plan step `plan_dt` (s; RacingGame.dt) or a contact-guard window (s;
+    RacingGame.contact_guard) is out of range, or None when both are fine."""
+    if not (math.isfinite(plan_dt) and DT <= plan_dt <= PLAN_DT_MAX):
+        return f"plan_dt wants seconds in [{DT}, {PLAN_DT_MAX:g}] (the control period or longer), got {plan_dt}"
+    if not (math.isfinite(contact_guard) and 0.0 <= contact_guard <= CONTACT_GUARD_MAX):
+        return f"contact_guard wants seconds in [0, {CONTACT_GUARD_MAX:g}] (0: off), got {contact_guard}"
+    return None
 
 
 class RacingGame(NamedTuple):

@@ -135,18 +135,16 @@ def main(argv=None) -> int:
     from ..cli import emit_summary, load_track_or_none
     from ..costs import CostParams, default_weights
     from ..planner_step import game_policy
-    from ..racing_game import RacingGame
+    from ..racing_game import RacingGame, timing_problem
     from .methods import METHODS, EvalContext, MethodUnavailable, method_label
 
     prog = "nnod-endurance"
     if args.method not in METHODS:
         print(f"{prog}: unknown method {args.method!r}; choose from {', '.join(METHODS)}", file=sys.stderr)
         return 2
-    if args.plan_dt is not None and not (0.1 <= args.plan_dt <= 1.0):
-        print(f"{prog}: --plan-dt wants seconds in [0.1, 1], got {args.plan_dt}", file=sys.stderr)
-        return 2
-    if not 0.0 <= args.contact_guard <= 10.0:
-        print(f"{prog}: --contact-guard wants seconds in [0, 10], got {args.contact_guard}", file=sys.stderr)
+    problem = timing_problem(DT if args.plan_dt is None else args.plan_dt, args.contact_guard)
+    if problem:
+        print(f"{prog}: {problem} (--plan-dt / --contact-guard)", file=sys.stderr)
         return 2
     track = load_track_or_none(prog, args.track)
     if track is None:

@@ -124,7 +124,7 @@ def main(argv=None) -> int:
 
     from ..costs import CostParams, footprint_cover
     from ..planner_step import game_policy
-    from ..racing_game import RacingGame
+    from ..racing_game import RacingGame, timing_problem
     from .metrics import TABLE_HEADER, format_row, mcnemar, race_metrics
 
     track = load_track_or_none(prog, args.track)
@@ -154,11 +154,9 @@ def main(argv=None) -> int:
     if args.ros and args.ego_circles != 2:
         print(f"{prog}: --ego-circles runs headless only (the planner node plays 2 circles)", file=sys.stderr)
         return 2
-    if args.plan_dt is not None and not (math.isfinite(args.plan_dt) and DT <= args.plan_dt <= 1.0):
-        print(f"{prog}: --plan-dt wants seconds in [{DT}, 1], got {args.plan_dt}", file=sys.stderr)
-        return 2
-    if args.contact_guard is not None and not (math.isfinite(args.contact_guard) and 0 <= args.contact_guard <= 10):
-        print(f"{prog}: --contact-guard wants seconds in [0, 10], got {args.contact_guard}", file=sys.stderr)
+    problem = timing_problem(DT if args.plan_dt is None else args.plan_dt, args.contact_guard or 0.0)
+    if problem:
+        print(f"{prog}: {problem} (--plan-dt / --contact-guard)", file=sys.stderr)
         return 2
     if args.ros and args.contact_guard:
         print(f"{prog}: --contact-guard runs headless only", file=sys.stderr)

@@ -247,8 +247,11 @@ def main(argv=None) -> int:
     if args.laps < 1 or args.rivals < 0 or not (0.0 < args.speed <= 1.0):
         print(f"{prog}: need --laps >= 1, --rivals >= 0 and 0 < --speed <= 1", file=sys.stderr)
         return 2
-    if args.plan_dt is not None and not (0.1 <= args.plan_dt <= 1.0):
-        print(f"{prog}: --plan-dt wants seconds in [0.1, 1], got {args.plan_dt}", file=sys.stderr)
+    from ..racing_game import timing_problem
+
+    problem = None if args.plan_dt is None else timing_problem(args.plan_dt)
+    if problem:
+        print(f"{prog}: {problem} (--plan-dt)", file=sys.stderr)
         return 2
     track = load_track_or_none(prog, args.track)
     if track is None:
