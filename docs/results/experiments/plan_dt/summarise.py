@@ -12,13 +12,17 @@ from nnod_planner.evaluation.metrics import mcnemar
 
 HERE = pathlib.Path(__file__).parent
 ROOT = HERE.parents[1]  # docs/results
-PAIRS = [  # (what, baseline file, variant file)
+PAIRS = [  # (what, baseline file, variant file[, method]); the game ego unless a method is named
     ("id, default track, seed 0, 100 trials, 20 s: plan_dt 0.2", ROOT / "eval_id_100.json", "id_game_pdt0.2_seed0_100.json"),
     ("  ... plan_dt 0.2 + contact guard 1 s (the guard as shipped)", ROOT / "eval_id_100.json",
      "id_game_pdt0.2_guard_seed0_100.json"),
     ("  ... plan_dt 0.2 + the first guard (speed matching, no CONTACT_OPEN)", ROOT / "eval_id_100.json",
      "id_game_pdt0.2_gmatch_seed0_100.json"),
     ("  ... plan_dt 0.1 + the first guard", ROOT / "eval_id_100.json", "id_game_gmatch_seed0_100.json"),
+    ("  Neural NOD (shipped checkpoint, trained at 0.1): plan_dt 0.2 + guard", ROOT / "eval_id_100.json",
+     "id_learned_pdt0.2_guard_seed0_100.json", "neural_nod"),
+    ("  MLP-IG (shipped checkpoint, trained at 0.1): plan_dt 0.2 + guard", ROOT / "eval_id_100.json",
+     "id_learned_pdt0.2_guard_seed0_100.json", "mlp_ig"),
     ("settled, Thunderhill, seed 21, 20 trials, 60 s: plan_dt 0.2", HERE / "settled_th_game_base_seed21.json",
      "settled_th_game_plandt0.2_seed21.json"),
     ("  ... plan_dt 0.2 + contact guard 1 s", HERE / "settled_th_game_base_seed21.json",
@@ -32,8 +36,8 @@ ENDURANCE = [("plan_dt 0.1 (RESULTS tables)", None), ("plan_dt 0.2", "nog"), ("p
              ("plan_dt 0.2 + guard", "guard")]
 
 
-def trials(path):
-    return json.loads(pathlib.Path(path).read_text())["methods"]["game"]["trials"]
+def trials(path, method="game"):
+    return json.loads(pathlib.Path(path).read_text())["methods"][method]["trials"]
 
 
 def line(ts):
@@ -43,12 +47,12 @@ def line(ts):
 
 
 def main():
-    for what, base, var in PAIRS:
+    for what, base, var, *method in PAIRS:
         var = HERE / var
         if not (pathlib.Path(base).is_file() and var.is_file()):
             print(f"{what}: missing {base if not pathlib.Path(base).is_file() else var}")
             continue
-        a, b = trials(base), trials(var)
+        a, b = trials(base, *method), trials(var, *method)
         sr = mcnemar([t["safe"] for t in a], [t["safe"] for t in b])
         orr = mcnemar([t["overtook"] for t in a], [t["overtook"] for t in b])
         print(f"{what}\n    before {line(a)}\n    after  {line(b)}\n    McNemar SR {sr['b10']} lost / {sr['b01']} won "
