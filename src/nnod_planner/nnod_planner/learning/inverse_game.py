@@ -235,7 +235,8 @@ def carried_opinions(pred: Predictor, game: RacingGame, params, track, ctx: Opin
 
     def body(z, inp):
         q, valid = inp
-        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, DT  # one tick of the recorded race, game.nod_method)
+        # one tick of the recorded race (DT, not the plan step game.dt)
+        zn = nodm.nod_step(z, opinion_eta(pred, params, track, q, guard), mask, DT, game.nod_method)
         return jnp.where(valid, zn, z), None
 
     # a context that reaches back to the race's tick 0 starts there from h_z0 (the ticks before
