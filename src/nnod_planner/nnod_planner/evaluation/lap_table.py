@@ -49,7 +49,8 @@ def main(argv=None) -> int:
     scales = [float(x) for x in args.scales.split(",")]
     path = pathlib.Path(args.json)
     rows = json.loads(path.read_text())["rows"] if path.is_file() else []
-    done = {(r["track"], r["method"], r["speed_scale"]) for r in rows}
+    # a row is done for this run only if it was raced at the same plan step (rows without plan_dt: 0.1 s)
+    done = {(r["track"], r["method"], r["speed_scale"]) for r in rows if r.get("plan_dt") == args.plan_dt}
     todo = [(t, m, v) for m in methods for v in scales for t in tracks if (t, m, v) not in done]
     path.parent.mkdir(parents=True, exist_ok=True)
     for t, m, v in tqdm(todo, desc="laps", disable=args.no_progress):
