@@ -188,6 +188,72 @@ def test_masked_entries_contribute_nothing(block_problem, track):
         D.make_windows([ep], 4, 2)
 
 
+def test_windows_of_longer_plan_steps_sample_the_recorded_ticks():
+    """every = 2 (0.2 s plan steps over 0.1 s ticks): a window of L steps holds the states of
+    ticks k, k + 2, ..., k + 2 L and the controls of ticks k, k + 2, ...; starts every `stride`
+    ticks; every = 1 is the plain cut."""
+    S = 12
+    x = np.arange(S + 1, dtype=float)[:, None] * np.ones((1, 8))
+    u = np.arange(S, dtype=float)[:, None, None] * np.ones((1, 2, 2))
+    ep = D.Episode("race", x, np.ones_like(x, bool), u, np.ones_like(u, bool))
+    w = D.make_windows([ep], 3, 4, every=2)
+    np.testing.assert_array_equal(w.start, [0, 4])  # a window spans 6 ticks: starts 0, 4 (8 + 6 > 12)
+    np.testing.assert_array_equal(w.x[:, :, 0], [[0, 2, 4, 6], [4, 6, 8, 10]])
+    np.testing.assert_array_equal(w.u[:, :, 0, 0], [[0, 2, 4], [4, 6, 8]])
+    plain = D.make_windows([ep], 3, 4)
+    np.testing.assert_array_equal(plain.x[:, :, 0], [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]])
+    assert D.ticks_per_step(0.1) == 1 and D.ticks_per_step(0.2) == 2 and D.ticks_per_step(0.30000000000000004) == 3
+    with pytest.raises(ValueError, match="whole number of control periods"):
+        D.ticks_per_step(0.15)
+    with pytest.raises(ValueError, match=">= 1"):
+        D.make_windows([ep], 3, 4, every=0)
+    cfg = D.CollectConfig(plan_dt=0.2)  # the dataset's plan step: in its JSON, and both players' game
+    assert cfg.to_json()["plan_dt"] == 0.2 and D.CollectConfig.from_json(cfg.to_json()) == cfg
+    assert "plan_dt" not in D.CollectConfig().to_json() and D.race_game(cfg).dt == 0.2
+
+
+def test_inverse_game_at_longer_plan_steps_fits_a_race_recorded_every_tick(track):
+    """A game planned in 0.2 s steps and driven at 10 Hz (each plan control held for two ticks),
+    recorded every 0.1 s: the windows that sample every second tick match the game's plan at
+    its true block weight (loss ~ 0, up to the two half-steps' integration), a wrong weight
+    does not, and the gradient points to the true one; comparing plan step j with tick j
+    instead (every = 1) fits nothing."""
+    from race_sim.vehicle import step as joint_step
+
+    Tp = 4  # plan steps of 0.2 s
+    model = ig.ConstantWeights(default_weights(2, 0.0), ((1, 0),))
+    game = ig.game_for("mlp_ig", 2, Tp, dt=0.2)
+    f = jax.jit(jax.value_and_grad(lambda p, w: ig.batch_loss(model, game, COST, SIGMA, p, track, w, True),
+                                   has_aux=True))
+    starts = [(100.0, 1.5), (900.0, -1.5), (1700.0, 1.0)]
+    q0 = jnp.stack([grid_start(track, s, jnp.array([0.0, 9.0]), jnp.array([o, -o]), jnp.array([16.0, 13.0]))
+                    for s, o in starts])
+    B = q0.shape[0]
+    x = jnp.zeros((B, Tp + 1, 8)).at[:, 0].set(q0.reshape(B, 8))
+    mx = jnp.zeros((B, Tp + 1, 8), bool).at[:, 0].set(True)
+    (_, (_, _, _, Up)), _ = f(model.init(TRUE_BLOCK), ig.Window(x, mx, jnp.zeros((B, Tp, 2, 2)), jnp.zeros((B, Tp, 2, 2), bool)))
+    eps = []
+    for b in range(B):  # the race at 10 Hz: plan control j applied at ticks 2 j and 2 j + 1
+        U = np.repeat(np.asarray(Up[b]), 2, axis=0)  # [2 Tp, N, 2]
+        Q = [q0[b]]
+        for t in range(2 * Tp):
+            Q.append(joint_step(Q[-1], jnp.asarray(U[t]), D.DT, clip_speed=False))
+        xq = np.stack([np.asarray(q).reshape(8) for q in Q])
+        eps.append(D.Episode(f"r{b}", xq, np.ones_like(xq, bool), U, np.ones_like(U, bool)))
+
+    def window(every):
+        w = D.make_windows(eps, Tp, 2 * Tp, every=every)
+        return ig.Window(jnp.asarray(w.x), jnp.asarray(w.mask_x), jnp.asarray(w.u), jnp.asarray(w.mask_u))
+
+    (l_true, _), _ = f(model.init(TRUE_BLOCK), window(2))
+    (l_wrong, _), g = f(model.init(24.0), window(2))
+    (l_ticks, _), _ = f(model.init(TRUE_BLOCK), window(1))
+    print(f"loss at the true weight {float(l_true):.3g}, at 24 {float(l_wrong):.3g}; step j vs tick j {float(l_ticks):.3g}")
+    assert float(l_true) < 0.02 and float(l_wrong) > 5 * float(l_true)
+    assert float(g["theta"][0]) > 0, "the gradient at 24 points down, to the true 12"
+    assert float(l_ticks) > 10 * float(l_true)
+
+
 def test_interaction_windows_are_found_and_oversampled(track):
     """Windows whose first state has the ego 0-20 m behind the rival (observed) are flagged,
     and an epoch's order holds them `factor` times, every other window once."""
@@ -349,12 +415,18 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
     assert BagReader(out / "race_00002.mcap").topics() == want
     with pytest.raises(SystemExit):
         D.main(["--races", "2"])  # --out is required
+    capsys.readouterr()
+    assert D.main(args + ["--races", "3", "--plan-dt", "0.15"]) == 2  # not a whole number of ticks
+    assert "whole number of control periods" in capsys.readouterr().err
 
     # nnod-train end to end on it (e2e_bc: no game to compile), then resumed.
     models = tmp_path / "bc"
     targs = ["--model", "e2e_bc", "--data", str(out), "--out", str(models), "--window", "2", "--stride", "1",
              "--batch", "2", "--hidden", "8,8", "--select-races", "2", "--select-duration", "2", "--quiet"]
     # (closed-loop selection, a compiled race per call, is checked once: in the DAgger run below)
+    for model, bad in (("mlp_ig", "0.15"), ("e2e_bc", "0.05")):  # refused before anything is compiled
+        assert TR.main([*targs[:1], model, *targs[2:], "--plan-dt", bad]) == 2
+        assert "plan_dt" in capsys.readouterr().err
     assert TR.main(targs + ["--epochs", "2", "--select-races", "0"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f

@@ -173,7 +173,7 @@ class PlannerCore:
         from .learning.checkpoint import CheckpointError
 
         try:
-            pred, model, path = load_model(policy, checkpoint or None, self.dtype)
+            pred, model, path = load_model(policy, checkpoint or None, self.dtype, self.game.dt)
         except CheckpointError as e:
             raise PlannerConfigError(str(e)) from None
         if pred.n_cars != N:

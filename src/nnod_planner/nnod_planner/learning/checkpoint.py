@@ -47,7 +47,7 @@ class Checkpoint(NamedTuple):
         if self.kind == "e2e_bc":
             return None
         g = self.config["game"]
-        return game_for(self.kind, self.config["n_cars"], g["horizon"], g["max_iter"], g["tol"])
+        return game_for(self.kind, self.config["n_cars"], g["horizon"], g["max_iter"], g["tol"], g.get("dt", 0.1))
 
 
 def _sha256(data: bytes) -> str:

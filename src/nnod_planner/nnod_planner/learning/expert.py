@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from race_sim import track as trk
 from race_sim.runner import Policy
+from race_sim.timing import DT
 
 from ..costs import CostParams, collision_circles, option_mask
 from ..ilq_game import shift_controls
@@ -120,7 +121,8 @@ def expert_policy(game: RacingGame, cost: CostParams = CostParams(), cfg: Expert
         sol = jax.tree_util.tree_map(lambda x: x[new], sols)
         u, fb = safe_first_control(game, track, q, sol, 0)
         cold = game.initial_controls(track, qs)
-        U_next = jnp.where(ok[:, None, None, None], jax.vmap(shift_controls)(sols.U), cold[None])
+        shift = lambda Uc: shift_controls(Uc, DT / game.dt)  # one control period of plan steps
+        U_next = jnp.where(ok[:, None, None, None], jax.vmap(shift)(sols.U), cold[None])
         qp, _ = game.unpack(sol.X)
         info = ExpertInfo(new, thetas[new], J, unsafe, fb, sol.iterations, jnp.moveaxis(qp, 1, 0))
         return u, (U_next, new, J), info

@@ -282,15 +282,17 @@ class ConstantWeights(NamedTuple):
         return jnp.asarray(self.base, params["theta"].dtype).at[np.array(i), np.array(l)].set(params["theta"])
 
 
-def game_for(kind: str, n_cars: int, horizon: int, max_iter: int = 50, tol: float = 1e-6) -> RacingGame:
-    """The racing game a model kind's inverse game solves ("nod" opinions or fixed weights).
+def game_for(kind: str, n_cars: int, horizon: int, max_iter: int = 50, tol: float = 1e-6,
+             dt: float = DT) -> RacingGame:
+    """The racing game a model kind's inverse game solves ("nod" opinions or fixed weights),
+    with plan steps of `dt` s.
     The forward solve is run tighter than a planner's (50 iterations, relative cost change
     1e-6): the LQ rebuild assumes an equilibrium, where the Newton step alpha is ~0; the
     planner's 5e-3 stops on a small cost change that can leave alpha at metres per step."""
     opinion = {"neural_nod": "nod", "mlp_ig": "fixed"}.get(kind)
     if opinion is None:
         raise ValueError(f"{kind} plays no game")
-    return RacingGame(n_cars=n_cars, horizon=horizon, opinion=opinion, max_iter=max_iter, tol=tol,
+    return RacingGame(n_cars=n_cars, horizon=horizon, dt=dt, opinion=opinion, max_iter=max_iter, tol=tol,
                       weight_map="bounded" if kind == "neural_nod" else "identity")
 
 

@@ -20,6 +20,7 @@ non-finite state or solution or a diverged plan) and is clipped to the actuator 
 from __future__ import annotations
 
 import functools
+import warnings
 from pathlib import Path
 
 import jax
@@ -104,12 +105,18 @@ def learned_step(game: RacingGame, pred: Predictor, guard: bool, track, args: St
     return game_step(game, track, args._replace(nod=None, z0=theta), mem, q, t)
 
 
-def load_model(kind: str, path: str | Path | None = None, dtype=jnp.float64):
+def load_model(kind: str, path: str | Path | None = None, dtype=jnp.float64, plan_dt: float | None = None):
     """(Predictor, params cast to dtype, checkpoint path) of a checkpoint (None = the shipped
-    default). Raises learning.checkpoint.CheckpointError for a missing, corrupt or mismatched one."""
+    default). Raises learning.checkpoint.CheckpointError for a missing, corrupt or mismatched one.
+    With `plan_dt` (s, the game it will plan in), warns if the checkpoint was trained with
+    another plan step (it still runs: not the process that was trained)."""
     from .checkpoint import load_checkpoint
 
     ck = load_checkpoint(default_checkpoint(kind) if path in (None, "") else path, kind)
+    trained = (ck.config.get("game") or {}).get("dt", DT)
+    if plan_dt is not None and kind != "e2e_bc" and abs(trained - plan_dt) > 1e-9:
+        warnings.warn(f"{ck.path} was trained with plan steps of {trained} s and now plans with {plan_dt} s",
+                      stacklevel=2)
     params = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), ck.params)
     return ck.predictor(), params, ck.path
 
@@ -144,5 +151,5 @@ def model_policy(pred: Predictor, params, game: RacingGame, car: int, cost: Cost
 def learned_policy(kind: str, path: str | Path | None, game: RacingGame, car: int,
                    cost: CostParams = CostParams(), guard: bool = True, margin: float = 2.0) -> Policy:
     """`model_policy` of a checkpoint (None = the shipped default)."""
-    pred, params, _ = load_model(kind, path)
+    pred, params, _ = load_model(kind, path, plan_dt=game.dt)
     return model_policy(pred, params, game, car, cost, guard, margin)

@@ -4,7 +4,10 @@ Example:
   nnod-train --model neural_nod --data bags/expert --out models/nnod --epochs 20 --seed 0
 
 Windows of `--window` steps (every `--stride` ticks) are cut from the races; whole races are
-held out for validation (`--val-frac`). Loss: the inverse game's masked Gaussian NLL
+held out for validation (`--val-frac`). A step of a game model's window is a plan step of
+`--plan-dt` s (default: the dataset's, the demonstrators' plan step): with 0.2 s steps a window
+samples every second recorded tick (`data.windows.make_windows`), so plan step j is compared
+with tick 2 j, and the closed-loop selection races play the same step. Loss: the inverse game's masked Gaussian NLL
 (`inverse_game`) for neural_nod and mlp_ig, the masked control MSE for e2e_bc. The game's
 horizon is `--horizon` (default: the window); a longer horizon (e.g. the planners' 21 steps
 with a 10-step window) plays the game the demonstrators played and compares its first
@@ -82,6 +85,7 @@ class TrainConfig(NamedTuple):
     oversample: int = 1  # windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)
     modes: int = 1  # e2e_bc: control modes of a mixture head (networks.E2EBC; 1 = one mean, as before)
     feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
+    plan_dt: float = 0.0  # s per plan step of the inverse game and of selection (0: the dataset's, CollectConfig.plan_dt)
 
 
 def split_episodes(n: int, val_frac: float, seed: int) -> tuple[list, list]:
@@ -130,9 +134,10 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     from .networks import Norm, make_predictor, prior_params
     from .dagger import dagger_episodes
     from .data.bags import load_dataset
-    from .data.config import CollectConfig, cost_params
+    from ..racing_game import timing_problem
+    from .data.config import CollectConfig, cost_params, race_game
     from .data.windows import (concat_windows, epoch_order, filled_races, interacting, make_windows,
-                               normalisation_stats, opinion_context, pad_windows)
+                               normalisation_stats, opinion_context, pad_windows, ticks_per_step)
     from .select import VAL_SEED, closed_loop_table, describe, select
     from .select import summary as selection_summary
 
@@ -145,9 +150,16 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     track = load_track(ccfg.track)
     cost = cost_params(ccfg)
     n_cars = len(manifest["cars"])
+    plan_dt = cfg.plan_dt or ccfg.plan_dt
+    problem = timing_problem(plan_dt)
+    if problem:
+        raise ValueError(problem)
+    # A game model's window step is a plan step (plan step j <-> recorded tick j * every); E2E-BC
+    # acts every control period.
+    every = 1 if cfg.model == "e2e_bc" else ticks_per_step(plan_dt)
     tr_ids, va_ids = split_episodes(len(episodes), cfg.val_frac, cfg.seed)
-    w_tr = make_windows(episodes, cfg.window, cfg.stride, tr_ids)
-    w_va = make_windows(episodes, cfg.window, cfg.window, va_ids)
+    w_tr = make_windows(episodes, cfg.window, cfg.stride, tr_ids, every)
+    w_va = make_windows(episodes, cfg.window, cfg.window * every, va_ids, every)
     if max_windows:
         w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
         w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
@@ -158,7 +170,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
                                                               np.asarray(stats["feature_std"])), cfg.modes,
                           cfg.feedforward)
-    game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol)
+    game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol, plan_dt)
     sigma = Sigma(tuple(cfg.sigma_x), tuple(cfg.sigma_u))
     mesh = make_mesh(cfg.devices)
     n_dev = mesh.devices.size
@@ -318,7 +330,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         cands["last"] = jax.device_get(params)
         t0 = time.perf_counter()
         table = closed_loop_table(ck.predictor(), cands, track, cost, cfg.select_races, cfg.select_duration,
-                                  role=cfg.select_role)
+                                  game=race_game(ccfg)._replace(dt=plan_dt), role=cfg.select_role)
         pick = select(table)
         chosen = cands[pick]
         side["selection"] = dict(chosen=pick, role=cfg.select_role, seed=VAL_SEED, races=cfg.select_races,
@@ -384,6 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="e2e_bc: control modes of a mixture head (the most probable mode drives; 1 = one mean)")
     ap.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=d.feedforward,
                     help="e2e_bc: the network gives the steering relative to the racing line's feed-forward")
+    ap.add_argument("--plan-dt", type=float, default=d.plan_dt, metavar="S",
+                    help="seconds per plan step of the inverse game and of selection, a whole number of control "
+                         "periods (default 0: the dataset's, nnod-collect --plan-dt)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -403,7 +418,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       select_role=a.select_role, dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races,
                       dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
-                      feedforward=a.feedforward)
+                      feedforward=a.feedforward, plan_dt=a.plan_dt)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:

@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=1, help="parallel processes (spawned)")
     ap.add_argument("--horizon", type=int, default=HORIZON, help="planning horizon of both players (steps)")
     ap.add_argument("--track", default="default")
+    ap.add_argument("--plan-dt", type=float, default=DT, metavar="S",
+                    help="seconds per plan step of both players' games, a whole number of control periods "
+                         f"(default {DT}: the control period)")
     ap.add_argument("--settled-every", type=int, default=0, metavar="K",
                     help="start every K-th race (i %% K == 0) settled: the ego 10 m behind the rival, both on the "
                          "racing line at the rival's speed (scenario.settled_start; default 0: none)")
@@ -111,8 +114,20 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     worker_init()
+    from ...racing_game import timing_problem
+    from .windows import ticks_per_step
+
+    problem = timing_problem(a.plan_dt)
+    if problem is None:
+        try:
+            ticks_per_step(a.plan_dt)
+        except ValueError as exc:
+            problem = str(exc)
+    if problem:
+        print(f"nnod-collect: --plan-dt: {problem}", file=sys.stderr)
+        return 2
     cfg = CollectConfig(track=a.track, duration=a.duration, horizon=a.horizon, noisy=a.noisy,
-                        settled_every=a.settled_every)
+                        settled_every=a.settled_every, plan_dt=a.plan_dt)
     try:
         m = collect(Path(a.out), a.races, a.seed, cfg, a.workers, progress=not a.quiet)
     except ValueError as exc:

@@ -61,6 +61,7 @@ class CollectConfig(NamedTuple):
     noisy: bool = False
     noise: NoisyConfig = NoisyConfig()
     settled_every: int = 0  # race i starts settled (scenario.settled_start) if i % settled_every == 0; 0: none
+    plan_dt: float = DT  # s per plan step of both players' games (racing_game.RacingGame.dt)
 
     @property
     def steps(self) -> int:
@@ -71,8 +72,9 @@ class CollectConfig(NamedTuple):
         d["noise"] = self.noise._asdict()
         d["expert"] = self.expert._asdict()
         d["expert"]["options"] = [[k, list(v)] for k, v in self.expert.options]  # ordered: option indices
-        if not self.settled_every:  # left out at its default: datasets made before it still resume
-            del d["settled_every"]
+        for k, default in (("settled_every", 0), ("plan_dt", DT)):  # left out at their defaults:
+            if d[k] == default:  # datasets made before them still resume
+                del d[k]
         return json.loads(json.dumps(d))
 
     @staticmethod
@@ -96,10 +98,10 @@ def cost_params(cfg: CollectConfig):
 
 
 def race_game(cfg: CollectConfig):
-    """The racing game both players plan with (horizon, ILQ iterations and tolerance of cfg)."""
+    """The racing game both players plan with (horizon, plan step, ILQ iterations and tolerance of cfg)."""
     from ...racing_game import RacingGame
 
-    return RacingGame(n_cars=2, horizon=cfg.horizon, max_iter=cfg.max_iter, tol=cfg.tol)
+    return RacingGame(n_cars=2, horizon=cfg.horizon, dt=cfg.plan_dt, max_iter=cfg.max_iter, tol=cfg.tol)
 
 
 @functools.lru_cache(maxsize=4)

@@ -35,36 +35,54 @@ class Windows(NamedTuple):
 
 
 def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = None,
-                 episode_ids: Sequence[int] | None = None) -> Windows:
-    """Cut episodes into windows of `length` steps (length + 1 states), every `stride` ticks.
-    Raises ValueError for a window with nothing observed; skips (and counts) windows where a
-    state entry is never observed."""
+                 episode_ids: Sequence[int] | None = None, every: int = 1) -> Windows:
+    """Cut episodes into windows of `length` plan steps (length + 1 states), one window every
+    `stride` ticks. A plan step spans `every` recorded ticks (`ticks_per_step`: plan step /
+    control period): a window samples the states of ticks k, k + every, ..., k + length * every
+    and the controls applied at ticks k, k + every, ..., so that plan step j is compared with
+    tick k + j * every (the control a receding-horizon planner applies at a tick is its plan's
+    first). Raises ValueError for a window with nothing observed; skips (and counts) windows
+    where a state entry is never observed."""
     from ..inverse_game import check_observed
 
     stride = length if stride is None else int(stride)
-    if length < 1 or stride < 1:
-        raise ValueError("window length and stride must be >= 1")
+    if length < 1 or stride < 1 or every < 1:
+        raise ValueError("window length, stride and ticks per plan step must be >= 1")
     ids = range(len(episodes)) if episode_ids is None else episode_ids
+    span = length * every  # ticks a window covers
     xs, mxs, us, mus, ep, st = [], [], [], [], [], []
     skipped = 0
     for e_i in ids:
         e = episodes[e_i]
         S = e.u.shape[0]
-        for k in range(0, S - length + 1, stride):
-            mx, mu = e.mask_x[k:k + length + 1], e.mask_u[k:k + length]
+        for k in range(0, S - span + 1, stride):
+            tx, tu = slice(k, k + span + 1, every), slice(k, k + span, every)
+            mx, mu = e.mask_x[tx], e.mask_u[tu]
             check_observed(mx[None], mu[None])
             if not mx.any(axis=0).all():
                 skipped += 1
                 continue
-            xs.append(np.where(mx, e.x[k:k + length + 1], 0.0))
+            xs.append(np.where(mx, e.x[tx], 0.0))
             mxs.append(mx)
-            us.append(np.where(mu, e.u[k:k + length], 0.0))
+            us.append(np.where(mu, e.u[tu], 0.0))
             mus.append(mu)
             ep.append(e_i)
             st.append(k)
     if not xs:
-        raise ValueError(f"no usable window of {length} steps in {len(list(ids))} episode(s)")
+        raise ValueError(f"no usable window of {length} steps ({span} ticks) in {len(list(ids))} episode(s)")
     return Windows(np.stack(xs), np.stack(mxs), np.stack(us), np.stack(mus), np.asarray(ep), np.asarray(st), skipped)
+
+
+def ticks_per_step(plan_dt: float) -> int:
+    """Recorded ticks (control periods, race_sim.timing.DT) per plan step of `plan_dt` s; raises
+    ValueError unless plan_dt is a whole number of control periods (the windows sample ticks)."""
+    from race_sim.timing import DT
+
+    n = int(round(plan_dt / DT))
+    if n < 1 or abs(n * DT - plan_dt) > 1e-9:
+        raise ValueError(f"plan_dt {plan_dt} s is not a whole number of control periods ({DT} s): training "
+                         f"windows sample the recorded ticks")
+    return n
 
 
 def interacting(w: Windows, track, n_cars: int, behind: float = 20.0) -> np.ndarray:
