@@ -1,7 +1,7 @@
 """Training-step benchmark: `train_step_ms` of Neural NOD and MLP-IG (issue: learning).
 
 One optimiser step (inverse-game loss, gradient, Adam) on a batch of 16 real expert windows of 10
-observed steps played over the planners' 21-step horizon
+observed steps (bags/expert, or the two races shipped in benchmarks/data/expert_sample) played over the planners' 21-step horizon
 with the paper's 5 x 256 networks (benchmarks/train_step.py), data-parallel over the host
 devices `nnod-train` uses here (one per core, `train.host_devices`), with the one-device step
 of the game models and E2E-BC (no game, the ratios' baseline) in the same process. Merges `train_step_ms` into
@@ -17,6 +17,10 @@ import time
 
 from common import merge_json, write_section
 
+# Two races of `make models`' expert dataset (nnod-collect --races 2 --seed 0 --duration 20: races
+# 0 and 1 of bags/expert), shipped so that a fresh clone measures real windows
+SAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "expert_sample")
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -24,8 +28,12 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--window", type=int, default=10)
     ap.add_argument("--horizon", type=int, default=21)
-    ap.add_argument("--data", default="bags/expert", help="nnod-collect dataset of real expert windows")
+    ap.add_argument("--data", default=None,
+                    help="nnod-collect dataset of real expert windows (default: bags/expert where `make models` "
+                         f"made it, else the shipped sample {SAMPLE})")
     args = ap.parse_args(argv)
+    if args.data is None:
+        args.data = "bags/expert" if os.path.isfile("bags/expert/manifest.json") else SAMPLE
     from race_sim.jax_setup import configure, split_host
     from nnod_planner.learning.steps import host_devices
 

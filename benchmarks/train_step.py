@@ -69,6 +69,8 @@ def _real_windows(pred_kind, hidden, track, data, batch, window, horizon, seed, 
             idx.append(rng.choice(cand))
         if len(idx) == batch:
             break
+    if len(idx) < batch:  # fewer races than windows in a batch (the shipped sample): any windows
+        idx = rng.choice(len(w), batch, replace=False)
     b = w.take(np.asarray(idx))
     if pred_kind != "e2e_bc":
         b = pad_windows(b, horizon)
@@ -133,7 +135,7 @@ def train_step_ms(models=("neural_nod", "mlp_ig"), batch: int = 16, window: int 
         compile_s = time.perf_counter() - t0
         rec = dict(repeats=repeats, compile_s=compile_s, batch=batch, window=window, horizon=H, hidden=list(hidden),
                    devices=int(mesh.devices.size), max_iter=tc.max_iter, restarts=tc.restarts,
-                   windows="real: " + data if real else "synthetic (no dataset)")
+                   windows="real: " + os.path.relpath(data) if real else "synthetic (no dataset)")
         modes = {"cold": w}
         if game is not None:  # the amortised warm start of `nnod-train --warm-start`
             modes["warm"] = w._replace(u_warm=U, warm=jax.device_put(np.ones(batch, bool), shard))
