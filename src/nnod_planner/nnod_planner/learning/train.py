@@ -311,7 +311,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         (out / "history.json").write_text(json.dumps(state["history"], indent=1))
         plot_curves(state["history"], out / "curves.png")
         if progress:
-            print(f"{cfg.model} epoch {epoch + 1}: train {rec['train']:.4g} val {val:.4g} "
+            print(f"{cfg.model} epoch {rec['epoch']}: train {rec['train']:.4g} val {val:.4g} "
                   f"({rec['seconds']:.1f} s)", file=sys.stderr)
     if state["best_epoch"] < 0:
         raise RuntimeError("training produced no finite validation loss; no checkpoint written")
