@@ -81,16 +81,20 @@ eval: $(STAMP)
 # runs/models/<dataset>/<model>/seed<k> (each selected on closed-loop validation races, the
 # untrained prior a candidate); seed 0 is shipped (models/<m>, models/noisy/<m>), named in
 # its sidecar, whatever it scores; and the bc_rival setting's rival (models/bc_rival, seed 0).
-# Seeded and resumable (collection per race, training per epoch).
+# Seeded and resumable (collection per race, training per epoch). PLAN_DT=S (default: the control
+# period) collects both datasets with plan steps of S s; training and selection then play that step
+# (start from empty bags/expert, bags/noisy and runs/models: a resumed run does not mix steps).
 MODELS := src/nnod_planner/nnod_planner/models
+PLAN_DT ?=
+COLLECT_TIMING := $(if $(PLAN_DT),--plan-dt $(PLAN_DT))
 SEEDS ?= 0 1 2
 GAME_TRAIN := --epochs 8 --patience 3 --batch 16 --lr 1e-3 --window 10 --horizon 21 --stride 10 --hidden 256x5 --devices 1
 BC_TRAIN := --epochs 30 --patience 5 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 256x5 --devices 1 --weight-decay 1e-4 --dagger-rounds 2 --dagger-races 20 --dagger-epochs 10
 # the bc_rival setting's rival: E2E-BC on the expert data (no DAgger: the expert relabels the ego), selected as a rival
 BC_RIVAL_TRAIN := --epochs 30 --patience 5 --batch 16 --lr 1e-3 --window 10 --stride 2 --hidden 256x5 --devices 1 --weight-decay 1e-4 --select-role rival
 models: $(STAMP)
-	$(VENV)/bin/nnod-collect --races 100 --out bags/expert --seed 0 --duration 20 --workers 2
-	$(VENV)/bin/nnod-collect --races 100 --out bags/noisy --seed 1 --duration 20 --noisy --workers 2
+	$(VENV)/bin/nnod-collect --races 100 --out bags/expert --seed 0 --duration 20 --workers 2 $(COLLECT_TIMING)
+	$(VENV)/bin/nnod-collect --races 100 --out bags/noisy --seed 1 --duration 20 --noisy --workers 2 $(COLLECT_TIMING)
 	for d in expert noisy; do for s in $(SEEDS); do \
 	  for m in neural_nod mlp_ig; do \
 	    $(VENV)/bin/nnod-train --model $$m --data bags/$$d --out runs/models/$$d/$$m/seed$$s $(GAME_TRAIN) --seed $$s --resume || exit 1; \

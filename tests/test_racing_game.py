@@ -247,12 +247,12 @@ def test_footprint_circles_cover_the_car_and_set_the_side_by_side_clearance(n):
         assert (r.max() > 0) == penalised
 
 
-def _straight_plan(track, s_ego, s_rival, v_ego, v_rival, T, dt, e_rival=0.0):
-    """Joint plan [T+1, 2, 4] of two cars along the centre line at constant speeds, the rival
-    e_rival m to its left."""
+def _straight_plan(track, s_ego, s_rival, v_ego, v_rival, T, dt, e_rival=0.0, e_ego=0.0):
+    """Joint plan [T+1, 2, 4] of two cars along the track at constant speeds and lateral offsets
+    (the ego e_ego m left of the centre line, the rival e_rival m left of the ego)."""
     t = np.arange(T + 1) * dt
     s = np.stack([s_ego + v_ego * t, s_rival + v_rival * t], -1)  # [T+1, 2]
-    e = np.broadcast_to([0.0, e_rival], s.shape)
+    e = np.broadcast_to([e_ego, e_ego + e_rival], s.shape)
     xy = np.asarray(trk.to_xy(track, jnp.asarray(s), jnp.asarray(e)))
     psi = np.asarray(trk.lookup(track, jnp.asarray(s)).heading)
     v = np.broadcast_to([v_ego, v_rival], s.shape)
@@ -265,7 +265,8 @@ def test_contact_guard_sees_a_plan_into_the_car_ahead(plan_dt):
     2.5 m apart, 2 x 1.6 m radii: contact when the cars are 5.7 m apart) after 0.575 s: seen
     with a 1 s guard, not with a 0.3 s one. The cap closes the speed gap in CONTACT_TAU and
     brakes CONTACT_OPEN more. A car
-    behind, or a plan that keeps its distance, is no contact."""
+    behind, or a plan that keeps its distance, is no contact. Squeezed against an edge by a car
+    alongside: the vehicle's full braking."""
     from nnod_planner.planner_step import CONTACT_OPEN, CONTACT_TAU, planned_contact
 
     track = trk.load_track("default")
@@ -286,3 +287,11 @@ def test_contact_guard_sees_a_plan_into_the_car_ahead(plan_dt):
         assert bool(contact) == want, e_r
         if want:
             assert float(a_cap) == pytest.approx(-CONTACT_OPEN)
+    # squeezed: the same contact with the ego 0.5 m past the right edge's margin (the default
+    # track's half-width is 6 m, the margin 1 m): full braking; that far out with no contact: none
+    for e_r, want in ((2.5, True), (4.0, False)):
+        plan = _straight_plan(track, s0, s0 + 0.5, 20.0, 20.0, game.horizon, plan_dt, e_r, e_ego=-5.5)
+        contact, a_cap = planned_contact(track, plan[0], plan, 0, CostParams(), game)
+        assert bool(contact) == want, e_r
+        if want:
+            assert float(a_cap) == game.vehicle.a_min

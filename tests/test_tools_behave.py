@@ -32,6 +32,7 @@ def test_endurance_default_output_and_stall_report(tmp_path):
     assert Path(s["figure"]).resolve().parent == (tmp_path / "docs")     # beside --json
     assert (tmp_path / "docs" / "endurance_default_game.png").is_file()
     assert s["stalled"] and s["ended"] == "stalled"
+    assert len(s["crash_events"]) == s["crashes"] and all(e["kind"] in ("collision", "off_track") for e in s["crash_events"])
     st = s["stall"]
     assert st["speed_mps"] < 1.0 and st["at_s"] >= 0.3 and {"progress_m", "lateral_offset_m", "collided",
                                                             "off_track", "gap_to_rival_m"} <= set(st)

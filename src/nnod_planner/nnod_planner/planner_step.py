@@ -100,7 +100,10 @@ def planned_contact(track, q, plan, car, cost: CostParams, game: RacingGame):
     contact_guard s, a collision circle of `car` comes closer than 2 prox_radius (the circles
     overlap) to one of a car that is ahead of it now (by any margin: alongside counts);
     a_cap = (v_ahead - v) / CONTACT_TAU - CONTACT_OPEN over such cars (the smallest): stop closing
-    in, and open a gap (matching the speed of a car alongside would keep the car there)."""
+    in, and open a gap (matching the speed of a car alongside would keep the car there). Squeezed
+    (the same plan steps also take the car past an edge's margin, CostParams.edge_margin: the car
+    ahead closes the door and the clearance pushes this one off): a_cap = the vehicle's a_min, to
+    drop behind before the edge."""
     N = game.n_cars
     k = min(int(np.ceil(game.contact_guard / game.dt - 1e-9)), game.horizon)
     circ = jax.vmap(jax.vmap(lambda x: collision_circles(x, cost, game.prox_circles)))(plan[1:k + 1])  # [k, N, n, 2]
@@ -111,7 +114,11 @@ def planned_contact(track, q, plan, car, cost: CostParams, game: RacingGame):
     ahead = (trk.wrap_ds(track, s - s[car]) > 0) & (jnp.arange(N) != car)
     hit = ahead & (dmin < 2 * cost.prox_radius)
     a_cap = jnp.min(jnp.where(hit, (q[:, 3] - q[car, 3]) / CONTACT_TAU - CONTACT_OPEN, jnp.inf))
-    return jnp.any(hit), a_cap
+    s_p, e_p = trk.frenet(track, plan[1:k + 1, car, :2])
+    tp = trk.lookup(track, s_p)
+    edge = jnp.any((e_p > tp.w_left - cost.edge_margin) | (e_p < -(tp.w_right - cost.edge_margin)))
+    squeezed = jnp.any(hit) & edge
+    return jnp.any(hit), jnp.where(squeezed, game.vehicle.a_min, a_cap)
 
 
 def game_step(game, track, args: StepArgs, mem: Memory, q, t):

@@ -10,7 +10,8 @@ ends when the ego has driven one lap length. Reports lap time, overtakes and cra
 edges of ego collisions and of ego off-track) and writes a speed-profile PNG: into --out-dir
 if given, else beside --json, else into a new run folder runs/endurance_<track>_<method>_<UTC
 time>/ under the cwd (never over the shipped docs/results figures by default; `make eval` names
-docs/results explicitly). A lap that ends early says why (`ended`: lap, stalled or max_time) and,
+docs/results explicitly). A lap that ends early says why (`ended`: lap, stalled or max_time); `crash_events` lists when (sim s) and where
+(progress, m) each crash began; and,
 for a stall, where and how (`stall`: sim time, progress, speed, lateral offset, collided /
 off-track, gap to the rival). The race is race_sim.runner.run_race in chunks of CHUNK ticks (each continuing
 the last), respawning with race_sim.race.respawn_passed between ticks (the sim node's rule),
@@ -212,8 +213,11 @@ def main(argv=None) -> int:
                  "off_track": bool(np.concatenate(off)[done]),
                  "gap_to_rival_m": round(float(state.position[1] - state.position[0]), 1)}
     c, o = np.concatenate(coll)[:n], np.concatenate(off)[:n]
-    crashes = int(rising(c, np.r_[False, c[:-1]]).sum())
-    offs = int(rising(o, np.r_[False, o[:-1]]).sum())
+    c_on, o_on = rising(c, np.r_[False, c[:-1]]), rising(o, np.r_[False, o[:-1]])
+    crashes, offs = int(c_on.sum()), int(o_on.sum())
+    events = sorted([{"t_s": round(float((k + 1) * dt), 1), "progress_m": round(float(log_s[k + 1]), 1), "kind": kind}
+                     for kind, on in (("collision", c_on), ("off_track", o_on)) for k in np.flatnonzero(on)],
+                    key=lambda e: e["t_s"])
     passes = [float(x) for x in log_s[1:][np.concatenate(resets)[:n] & (np.arange(n) < done)]]
     wall = time.perf_counter() - t0
     label = method_label(args.method, ctx)
@@ -224,7 +228,7 @@ def main(argv=None) -> int:
         "ended": "lap" if lap_time is not None else ("stalled" if stalled else "max_time"),
         "stall": stall, "sim_time_s": round(float(log_t[-1]), 1),
         "progress_m": round(float(log_s[-1]), 1), "overtakes": len(passes),
-        "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs,
+        "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs, "crash_events": events,
         "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1),
         "rivals": ({"block_weight": args.rival_block_weight, "lane_weight": 0.0} if draws is None else
                    {"draw_seed": args.rival_draw, "raced": [
