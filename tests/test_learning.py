@@ -504,6 +504,22 @@ def test_shipped_checkpoints_load_and_predict(track):
         assert ck.game() is None or ck.game().horizon == ck.config["game"]["horizon"]
 
 
+def test_a_checkpoint_planned_at_another_plan_step_warns():
+    """The shipped checkpoints were trained at 0.1 s plan steps: loading one into a 0.2 s game
+    warns, into its own step (or without a game) does not; E2E-BC plans nothing."""
+    import warnings
+
+    from nnod_planner.learning.learned_policy import load_model
+
+    with pytest.warns(UserWarning, match="trained with plan steps of 0.1 s and now plans with 0.2 s"):
+        load_model("neural_nod", plan_dt=0.2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_model("neural_nod", plan_dt=0.1)
+        load_model("mlp_ig")
+        load_model("e2e_bc", plan_dt=0.2)
+
+
 def test_split_host_gives_one_device_per_core_before_jax_starts():
     """nnod-train's CPU data parallelism: split_host(n) before JAX starts gives n host devices;
     after jax is imported it leaves XLA_FLAGS alone (it would only leak into child processes)."""

@@ -33,7 +33,30 @@ PAIRS = [  # (what, baseline file, variant file[, method]); the game ego unless 
      "settled_Silverstone_game_plandt0.2_seed0.json"),
 ]
 ENDURANCE = [("plan_dt 0.1 (RESULTS tables)", None), ("plan_dt 0.2", "nog"), ("plan_dt 0.2 + first guard", "gmatch"),
-             ("plan_dt 0.2 + guard", "guard")]
+             ("plan_dt 0.2 + guard", "guard"), ("plan_dt 0.2 + guard with squeeze", "squeeze")]
+TRAINED = HERE / "trained"  # stop 29: models trained at 0.2 s steps (trained/README.txt)
+TRAINED_PAIRS = [  # (what, baseline file, variant file, method, baseline method)
+    ("Neural NOD trained at 0.2 vs trained at 0.1, both raced at 0.2 + guard", HERE / "id_learned_pdt0.2_guard_seed0_100.json",
+     TRAINED / "id_pdt_models_guard_seed0_100.json", "neural_nod", "neural_nod"),
+    ("MLP-IG trained at 0.2 vs trained at 0.1, both raced at 0.2 + guard", HERE / "id_learned_pdt0.2_guard_seed0_100.json",
+     TRAINED / "id_pdt_models_guard_seed0_100.json", "mlp_ig", "mlp_ig"),
+    ("Neural NOD trained at 0.2 vs the table's (trained and raced at 0.1)", ROOT / "eval_id_100.json",
+     TRAINED / "id_pdt_models_guard_seed0_100.json", "neural_nod", "neural_nod"),
+    ("MLP-IG trained at 0.2 vs the table's (trained and raced at 0.1)", ROOT / "eval_id_100.json",
+     TRAINED / "id_pdt_models_guard_seed0_100.json", "mlp_ig", "mlp_ig"),
+    ("Neural NOD vs MLP-IG, both trained at 0.2 (seed 0)", TRAINED / "id_pdt_models_guard_seed0_100.json",
+     TRAINED / "id_pdt_models_guard_seed0_100.json", "neural_nod", "mlp_ig"),
+    ("Neural NOD trained at 0.2, seed 0: guard with squeeze vs guard", TRAINED / "id_pdt_models_guard_seed0_100.json",
+     TRAINED / "id_seed0_squeeze.json", "neural_nod", "neural_nod"),
+    ("MLP-IG trained at 0.2, seed 0: guard with squeeze vs guard", TRAINED / "id_pdt_models_guard_seed0_100.json",
+     TRAINED / "id_seed0_squeeze.json", "mlp_ig", "mlp_ig"),
+    ("the game, plan_dt 0.2: guard with squeeze vs guard", HERE / "id_game_pdt0.2_guard_seed0_100.json",
+     TRAINED / "id_game_expert_squeeze_seed0_100.json", "game", "game"),
+    ("Neural NOD trained at 0.2 vs the expert at 0.2", TRAINED / "id_game_expert_squeeze_seed0_100.json",
+     TRAINED / "id_seed0_squeeze.json", "neural_nod", "expert"),
+    ("Neural NOD trained at 0.2 vs the game, both with the squeeze guard", TRAINED / "id_game_expert_squeeze_seed0_100.json",
+     TRAINED / "id_seed0_squeeze.json", "neural_nod", "game"),
+]
 
 
 def trials(path, method="game"):
@@ -59,6 +82,38 @@ def main():
               f"p = {sr['p']:.3g}; OR {orr['b10']} lost / {orr['b01']} won p = {orr['p']:.3g}")
 
 
+def trained():
+    """Pairs of stop 29 (models trained at 0.2 s steps) and the spread over training seeds."""
+    for what, base, var, method, base_method in TRAINED_PAIRS:
+        if not (base.is_file() and var.is_file()):
+            print(f"{what}: missing {base if not base.is_file() else var}")
+            continue
+        a, b = trials(base, base_method), trials(var, method)
+        sr = mcnemar([t["safe"] for t in a], [t["safe"] for t in b])
+        orr = mcnemar([t["overtook"] for t in a], [t["overtook"] for t in b])
+        print(f"{what}\n    before {line(a)}\n    after  {line(b)}\n    McNemar SR {sr['b10']} lost / {sr['b01']} won "
+              f"p = {sr['p']:.3g}; OR {orr['b10']} lost / {orr['b01']} won p = {orr['p']:.3g}")
+    print("training seeds 0, 1, 2 (trained at 0.2, raced at 0.2 + guard with squeeze; id seed 0, 100 trials):")
+    for method in ("neural_nod", "mlp_ig"):
+        cells = []
+        for k in range(3):
+            f = TRAINED / f"id_seed{k}{'_squeeze' if k == 0 else ''}.json"
+            cells.append(f"seed {k}: {line(trials(f, method))}" if f.is_file() else f"seed {k}: missing")
+        print(f"    {method}: " + "; ".join(cells))
+    print("endurance, Thunderhill, plan_dt 0.2 + guard with squeeze: lap time / overtakes / crashes, block 30 | draws 0, 1, 2")
+    for tag, method in (("pdt", "neural_nod"), ("pdt", "mlp_ig"), ("shipped", "neural_nod"), ("shipped", "mlp_ig")):
+        cells = []
+        for r in ("block30", "0", "1", "2"):
+            f = TRAINED / "endurance" / f"{tag}_{method}_{r}.json"
+            if not f.is_file():
+                cells.append("missing")
+                continue
+            d = json.loads(f.read_text())
+            cells.append(f"{d['lap_time_s'] if d['lap_time_s'] is not None else 'DNF'} s / {d['overtakes']} / {d['crashes']}")
+        trained_at = "0.2" if tag == "pdt" else "0.1 (shipped)"
+        print(f"    {method} trained at {trained_at:14s} " + " | ".join(cells))
+
+
 def endurance():
     print("endurance, Thunderhill, the game ego: lap time / overtakes / crashes for the block-30 rival and draws 0, 1, 2")
     base = [ROOT / "endurance_thunderhill_game.json"] + [ROOT / "endurance_drawn" / f"endurance_thunderhill_game_draw{k}.json"
@@ -66,6 +121,8 @@ def endurance():
     for what, tag in ENDURANCE:
         files = base if tag is None else [HERE / "endurance" / f"{tag}_game_{r}.json"
                                           for r in ("block30", "draw0", "draw1", "draw2")]
+        if tag == "squeeze":
+            files = [TRAINED / "endurance" / f"game_game_{r}.json" for r in ("block30", "0", "1", "2")]
         cells = []
         for f in files:
             if not f.is_file():
@@ -89,3 +146,4 @@ if __name__ == "__main__":
     main()
     endurance()
     laps()
+    trained()
