@@ -75,11 +75,15 @@ def main():
         if not (pathlib.Path(base).is_file() and var.is_file()):
             print(f"{what}: missing {base if not pathlib.Path(base).is_file() else var}")
             continue
-        a, b = trials(base, *method), trials(var, *method)
-        sr = mcnemar([t["safe"] for t in a], [t["safe"] for t in b])
-        orr = mcnemar([t["overtook"] for t in a], [t["overtook"] for t in b])
-        print(f"{what}\n    before {line(a)}\n    after  {line(b)}\n    McNemar SR {sr['b10']} lost / {sr['b01']} won "
-              f"p = {sr['p']:.3g}; OR {orr['b10']} lost / {orr['b01']} won p = {orr['p']:.3g}")
+        paired(what, trials(base, *method), trials(var, *method))
+
+
+def paired(what, a, b):
+    """Print the paired SR / OR of trials a (before) and b (after) with exact McNemar tests."""
+    sr = mcnemar([t["safe"] for t in a], [t["safe"] for t in b])
+    orr = mcnemar([t["overtook"] for t in a], [t["overtook"] for t in b])
+    print(f"{what}\n    before {line(a)}\n    after  {line(b)}\n    McNemar SR {sr['b10']} lost / {sr['b01']} won "
+          f"p = {sr['p']:.3g}; OR {orr['b10']} lost / {orr['b01']} won p = {orr['p']:.3g}")
 
 
 def trained():
@@ -88,11 +92,7 @@ def trained():
         if not (base.is_file() and var.is_file()):
             print(f"{what}: missing {base if not base.is_file() else var}")
             continue
-        a, b = trials(base, base_method), trials(var, method)
-        sr = mcnemar([t["safe"] for t in a], [t["safe"] for t in b])
-        orr = mcnemar([t["overtook"] for t in a], [t["overtook"] for t in b])
-        print(f"{what}\n    before {line(a)}\n    after  {line(b)}\n    McNemar SR {sr['b10']} lost / {sr['b01']} won "
-              f"p = {sr['p']:.3g}; OR {orr['b10']} lost / {orr['b01']} won p = {orr['p']:.3g}")
+        paired(what, trials(base, base_method), trials(var, method))
     print("training seeds 0, 1, 2 (trained at 0.2, raced at 0.2 + guard with squeeze; id seed 0, 100 trials):")
     for method in ("neural_nod", "mlp_ig"):
         cells = []
