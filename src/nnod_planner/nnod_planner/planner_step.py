@@ -101,8 +101,8 @@ def planned_contact(track, q, plan, car, cost: CostParams, game: RacingGame):
     overlap) to one of a car that is ahead of it now (by any margin: alongside counts);
     a_cap = (v_ahead - v) / CONTACT_TAU - CONTACT_OPEN over such cars (the smallest): stop closing
     in, and open a gap (matching the speed of a car alongside would keep the car there). Squeezed
-    (the same plan steps also take the car past an edge's margin, CostParams.edge_margin: the car
-    ahead closes the door and the clearance pushes this one off): a_cap = the vehicle's a_min, to
+    (contact, and the same contact_guard s of plan also take the car past an edge's margin,
+    CostParams.edge_margin: the car ahead closes the door and the clearance pushes this one off): a_cap = the vehicle's a_min, to
     drop behind before the edge."""
     N = game.n_cars
     k = min(int(np.ceil(game.contact_guard / game.dt - 1e-9)), game.horizon)
