@@ -531,4 +531,23 @@ def test_split_host_gives_one_device_per_core_before_jax_starts():
                              timeout=120)
         assert out.returncode == 0, out.stderr[-2000:]
         n, _, flags = out.stdout.strip().splitlines()[-1].partition(" ")
-        assert (int(n), flags) == want, out.stdout
+        assert (int(n), flags.partition(" --xla_cpu")[0]) == want, out.stdout
+
+
+def test_split_host_lets_a_device_straggle_at_a_collective():
+    """A host device that reaches a psum 5 s after the other (a loaded machine) is waited for;
+    with split_host's straggle_s at 1 s XLA aborts the process: the flags are XLA's."""
+    code = ("import time, numpy as np\nfrom race_sim.jax_setup import split_host\nsplit_host(2{wait})\n"
+            "import jax, jax.numpy as jnp\n"
+            "slow = lambda i: (time.sleep(5.0 * int(i)), np.float32(1.0))[1]\n"
+            "f = jax.pmap(lambda i: jax.lax.psum(jax.pure_callback(slow, jax.ShapeDtypeStruct((), jnp.float32), i), 'i'),"
+            " axis_name='i')\nprint(float(f(jnp.arange(2))[0]))")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    for wait, ok in (("", True), (", 1", False)):
+        out = subprocess.run([sys.executable, "-c", code.format(wait=wait)], env=env, capture_output=True, text=True,
+                             timeout=120)
+        assert (out.returncode == 0) == ok, out.stderr[-2000:]
+        if ok:
+            assert out.stdout.strip().splitlines()[-1] == "2.0"
+        else:
+            assert "Termination timeout" in out.stderr
