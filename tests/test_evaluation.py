@@ -252,6 +252,25 @@ def test_report_settled_table_has_a_row_per_track_and_method(tmp_path):
         assert game_row + " 1 / 0.031 |" in text
 
 
+def test_report_lap_table_shows_the_recoveries_a_clean_lap_can_hide(tmp_path):
+    """A lap that the stall creep rescued is still clean (no off-track, no stall), so the lap table
+    counts the creep and reverse recoveries per named track and summed over the random circuits."""
+    from nnod_planner.evaluation import report
+
+    res = tmp_path / "results"
+    res.mkdir()
+    assert "not run" in report.lap_table(res)
+    row = lambda track, creep, rev: {"track": track, "method": "game", "speed_scale": 0.7, "finished": True,  # noqa: E731
+                                     "lap_time_s": 100.0, "limit_lap_time_s": 101.0, "ratio_to_limit": 0.99,
+                                     "progress_m": 2000.0, "min_speed_mps": 0.9, "off_tracks": 0, "stalls": 0,
+                                     "fallbacks": 0, "stall_recoveries": creep, "reverse_recoveries": rev}
+    (res / "laps_game.json").write_text(json.dumps({"rows": [row("Spa", 24, 1), row("random:0", 2, 0),
+                                                             row("random:1", 3, 1)]}))
+    text = report.lap_table(res)
+    assert "| Spa | game | 0.7 | 100.0 s | 101.0 s | 0.990 | 0 | 0 | 0 | 24 / 1 | 0.9 |" in text
+    assert "| 2 random circuits: 2 clean laps | game | 0.7 | | | 0.990-0.990 | 0 | 0 | 0 | 5 / 1 | 0.9 |" in text
+
+
 def test_endurance_drawn_rivals_take_the_next_draw_at_each_respawn():
     """--rival-draw: the rival counts its own respawns (a jump along the track) and plays draw k
     after the k-th, started afresh; an ordinary tick keeps its draw and its memory."""

@@ -135,12 +135,15 @@ def settled_table(results: pathlib.Path) -> str:
 
 
 def lap_table(results: pathlib.Path, names=("laps_game.json", "laps_learned.json")) -> str:
-    """Solo laps: one row per named track, then the random circuits summarised per scale."""
+    """Solo laps: one row per named track, then the random circuits summarised per scale. A lap
+    is clean without off-tracks and stalls; the recoveries column counts the times the stall
+    creep (or reverse gear) got a crawling car going again, which a clean lap can hide."""
     path = results / names[0]
     head = ("| track | method | speed scale | lap time | limit lap time | ratio | off-tracks | stalls | "
-            "fallbacks | min speed (m/s) |\n|---|---|---|---|---|---|---|---|---|---|")
+            "fallbacks | recoveries (creep / reverse) | min speed (m/s) |\n|---|---|---|---|---|---|---|---|---|---|---|")
     if not path.is_file():
-        return head + f"\n| (not run: {path} missing) | | | | | | | | | |"
+        return head + f"\n| (not run: {path} missing) | | | | | | | | | | |"
+    rec = lambda g: f"{sum(r.get('stall_recoveries', 0) or 0 for r in g)} / {sum(r.get('reverse_recoveries', 0) or 0 for r in g)}"
     rows = json.loads(path.read_text())["rows"]
     for extra in names[1:]:
         if (results / extra).is_file():
@@ -152,7 +155,7 @@ def lap_table(results: pathlib.Path, names=("laps_game.json", "laps_learned.json
         lap = f"{r['lap_time_s']:.1f} s" if r["finished"] else f"DNF ({r['progress_m']:.0f} m)"
         out.append(f"| {r['track']} | {r['method']} | {r['speed_scale']:g} | {lap} | {r['limit_lap_time_s']:.1f} s | "
                    f"{fmt(r['ratio_to_limit'], '{:.3f}')} | {r['off_tracks']} | {r['stalls']} | "
-                   f"{r.get('fallbacks', '-')} | {r['min_speed_mps']:.1f} |")
+                   f"{r.get('fallbacks', '-')} | {rec([r])} | {r['min_speed_mps']:.1f} |")
     rnd = [r for r in rows if r["track"].startswith("random:")]
     for (m, v) in sorted({(r["method"], r["speed_scale"]) for r in rnd}):
         g = [r for r in rnd if (r["method"], r["speed_scale"]) == (m, v)]
@@ -161,7 +164,7 @@ def lap_table(results: pathlib.Path, names=("laps_game.json", "laps_learned.json
         rr = f"{min(ratios):.3f}-{max(ratios):.3f}" if ratios else "-"
         out.append(f"| {len(g)} random circuits: {len(ok)} clean laps | {m} | {v:g} | | | {rr} | "
                    f"{sum(r['off_tracks'] for r in g)} | {sum(r['stalls'] for r in g)} | "
-                   f"{sum(r.get('fallbacks', 0) or 0 for r in g)} | {min(r['min_speed_mps'] for r in g):.1f} |")
+                   f"{sum(r.get('fallbacks', 0) or 0 for r in g)} | {rec(g)} | {min(r['min_speed_mps'] for r in g):.1f} |")
     return "\n".join(out)
 
 
