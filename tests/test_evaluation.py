@@ -298,3 +298,35 @@ def test_endurance_drawn_rivals_take_the_next_draw_at_each_respawn():
         mem = pol.act(None, mem, state, track)[1]
         assert int(mem[1]) == k and int(mem[0][1]) == 1, k
         assert float(mem[0][0][1, 0]) == pytest.approx(float(draws["block"][k]))
+
+
+def _run_doc(overtook, lead, seed=0):
+    """A two-method nnod-eval document with hand-made per-trial outcomes."""
+    trials = [{"trial": i, "safe": True, "overtook": bool(o), "leading_distance": float(d)}
+              for i, (o, d) in enumerate(zip(overtook, lead))]
+    cfg = {"setting": "id", "seed": seed, "trials": len(trials), "track": "default", "duration": 20.0}
+    return {"config": cfg, "methods": {"game": {"trials": trials}, "expert": {"trials": trials}}}
+
+
+def test_compare_pairs_two_runs_trial_by_trial(tmp_path, capsys):
+    from nnod_planner.evaluation import compare
+
+    a = _run_doc([1, 1, 1, 0, 0, 0, 0, 0], [5, 5, 5, -5, -5, -5, -5, -5])
+    b = _run_doc([0, 1, 1, 1, 1, 1, 1, 1], [-5, 5, 5, 5, 5, 5, 5, 5])
+    r = compare.compare_pair(a, "game", b, "game")
+    # B passes in trials 3-7 where A does not (5), A in trial 0 where B does not (1):
+    # p = 2 (C(6,0) + C(6,1)) / 2^6
+    assert (r["OR"]["won"], r["OR"]["lost"]) == (5, 1) and r["OR"]["p"] == pytest.approx(14 / 64)
+    assert (r["SR"]["won"], r["SR"]["lost"], r["SR"]["p"]) == (0, 0, 1.0)
+    assert r["leading_distance_diff"]["mean"] == pytest.approx((5 * 10 - 10) / 8)
+    pa, pb, pc = (tmp_path / f"{n}.json" for n in "abc")
+    pa.write_text(json.dumps(a))
+    pb.write_text(json.dumps(b))
+    pc.write_text(json.dumps(_run_doc([1] * 8, [1] * 8, seed=1)))
+    assert compare.main([str(pa), str(pb)]) == 0
+    out = capsys.readouterr().out
+    assert "game" in out and "expert" in out and "won 5 / lost 1" in out
+    assert compare.main([str(pa), str(pc)]) == 2  # other trials drawn: refused
+    assert "seed 0 vs 1" in capsys.readouterr().err
+    assert compare.main([str(pa), str(pb), "--pair", "game:mlp_ig"]) == 2
+    assert "no method 'mlp_ig'" in capsys.readouterr().err
