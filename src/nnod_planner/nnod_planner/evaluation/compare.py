@@ -52,8 +52,11 @@ def check_paired(a: dict, b: dict) -> None:
 
 
 def _column(run: dict, method: str, field: str) -> np.ndarray:
-    trials = sorted(run["methods"][method]["trials"], key=lambda t: t["trial"])
-    return np.asarray([t[field] for t in trials])
+    try:
+        trials = sorted(run["methods"][method]["trials"], key=lambda t: t["trial"])
+        return np.asarray([t[field] for t in trials])
+    except (KeyError, TypeError) as e:
+        raise CompareError(f"method {method!r}: per-trial results without {e} (not an nnod-eval result)") from None
 
 
 def compare_pair(a: dict, ma: str, b: dict, mb: str, seed: int = 0) -> dict:
