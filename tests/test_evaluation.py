@@ -328,5 +328,10 @@ def test_compare_pairs_two_runs_trial_by_trial(tmp_path, capsys):
     assert "game" in out and "expert" in out and "won 5 / lost 1" in out
     assert compare.main([str(pa), str(pc)]) == 2  # other trials drawn: refused
     assert "seed 0 vs 1" in capsys.readouterr().err
+    b["config"]["start"] = "random"  # a run from before --start drew random starts: still paired
+    compare.check_paired(a, b)
+    b["config"]["start"] = "settled"
+    with pytest.raises(compare.CompareError, match="start 'random' vs 'settled'"):
+        compare.check_paired(a, b)
     assert compare.main([str(pa), str(pb), "--pair", "game:mlp_ig"]) == 2
     assert "no method 'mlp_ig'" in capsys.readouterr().err

@@ -24,6 +24,8 @@ from .metrics import bootstrap_mean_interval, mcnemar
 # config fields of nnod-eval that decide which trials were drawn and how long they ran
 DRAW_KEYS = ("setting", "seed", "trials", "track", "start", "duration", "n_cars", "rival_speed", "rival_lane",
              "block_range")
+# what a key absent from an older run's config meant then (runs from before --start drew random starts)
+OLD_DEFAULTS = {"start": "random", "rival_lane": None}
 
 
 class CompareError(ValueError):
@@ -45,10 +47,10 @@ def load_run(path: str) -> dict:
 
 def check_paired(a: dict, b: dict) -> None:
     """Raise CompareError unless runs a and b drew the same trials."""
-    diff = [k for k in DRAW_KEYS if a["config"].get(k) != b["config"].get(k)]
+    ca, cb = ({k: run["config"].get(k, OLD_DEFAULTS.get(k)) for k in DRAW_KEYS} for run in (a, b))
+    diff = [k for k in DRAW_KEYS if ca[k] != cb[k]]
     if diff:
-        raise CompareError("the runs drew different trials: " + ", ".join(
-            f"{k} {a['config'].get(k)!r} vs {b['config'].get(k)!r}" for k in diff))
+        raise CompareError("the runs drew different trials: " + ", ".join(f"{k} {ca[k]!r} vs {cb[k]!r}" for k in diff))
 
 
 def _column(run: dict, method: str, field: str) -> np.ndarray:
