@@ -81,9 +81,9 @@ eval: $(STAMP)
 # runs/models/<dataset>/<model>/seed<k> (each selected on closed-loop validation races, the
 # untrained prior a candidate); seed 0 is shipped (models/<m>, models/noisy/<m>), named in
 # its sidecar, whatever it scores; and the bc_rival setting's rival (models/bc_rival, seed 0).
-# Seeded and resumable (collection per race, training per epoch). PLAN_DT=S (default: the control
-# period) collects both datasets with plan steps of S s; training and selection then play that step
-# (start from empty bags/expert, bags/noisy and runs/models: a resumed run does not mix steps).
+# Seeded and resumable (collection per race, training per epoch). PLAN_DT=S (default: nnod-collect's,
+# defaults.PLAN_DT = 0.2 s) collects both datasets with plan steps of S s; training and selection then
+# play that step (start from empty bags/expert, bags/noisy and runs/models: a resumed run does not mix steps).
 MODELS := src/nnod_planner/nnod_planner/models
 PLAN_DT ?=
 COLLECT_TIMING := $(if $(PLAN_DT),--plan-dt $(PLAN_DT))

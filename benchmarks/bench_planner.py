@@ -79,13 +79,15 @@ def receding(track, opinion: str, float64: bool, steps: int, start: str = "movin
     from nnod_planner import nod as nodm
     from nnod_planner.costs import CostParams, default_weights
     from nnod_planner.ilq_game import shift_controls
+    from nnod_planner.defaults import PLAN_DT
     from nnod_planner.racing_game import RacingGame, constant_nod
     from race_sim import track as trk
     from race_sim.runner import grid_start
     from race_sim.vehicle import clip_controls, step as joint_step
 
     dt = jnp.float64 if float64 else jnp.float32
-    g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=max_iter)
+    g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=max_iter, dt=PLAN_DT)  # the planners' default step
+    r = 0.1 / g.dt  # one control period of the plan's steps
     s0, gap, e0, v0 = STARTS[start]
     q = grid_start(track, s0, jnp.array([0.0, gap]), jnp.array(e0), jnp.array(v0)).astype(dt)
     z = jnp.asarray(default_weights(2), dt)
@@ -106,8 +108,9 @@ def receding(track, opinion: str, float64: bool, steps: int, start: str = "movin
         conv.append(bool(sol.converged))
         q = step(q, sol.U[0])
         if opinion == "nod":
-            z = g.unpack(sol.X)[1][1]
-        U = shift_controls(sol.U)
+            zp = g.unpack(sol.X)[1]
+            z = zp[0] + r * (zp[1] - zp[0])
+        U = shift_controls(sol.U, r)
     assert np.isfinite(np.asarray(q)).all()
     if start == "klgame":
         receding.klgame_end_speed = float(q[0, 3])

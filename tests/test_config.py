@@ -1,11 +1,13 @@
 """One source per constant: the YAML defaults the nodes load agree with the code's defaults."""
+import inspect
 import pathlib
 
 import pytest
 
 from nnod_msgs_py.node_params import yaml_defaults
 from nnod_planner.costs import CostParams, default_weights
-from nnod_planner.defaults import HORIZON, RIVAL_BLOCK
+from nnod_planner.defaults import CONTACT_GUARD, HORIZON, PLAN_DT, RIVAL_BLOCK
+from nnod_planner.planner_core import PlannerCore
 from nnod_planner.racing_game import RacingGame
 from race_sim.timing import CONTROL_HZ, DT
 
@@ -24,5 +26,8 @@ def test_planner_yaml_game_defaults_are_the_code_defaults():
     y = yaml_defaults(PLANNER_YAML)
     assert y["horizon"] == HORIZON == RacingGame().horizon
     assert y["block_weight"] == RIVAL_BLOCK == default_weights(2)[1, 0]
-    assert y["plan_dt"] == RacingGame().dt == DT == 1.0 / CONTROL_HZ
-    assert y["contact_guard"] == RacingGame().contact_guard == 0.0
+    core = inspect.signature(PlannerCore).parameters
+    assert y["plan_dt"] == PLAN_DT == core["plan_dt"].default == 2 * DT
+    assert y["contact_guard"] == CONTACT_GUARD == core["contact_guard"].default
+    # the core's own defaults stay neutral: plan steps of one control period, no guard
+    assert RacingGame().dt == DT == 1.0 / CONTROL_HZ and RacingGame().contact_guard == 0.0

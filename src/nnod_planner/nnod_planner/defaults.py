@@ -8,3 +8,5 @@ EGO_V_SCALE = 0.7  # the ego's reference-speed scale (fraction of the track's v_
 RIVAL_V_SCALE = 0.55  # the rival's reference-speed scale
 BLOCK_RANGE = {"id": (0.0, 30.0), "ood": (60.0, 80.0)}  # the rival's block weight draws (scenario.py)
 LANE_RANGE = (0.0, 1.0)  # the rival's lane-preference weight draws
+PLAN_DT = 0.2  # s per plan step of every game (RacingGame.dt; two control periods: 21 steps see 4.2 s)
+CONTACT_GUARD = 1.0  # s of each ego plan checked for contact with a car ahead (planner_step.planned_contact; rivals: 0)

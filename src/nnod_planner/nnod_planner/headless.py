@@ -15,7 +15,7 @@ import time
 
 from race_sim.timing import DT
 
-from .defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
+from .defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE, help="rivals' reference-speed scale")
     ap.add_argument("--opinion", choices=("fixed", "nod"), default="fixed")
     ap.add_argument("--horizon", type=int, default=HORIZON)
+    ap.add_argument("--plan-dt", type=float, default=PLAN_DT, metavar="S", help="seconds per plan step of every game")
+    ap.add_argument("--contact-guard", type=float, default=CONTACT_GUARD, metavar="S",
+                    help="s of each ego plan checked for contact with a car ahead (0: off; the rivals': off)")
     ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     ap.add_argument("--json", help="write the outcome to this JSON file")
     return ap
@@ -50,8 +53,12 @@ def main(argv=None) -> int:
     from .cli import emit_summary, load_track_or_none
     from .costs import CostParams, default_weights
     from .planner_step import game_policy
-    from .racing_game import RacingGame
+    from .racing_game import RacingGame, timing_problem
 
+    problem = timing_problem(args.plan_dt, args.contact_guard)
+    if problem:
+        print(f"nnod-headless-race: {problem} (--plan-dt / --contact-guard)", file=sys.stderr)
+        return 2
     track = load_track_or_none("nnod-headless-race", args.track)
     if track is None:
         return 2
@@ -59,8 +66,8 @@ def main(argv=None) -> int:
     v_scale = jnp.array([args.ego_speed] + [args.rival_speed] * args.rivals)
     cost = CostParams(v_scale=v_scale)
     theta = jnp.asarray(default_weights(n, args.rival_block_weight))
-    rival_game = RacingGame(n_cars=n, horizon=args.horizon)
-    ego_game = rival_game._replace(opinion=args.opinion)
+    rival_game = RacingGame(n_cars=n, horizon=args.horizon, dt=args.plan_dt)
+    ego_game = rival_game._replace(opinion=args.opinion, contact_guard=args.contact_guard)
     nod_p = None
     if args.opinion == "nod":
         from .costs import option_mask

@@ -125,7 +125,7 @@ def race_plan(a) -> tuple[list[str], dict, dict[str, list[str]]]:
     per = {"nnod_sim": []}
     per["ego_planner"] = ["-p", "agent:=ego", "-p", f"policy:={a.ego}"]
     for r in rivals:
-        args = ["-p", f"agent:={r}", "-p", f"policy:={a.rival}"]
+        args = ["-p", f"agent:={r}", "-p", f"policy:={a.rival}", "-p", "contact_guard:=0.0"]  # as nnod-eval's rival
         if a.rival_block_weight is not None:
             args += ["-p", f"block_weight:={a.rival_block_weight}"]
         per[f"{r}_planner"] = args

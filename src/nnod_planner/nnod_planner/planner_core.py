@@ -20,14 +20,13 @@ from nnod_msgs_py.topics import topic_name
 from nnod_msgs_py.wrappers import RaceState
 from race_sim.race import minimal_risk_control
 from race_sim.runner import grid_start
-from race_sim.timing import DT
 from race_sim.vehicle import clip_controls
 
 from . import nod as nodm
 from . import nod_guard
 from .aot import aot_jit
 from .costs import EGO_OPTIONS, K_OPTIONS, RIVAL_OPTIONS, CostParams, default_weights, option_labels, option_mask
-from .defaults import HORIZON, RIVAL_BLOCK
+from .defaults import CONTACT_GUARD, HORIZON, PLAN_DT, RIVAL_BLOCK
 from .planner_step import Memory, StepArgs, game_step, idle_step, replay_step
 from .racing_game import RacingGame, constant_nod, timing_problem
 
@@ -124,7 +123,7 @@ class PlannerCore:
     step(q [N, 4], t) -> (u [2] numpy, info dict); `fn(track, args, mem, q, t)` is the pure
     step (jit/vmap it: `batch_fn`), built by STEP_BUILDERS[policy]."""
 
-    def __init__(self, track, cars, agent, policy="game", *, horizon=HORIZON, plan_dt=DT, contact_guard=0.0,
+    def __init__(self, track, cars, agent, policy="game", *, horizon=HORIZON, plan_dt=PLAN_DT, contact_guard=CONTACT_GUARD,
                  max_iter=15, tol=5e-3,
                  block_weight=RIVAL_BLOCK, weights=None, cost=None, nod_params=None, nod_method="euler",
                  break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0,

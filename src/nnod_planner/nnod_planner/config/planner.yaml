@@ -8,10 +8,11 @@
     policy: game               # game | neural_nod | mlp_ig | e2e_bc | replay | idle
     track: default
     horizon: 21                # plan steps T of the game
-    plan_dt: 0.1               # s per plan step, in [0.1, 1]: the control period, or longer to look
+    plan_dt: 0.2               # s per plan step, in [0.1, 1]: 0.1 is the control period; longer looks
     #                          # further ahead at the same solve cost (warm starts shift by 0.1 / plan_dt)
-    contact_guard: 0.0         # s: > 0 checks that much of each plan for contact with a car ahead and then
-    #                          # caps the acceleration (planner_step.planned_contact; /diagnostics guards.*)
+    contact_guard: 1.0         # s: > 0 checks that much of each plan for contact with a car ahead and then
+    #                          # caps the acceleration (planner_step.planned_contact; /diagnostics guards.*);
+    #                          # 0: off (nnod-race's rivals, as nnod-eval's)
     max_iter: 15               # ILQ iterations per solve
     tol: 0.005                 # relative change of the summed cost that ends a solve
     block_weight: 30.0         # game: the rivals' block weight theta_bl (in this agent's game)

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_BLOCK, RIVAL_V_SCALE
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE
 
 CHUNK = 100  # ticks per run_race call
 MAX_RIVALS = 64  # --rival-draw: draws made (rival k >= MAX_RIVALS plays the last one)
@@ -47,11 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--method", default="neural_nod", help="a method of nnod_planner.evaluation.methods.METHODS")
     ap.add_argument("--checkpoint-dir")
     ap.add_argument("--horizon", type=int, default=HORIZON)
-    ap.add_argument("--plan-dt", type=float, default=None, metavar="S",
-                    help="seconds per plan step of both games (default: the control period, 0.1 s)")
-    ap.add_argument("--contact-guard", type=float, default=0.0, metavar="S",
+    ap.add_argument("--plan-dt", type=float, default=PLAN_DT, metavar="S",
+                    help=f"seconds per plan step of both games (default {PLAN_DT}; 0.1 is the control period)")
+    ap.add_argument("--contact-guard", type=float, default=CONTACT_GUARD, metavar="S",
                     help="the ego's game checks the first S s of its plans for contact with a car ahead "
-                         "(planner_step.planned_contact; 0, the default: off; the rivals' games keep it off)")
+                         f"(planner_step.planned_contact; default {CONTACT_GUARD}; 0: off; the rivals' games keep it off)")
     ap.add_argument("--spawn-gap", type=float, default=30.0, help="m ahead of the ego where a rival spawns")
     ap.add_argument("--pass-margin", type=float, default=10.0, help="m the ego must lead to retire a rival")
     ap.add_argument("--rival-block-weight", type=float, default=RIVAL_BLOCK)
@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     if args.method not in METHODS:
         print(f"{prog}: unknown method {args.method!r}; choose from {', '.join(METHODS)}", file=sys.stderr)
         return 2
-    problem = timing_problem(DT if args.plan_dt is None else args.plan_dt, args.contact_guard)
+    problem = timing_problem(args.plan_dt, args.contact_guard)
     if problem:
         print(f"{prog}: {problem} (--plan-dt / --contact-guard)", file=sys.stderr)
         return 2
@@ -152,7 +152,7 @@ def main(argv=None) -> int:
         return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
     ctx = EvalContext(2, cost, args.checkpoint_dir)
-    game = RacingGame(n_cars=2, horizon=args.horizon, dt=DT if args.plan_dt is None else args.plan_dt)
+    game = RacingGame(n_cars=2, horizon=args.horizon, dt=args.plan_dt)
     try:
         ego = METHODS[args.method](game._replace(contact_guard=args.contact_guard), 0, ctx)
     except MethodUnavailable as e:

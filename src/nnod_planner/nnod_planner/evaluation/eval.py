@@ -46,7 +46,7 @@ import sys
 
 from race_sim.timing import DT
 
-from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE
 from .methods import METHODS, EvalContext, MethodUnavailable, bc_rival, ego_weights, method_label
 from .ros_trials import ROS_POLICY, ros_evaluate
 from .trials import BLOCK_RANGE, SETTINGS, STARTS, build_egos, draw_trials, evaluate
@@ -64,14 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=20.0, help="race length (s; 20: docs/RESULTS.md, protocol)")
     ap.add_argument("--batch", type=int, default=10, help="races run at once (vmap)")
     ap.add_argument("--horizon", type=int, default=HORIZON)
-    ap.add_argument("--plan-dt", type=float, default=None, metavar="S",
-                    help="seconds per plan step of every planner's game (default: the control period, 0.1 s); "
-                         "a longer step looks further ahead at the same solve cost (with --ros: the nodes' "
+    ap.add_argument("--plan-dt", type=float, default=PLAN_DT, metavar="S",
+                    help=f"seconds per plan step of every planner's game (default {PLAN_DT}; 0.1 is the control "
+                         "period); a longer step looks further ahead at the same solve cost (with --ros: the nodes' "
                          "plan_dt)")
-    ap.add_argument("--contact-guard", type=float, default=None, metavar="S",
+    ap.add_argument("--contact-guard", type=float, default=CONTACT_GUARD, metavar="S",
                     help="the ego's game planners check the first S s of their plans for contact with a car ahead "
-                         "and then stop closing in (planner_step.planned_contact; default 0: off; the rival's game "
-                         "keeps it off); headless only")
+                         f"and then stop closing in (planner_step.planned_contact; default {CONTACT_GUARD}; 0: off; "
+                         "the rival's game keeps it off)")
     ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE, help="ego's reference-speed scale")
     ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE, help="rival's reference-speed scale")
     ap.add_argument("--alat-dev", default="0", metavar="W[,W_RIVAL]",
@@ -154,17 +154,14 @@ def main(argv=None) -> int:
     if args.ros and args.ego_circles != 2:
         print(f"{prog}: --ego-circles runs headless only (the planner node plays 2 circles)", file=sys.stderr)
         return 2
-    problem = timing_problem(DT if args.plan_dt is None else args.plan_dt, args.contact_guard or 0.0)
+    problem = timing_problem(args.plan_dt, args.contact_guard)
     if problem:
         print(f"{prog}: {problem} (--plan-dt / --contact-guard)", file=sys.stderr)
         return 2
-    if args.ros and args.contact_guard:
-        print(f"{prog}: --contact-guard runs headless only", file=sys.stderr)
-        return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]),
                       alat_dev=jnp.array(alat_dev * (3 - len(alat_dev)))[:n_cars])
-    game = RacingGame(n_cars=n_cars, horizon=args.horizon, dt=DT if args.plan_dt is None else args.plan_dt)
-    ego_cost, ego_game = cost, game._replace(contact_guard=args.contact_guard or 0.0)
+    game = RacingGame(n_cars=n_cars, horizon=args.horizon, dt=args.plan_dt)
+    ego_cost, ego_game = cost, game._replace(contact_guard=args.contact_guard)
     if args.ego_circles != 2:
         off, rad = footprint_cover(args.ego_circles, game.vehicle)
         ego_cost = cost._replace(prox_offset=off, prox_radius=rad)
@@ -185,8 +182,7 @@ def main(argv=None) -> int:
                                       args.rival_speed)
     q0s = q0s.astype(jnp.result_type(float))
     thetas = thetas.astype(q0s.dtype)
-    config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress")
-              and not (k in ("plan_dt", "contact_guard") and v is None)}  # configs without them read as before
+    config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress")}
     config.update(steps=steps, dt=DT, n_cars=n_cars, block_range=BLOCK_RANGE[args.setting],
                   ego_weights=ego_weights(n_cars).tolist(), rival="fixed-weight game" if args.setting != "bc_rival" else "e2e_bc")
     report = {"config": config, "methods": {}}

@@ -37,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 from race_sim.timing import DT
 
-from ..defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE
 
 CARS = ("ego", "rival")
 EXPERT_DIR = pathlib.Path("bags/expert")
@@ -313,7 +313,7 @@ def _setup(track_name: str):
     except TrackError as e:
         raise FigureError(str(e)) from None
     cost = CostParams(v_scale=jnp.array([EGO_V_SCALE, RIVAL_V_SCALE]))
-    return track, cost, RacingGame(n_cars=2, horizon=HORIZON)
+    return track, cost, RacingGame(n_cars=2, horizon=HORIZON, dt=PLAN_DT)
 
 
 def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) -> str:
@@ -323,11 +323,11 @@ def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) ->
     from .trials import draw_trials
 
     track, cost, game = _setup(track_name)
-    ego = neural_nod_ego(game, cost)
+    ego = neural_nod_ego(game._replace(contact_guard=CONTACT_GUARD), cost)
     q0s, thetas, blocks = draw_trials(seed, 1, track, "id")
     q0 = q0s[0].astype(jnp.result_type(float))
     steps = max(int(round(duration / DT)), 1)
-    ro = simulate(track, q0, ego, game_rival(game, cost), thetas[0].astype(q0.dtype), steps, dt=game.dt)
+    ro = simulate(track, q0, ego, game_rival(game, cost), thetas[0].astype(q0.dtype), steps, dt=DT)
     snaps = sorted({min(max(int(round(f * duration / DT)), 0), steps - 1) for f in SNAPSHOT_FRACTIONS})
     lead = lambda k: _lead(track, ro.q[k])
     title = (f"Neural NOD ego vs fixed-weight game rival (block weight {float(blocks[0]):.1f}), track "
@@ -360,7 +360,7 @@ def make_fig4(out: pathlib.Path, track_name: str, bag: pathlib.Path | None, dura
         track_name = recorded
     t0, rec_t, rec_q = read_recording(bag)
     track, cost, game = _setup(track_name)
-    ego = neural_nod_ego(game, cost)
+    ego = neural_nod_ego(game._replace(contact_guard=CONTACT_GUARD), cost)
     span = min(t[-1] for t in rec_t) - t0
     steps = max(int(np.floor((span if duration is None else min(duration, span)) / DT + 1e-9)), 1)
     q0 = np.stack([interp_state(t0, t, q) for t, q in zip(rec_t, rec_q)])

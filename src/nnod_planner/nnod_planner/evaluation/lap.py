@@ -25,6 +25,8 @@ import time
 
 import numpy as np
 
+from ..defaults import PLAN_DT
+
 SECTOR_M = 50.0  # m
 STALL_SPEED = 0.5  # m/s
 STALL_TICKS = 10  # 1 s at 10 Hz
@@ -43,8 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--budget", type=float, default=1.3,
                     help="simulate at most this many times the limit lap time (+ 20 s)")
     ap.add_argument("--checkpoint-dir")
-    ap.add_argument("--plan-dt", type=float, default=None, metavar="S",
-                    help="seconds per plan step of every game (default: the control period, 0.1 s)")
+    ap.add_argument("--plan-dt", type=float, default=PLAN_DT, metavar="S",
+                    help=f"seconds per plan step of every game (default {PLAN_DT}; 0.1 is the control period)")
     ap.add_argument("--out-dir", default="runs/lap", help="folder of the figure (created)")
     ap.add_argument("--no-figure", action="store_true")
     ap.add_argument("--json", help="also write the summary here")
@@ -206,7 +208,7 @@ def figure(path, track, summary: dict, v_scale: float, title: str) -> None:
 
 def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: int = 1,
             rival_speed: float = 0.55, start_speed: float = 10.0, budget: float = 1.3,
-            checkpoint_dir: str | None = None, horizon: int = 21, plan_dt: float | None = None):
+            checkpoint_dir: str | None = None, horizon: int = 21, plan_dt: float = PLAN_DT):
     """Drive the lap (module docstring). Returns (summary dict, RaceResult, label)."""
     import jax
     import jax.numpy as jnp
@@ -226,7 +228,7 @@ def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: 
     n = q0.shape[0]
     cost = CostParams(v_scale=jnp.array([v_scale] + [rival_speed] * (n - 1)))
     ctx = EvalContext(n, cost, checkpoint_dir)
-    game = RacingGame(n_cars=n, horizon=horizon, dt=DT if plan_dt is None else plan_dt)
+    game = RacingGame(n_cars=n, horizon=horizon, dt=plan_dt)
     ego = METHODS[method](game, 0, ctx)
     others = tuple(game_policy(game, k, default_weights(n), cost) for k in range(1, n))
     steps = int(np.ceil((budget * laps * limit_profile(track, v_scale)[2][-1] + 20.0) / DT))
@@ -249,7 +251,7 @@ def main(argv=None) -> int:
         return 2
     from ..racing_game import timing_problem
 
-    problem = None if args.plan_dt is None else timing_problem(args.plan_dt)
+    problem = timing_problem(args.plan_dt)
     if problem:
         print(f"{prog}: {problem} (--plan-dt)", file=sys.stderr)
         return 2

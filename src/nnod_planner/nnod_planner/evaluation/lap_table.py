@@ -16,6 +16,8 @@ import pathlib
 import sys
 import time
 
+from ..defaults import PLAN_DT
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nnod-lap-table", description=__doc__.split("\n")[0])
@@ -24,9 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tracks", default="named", help="'named' (every track load_track knows by name) or a comma list")
     ap.add_argument("--random", type=int, default=20, help="also random:0 .. random:N-1")
     ap.add_argument("--json", required=True, help="rows file (read first: finished rows are skipped)")
-    ap.add_argument("--plan-dt", type=float, default=None, metavar="S",
-                    help="seconds per plan step of every game (default: the control period, 0.1 s); rows "
-                         "record it when given")
+    ap.add_argument("--plan-dt", type=float, default=PLAN_DT, metavar="S",
+                    help=f"seconds per plan step of every game (default {PLAN_DT}; 0.1 is the control period); "
+                         "rows record it")
     ap.add_argument("--no-progress", action="store_true")
     return ap
 
@@ -50,7 +52,7 @@ def main(argv=None) -> int:
     path = pathlib.Path(args.json)
     rows = json.loads(path.read_text())["rows"] if path.is_file() else []
     # a row is done for this run only if it was raced at the same plan step (rows without plan_dt: 0.1 s)
-    done = {(r["track"], r["method"], r["speed_scale"]) for r in rows if r.get("plan_dt") == args.plan_dt}
+    done = {(r["track"], r["method"], r["speed_scale"]) for r in rows if r.get("plan_dt", 0.1) == args.plan_dt}
     todo = [(t, m, v) for m in methods for v in scales for t in tracks if (t, m, v) not in done]
     path.parent.mkdir(parents=True, exist_ok=True)
     for t, m, v in tqdm(todo, desc="laps", disable=args.no_progress):
@@ -60,9 +62,7 @@ def main(argv=None) -> int:
         except MethodUnavailable as e:
             print(f"nnod-lap-table: {t} {m}: {e}", file=sys.stderr)
             continue
-        row = {"track": t, "method": m, "label": label, "speed_scale": v}
-        if args.plan_dt is not None:
-            row["plan_dt"] = args.plan_dt
+        row = {"track": t, "method": m, "label": label, "speed_scale": v, "plan_dt": args.plan_dt}
         row.update({k: x for k, x in summ.items() if not k.startswith("_")})
         row["wall_s"] = round(time.perf_counter() - t0, 1)
         rows.append(row)

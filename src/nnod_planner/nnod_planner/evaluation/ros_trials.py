@@ -18,11 +18,11 @@ OUTCOME_KEYS = {"safe": "safe", "overtook": "overtook", "leading_distance": "lea
 
 
 def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, float32: bool, bc_rival: bool,
-                     theta_r=None, plan_dt: float | None = None) -> dict:
+                     theta_r=None, plan_dt: float | None = None, contact_guard: float | None = None) -> dict:
     """The params YAML document of one --ros trial: the trial's start for the sim, the ego's
-    weights / checkpoint, the rival's drawn weights theta_r [N, K] (its game) and every
-    planner's cost (per-car speed scales and alat_dev weights), horizon and plan step (None: the
-    node's default)."""
+    weights / checkpoint and contact guard, the rival's drawn weights theta_r [N, K] (its game;
+    its contact guard off, as headless) and every planner's cost (per-car speed scales and
+    alat_dev weights), horizon and plan step (None: the node's default)."""
     import numpy as np
 
     common = {"horizon": int(horizon), "float32": bool(float32),
@@ -30,6 +30,8 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
     if plan_dt is not None:
         common["plan_dt"] = float(plan_dt)
     ego = {"weights": ego_weights(ctx.n_cars).reshape(-1).tolist()}
+    if contact_guard is not None:
+        ego["contact_guard"] = float(contact_guard)
     if method in ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded"):
         ego["checkpoint"] = str(method_checkpoint(ROS_POLICY[method], ctx))
     if method == "neural_nod_unguarded":
@@ -39,10 +41,12 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
            "/nnod_sim": {"ros__parameters": {"initial_state": np.asarray(q0, float).reshape(-1).tolist(),
                                              "lockstep_timeout": 120.0}},
            "/ego_planner": {"ros__parameters": ego}}
+    rival = {"contact_guard": 0.0}
     if bc_rival:
-        doc["/rival_planner"] = {"ros__parameters": {"checkpoint": str(method_checkpoint(BC_RIVAL_FOLDER, ctx._replace(subdir="")))}}
+        rival["checkpoint"] = str(method_checkpoint(BC_RIVAL_FOLDER, ctx._replace(subdir="")))
     elif theta_r is not None:
-        doc["/rival_planner"] = {"ros__parameters": {"weights": np.asarray(theta_r, float).reshape(-1).tolist()}}
+        rival["weights"] = np.asarray(theta_r, float).reshape(-1).tolist()
+    doc["/rival_planner"] = {"ros__parameters": rival}
     return doc
 
 
@@ -67,7 +71,8 @@ def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_riva
         for i in tqdm([i for i in range(len(q0s)) if i not in done], desc=f"{method} (ros)",
                       disable=not progress, unit="race"):
             doc = ros_trial_params(method, ctx, q0s[i], cost, args.horizon, args.float32, bc_rival,
-                                   None if thetas is None else thetas[i], getattr(args, "plan_dt", None))
+                                   None if thetas is None else thetas[i], getattr(args, "plan_dt", None),
+                                   getattr(args, "contact_guard", None))
             pfile = os.path.join(work, f"trial{i}.yaml")
             with open(pfile, "w") as f:
                 yaml.safe_dump(doc, f)

@@ -22,7 +22,7 @@ from typing import Sequence
 
 from race_sim.timing import DT
 
-from ...defaults import HORIZON
+from ...defaults import HORIZON, PLAN_DT
 from .bags import bag_name, manifest_path, read_manifest, sha256, write_bag, write_manifest
 from .config import CARS, FORMAT, VERSION, CollectConfig
 from .races import simulate
@@ -97,9 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=1, help="parallel processes (spawned)")
     ap.add_argument("--horizon", type=int, default=HORIZON, help="planning horizon of both players (steps)")
     ap.add_argument("--track", default="default")
-    ap.add_argument("--plan-dt", type=float, default=DT, metavar="S",
+    ap.add_argument("--plan-dt", type=float, default=PLAN_DT, metavar="S",
                     help="seconds per plan step of both players' games, a whole number of control periods "
-                         f"(default {DT}: the control period)")
+                         f"(default {PLAN_DT}; {DT} is the control period)")
     ap.add_argument("--settled-every", type=int, default=0, metavar="K",
                     help="start every K-th race (i %% K == 0) settled: the ego 10 m behind the rival, both on the "
                          "racing line at the rival's speed (scenario.settled_start; default 0: none)")

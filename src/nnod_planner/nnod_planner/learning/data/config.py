@@ -61,7 +61,8 @@ class CollectConfig(NamedTuple):
     noisy: bool = False
     noise: NoisyConfig = NoisyConfig()
     settled_every: int = 0  # race i starts settled (scenario.settled_start) if i % settled_every == 0; 0: none
-    plan_dt: float = DT  # s per plan step of both players' games (racing_game.RacingGame.dt)
+    plan_dt: float = DT  # s per plan step of both players' games (RacingGame.dt; a manifest without it: DT;
+    # nnod-collect's default is defaults.PLAN_DT)
 
     @property
     def steps(self) -> int:
