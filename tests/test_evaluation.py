@@ -130,8 +130,23 @@ def test_learned_methods_load_checkpoints(tmp_path):
         assert main(["--methods", "game", f"--rival-lane={bad}"]) == 2, bad
     for bad in (["--ego-circles", "1"], ["--ego-circles", "7"], ["--ego-circles", "3", "--ros"],
                 ["--plan-dt", "0.05"], ["--plan-dt", "nan"], ["--plan-dt", "2"],
-                ["--contact-guard", "-1"], ["--contact-guard", "nan"], ["--contact-guard", "1", "--ros"]):
+                ["--contact-guard", "-1"], ["--contact-guard", "nan"]):
         assert main(["--methods", "game", *bad]) == 2, bad
+
+
+def test_ros_trials_give_the_ego_the_guard_and_the_rival_none():
+    """nnod-eval --ros: the ego node gets --contact-guard, the rival's stays off (as headless)."""
+    import jax.numpy as jnp
+
+    from nnod_planner.costs import CostParams
+    from nnod_planner.evaluation.ros_trials import ros_trial_params
+
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]), alat_dev=jnp.zeros(2))
+    q0 = jnp.zeros((2, 4))
+    doc = ros_trial_params("game", EvalContext(), q0, cost, 21, False, False, jnp.zeros((2, 4)), 0.2, 1.0)
+    assert doc["/ego_planner"]["ros__parameters"]["contact_guard"] == 1.0
+    assert doc["/rival_planner"]["ros__parameters"]["contact_guard"] == 0.0
+    assert doc["/**"]["ros__parameters"]["plan_dt"] == 0.2
 
 
 def test_four_race_evaluation_end_to_end(tmp_path, capsys):
