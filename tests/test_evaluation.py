@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT
 from nnod_planner.evaluation import metrics
 from nnod_planner.evaluation.eval import main
 from nnod_planner.evaluation.methods import METHODS, EvalContext, MethodUnavailable, bc_rival
@@ -158,7 +159,8 @@ def test_four_race_evaluation_end_to_end(tmp_path, capsys):
     rep = json.loads(out.read_text())
     g = rep["methods"]["game"]
     m, trials = g["metrics"], g["trials"]
-    assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"] and "plan_dt" not in rep["config"]
+    assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"]
+    assert (rep["config"]["plan_dt"], rep["config"]["contact_guard"]) == (PLAN_DT, CONTACT_GUARD)  # the defaults
     assert m["n_safe"] == sum(t["safe"] for t in trials)
     assert m["n_overtake"] == sum(t["overtook"] for t in trials) <= m["n_safe"]
     assert m["n_collided"] == sum(t["collided"] for t in trials)

@@ -505,19 +505,21 @@ def test_shipped_checkpoints_load_and_predict(track):
 
 
 def test_a_checkpoint_planned_at_another_plan_step_warns():
-    """The shipped checkpoints were trained at 0.1 s plan steps: loading one into a 0.2 s game
-    warns, into its own step (or without a game) does not; E2E-BC plans nothing."""
+    """The shipped checkpoints were trained at 0.2 s plan steps (defaults.PLAN_DT): loading one
+    into a 0.1 s game warns, into its own step (or without a game) does not; E2E-BC plans nothing."""
     import warnings
 
+    from nnod_planner.defaults import PLAN_DT
     from nnod_planner.learning.learned_policy import load_model
 
-    with pytest.warns(UserWarning, match="trained with plan steps of 0.1 s and now plans with 0.2 s"):
-        load_model("neural_nod", plan_dt=0.2)
+    assert PLAN_DT == 0.2
+    with pytest.warns(UserWarning, match="trained with plan steps of 0.2 s and now plans with 0.1 s"):
+        load_model("neural_nod", plan_dt=0.1)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        load_model("neural_nod", plan_dt=0.1)
+        load_model("neural_nod", plan_dt=0.2)
         load_model("mlp_ig")
-        load_model("e2e_bc", plan_dt=0.2)
+        load_model("e2e_bc", plan_dt=0.1)
 
 
 def test_split_host_gives_one_device_per_core_before_jax_starts():
