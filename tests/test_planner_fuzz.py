@@ -19,13 +19,14 @@ from hypothesis.extra import numpy as hnp
 from race_sim import track as trk
 from race_sim.vehicle import VehicleParams
 
+from nnod_planner.defaults import PLAN_DT
 from nnod_planner.planner_core import PlannerConfigError, PlannerCore, check_policy
 from nnod_planner.planner_step import Memory
 from nnod_planner.planner_step import V_TOL
 
 VP = VehicleParams()
 CARS = ("ego", "rival")
-T = 4
+T = max(2, round(0.4 / PLAN_DT))  # plan steps: 0.4 s of plan at the default step (4 at 0.1 s, 2 at 0.2 s)
 BATCH = 64
 EXAMPLES = 60
 N_BATCH = 97 * BATCH  # with EXAMPLES x BATCH = 3840: 10^4 states per planner
