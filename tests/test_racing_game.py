@@ -295,33 +295,3 @@ def test_contact_guard_sees_a_plan_into_the_car_ahead(plan_dt):
         assert bool(contact) == want, e_r
         if want:
             assert float(a_cap) == game.vehicle.a_min
-
-
-def test_the_egos_lanes_act_only_near_a_rival(thunderhill):
-    """The ego's inside / outside residuals are e - e_lane with a rival in the overtake window
-    (here 10 m ahead), vanish with the rival far away (300 m) or absent (one car), and the
-    rival's own lane residuals are never gated."""
-    from nnod_planner.costs import GameArgs, _term_layout
-
-    s0 = 1000.0
-    tp = trk.lookup(thunderhill, jnp.array([s0]))
-    e0 = float(tp.e_race[0]) + 0.5
-    xy0 = trk.to_xy(thunderhill, jnp.array([s0]), jnp.array([e0]))[0]
-    q_ego = jnp.array([xy0[0], xy0[1], tp.heading[0], 15.0])
-    want_in = e0 - 0.5 * float(tp.e_race[0] + tp.w_left[0])
-    names = _term_layout(2)[0]
-    i_in, i_out, j_in = names.index("0.inside"), names.index("0.outside"), names.index("1.inside")
-    rc = racing_cost(2, VP)
-    rows = {}
-    for ahead in (10.0, 300.0):
-        tr_ = trk.lookup(thunderhill, jnp.array([s0 + ahead]))
-        xyr = trk.to_xy(thunderhill, jnp.array([s0 + ahead]), tr_.e_race)[0]
-        q = jnp.stack([q_ego, jnp.array([xyr[0], xyr[1], tr_.heading[0], 15.0])])
-        r = np.asarray(rc.residuals(q.reshape(-1), jnp.zeros((2, 2)), 0, GameArgs(thunderhill, jnp.zeros(2), COST)))
-        rows[ahead] = r
-    np.testing.assert_allclose(rows[10.0][i_in], want_in, rtol=1e-3, atol=1e-6)
-    assert abs(rows[300.0][i_in]) < 1e-5 and abs(rows[300.0][i_out]) < 1e-5  # sqrt(gate + 1e-12): 1e-6 x the offset
-    assert abs(rows[10.0][j_in]) > 0.1 and abs(rows[300.0][j_in]) > 0.1  # the rival's own lanes: ungated
-    solo = np.asarray(racing_cost(1, VP).residuals(q_ego, jnp.zeros((1, 2)), 0,
-                                                   GameArgs(thunderhill, jnp.zeros(1), CostParams(v_scale=0.7))))
-    assert solo[_term_layout(1)[0].index("0.inside")] == 0.0

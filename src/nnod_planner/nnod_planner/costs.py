@@ -24,11 +24,6 @@ KLGame (Lidard et al. 2024, *Blending Data-Driven Priors in Dynamic Games*):
   follow    max(ds + 5, 0)                      (penalises not staying 5 m behind)
   inside    lane * (e - e_in(s))^2,  e_in  = midpoint of racing line and left (inner) edge
   outside   lane * (e - e_out(s))^2, e_out = midpoint of racing line and right (outer) edge
-            The ego's two lane terms are passing lanes: they act where its overtake term does
-            (a rival from 2 overtake_cap behind to overtake_cap ahead, the same sigmoid edges
-            as the block gate) and not at all with no rival near, as in a solo lap. Without
-            the gate the 4.2 s plans (plan_dt 0.2) crawled through tight corners where the
-            racing line and the inside lane part (docs/results/experiments/plan_dt/solo_kink/).
   block     gate(-ds) * (e_rival - e_ego)^2,  gate = sigmoid((-ds + 5)/2) sigmoid((20 + ds)/2):
             the rival matches the ego's lateral position while the ego is up to 20 m behind.
 All terms are `ilq_game.ResidualCost` residuals, so the solver's Gauss-Newton quadratisation
@@ -246,13 +241,6 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
                 ]),
                 d_safe - dist,
             ]))
-        if N > 1:  # the ego's lanes are passing lanes: they act where its overtake term does
-            ds_all = jnp.stack([trk.wrap_ds(args.track, s[0] - s[j]) for j in range(1, N)])
-            w = jax.nn.sigmoid((ds_all + 2 * p.overtake_cap) / 2.0) * jax.nn.sigmoid((p.overtake_cap - ds_all) / 2.0)
-            lane_gate = jnp.sqrt(jnp.max(w) + 1e-12)
-        else:
-            lane_gate = jnp.zeros((), car.dtype)
-        car = car.at[0, 11].multiply(lane_gate).at[0, 12].multiply(lane_gate)
         return jnp.concatenate([car.reshape(-1)] + pairs)
 
     fixed_sel, z_sel = _weight_selectors(N, len(kinds), circles)
