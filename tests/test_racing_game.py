@@ -74,6 +74,22 @@ def test_collision_penalty_gradient_matches_finite_differences(thunderhill):
     np.testing.assert_allclose(g[:, :8], fd, rtol=1e-5, atol=1e-5)
 
 
+def test_a_solo_game_has_no_passing_lanes(thunderhill):
+    """The ego's inside / outside terms are passing lanes: alone (one car) its inside weight
+    changes nothing; with a rival, on the same ego state, it does."""
+    from nnod_planner.costs import GameArgs
+
+    q = grid_start(thunderhill, 2350.0, jnp.array([0.0, 30.0]), jnp.array([1.5, 0.0]), jnp.array([15.0, 12.0]))
+    u = jnp.array([[0.5, 0.05], [0.0, 0.0]])
+    s0, _ = trk.frenet(thunderhill, q[:, :2])
+    for n in (1, 2):
+        cost, args = racing_cost(n), GameArgs(thunderhill, s0[:n], CostParams())
+        stage = jax.jit(lambda x: cost.stage(x, u[:n], 0, args))
+        theta = jnp.asarray(default_weights(n))
+        costs = [float(stage(jnp.concatenate([q[:n].reshape(-1), theta.at[0, 2].set(w).reshape(-1)]))[0]) for w in (0.0, 1.0)]
+        assert (costs[0] == costs[1]) == (n == 1), (n, costs)
+
+
 @pytest.mark.parametrize("gap", [150.0, 1336.0])
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_distant_rival_gives_finite_residual_jacobians(thunderhill, gap, dtype):

@@ -24,6 +24,9 @@ KLGame (Lidard et al. 2024, *Blending Data-Driven Priors in Dynamic Games*):
   follow    max(ds + 5, 0)                      (penalises not staying 5 m behind)
   inside    lane * (e - e_in(s))^2,  e_in  = midpoint of racing line and left (inner) edge
   outside   lane * (e - e_out(s))^2, e_out = midpoint of racing line and right (outer) edge
+            Both are passing lanes: a game with one car (a solo lap) has none. With them, the
+            4.2 s plans (plan_dt 0.2) of a solo car crawled through tight corners where the
+            racing line and the inside lane part (docs/results/experiments/plan_dt/solo_kink/).
   block     gate(-ds) * (e_rival - e_ego)^2,  gate = sigmoid((-ds + 5)/2) sigmoid((20 + ds)/2):
             the rival matches the ego's lateral position while the ego is up to 20 m behind.
 All terms are `ilq_game.ResidualCost` residuals, so the solver's Gauss-Newton quadratisation
@@ -218,6 +221,8 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
             e - e_out,
             alat - q[:, 3] ** 2 * tp.kappa_race,
         ], axis=1)  # [N, N_PER_CAR]
+        if N == 1:  # no car to pass: no passing lanes (module docstring)
+            car = car.at[:, 11:13].set(0.0)
         pairs = []
         c0 = collision_circles(q[0], p, circles)
         d_safe = 2 * p.prox_radius + p.prox_margin
