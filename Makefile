@@ -52,12 +52,14 @@ eval: $(STAMP)
 	$(EVAL) --setting bc_rival --methods neural_nod,mlp_ig,e2e_bc,game --json docs/results/eval_bc_rival_100.json
 	$(EVAL) --setting noisy_data --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_noisy_data_100.json
 	for s in 1 2; do \
-	  for m in neural_nod mlp_ig; do mkdir -p runs/seedsets/seed$$s; ln -sfn ../../models/expert/$$m/seed$$s runs/seedsets/seed$$s/$$m; done; \
+	  for m in neural_nod mlp_ig e2e_bc; do mkdir -p runs/seedsets/seed$$s; ln -sfn ../../models/expert/$$m/seed$$s runs/seedsets/seed$$s/$$m; done; \
 	  $(EVAL) --setting id --methods neural_nod,mlp_ig --checkpoint-dir runs/seedsets/seed$$s --json docs/results/seeds/eval_id_100_seed$$s.json || exit 1; \
-	done  # training seeds 1, 2 (`make models`) on the same trials: the seed table
+	  $(EVAL) --setting id --methods e2e_bc --checkpoint-dir runs/seedsets/seed$$s --json docs/results/seeds/eval_id_100_seed$${s}_e2e_bc.json || exit 1; \
+	done  # training seeds 1, 2 (`make models`) on the same trials: the seed table (E2E-BC in its own file)
 	for s in 1 2; do \
-	  for m in neural_nod mlp_ig; do mkdir -p runs/seedsets_noisy/seed$$s/noisy; ln -sfn ../../../models/noisy/$$m/seed$$s runs/seedsets_noisy/seed$$s/noisy/$$m; done; \
+	  for m in neural_nod mlp_ig e2e_bc; do mkdir -p runs/seedsets_noisy/seed$$s/noisy; ln -sfn ../../../models/noisy/$$m/seed$$s runs/seedsets_noisy/seed$$s/noisy/$$m; done; \
 	  $(EVAL) --setting noisy_data --methods neural_nod,mlp_ig --checkpoint-dir runs/seedsets_noisy/seed$$s --json docs/results/seeds/eval_noisy_data_100_seed$$s.json || exit 1; \
+	  $(EVAL) --setting noisy_data --methods e2e_bc --checkpoint-dir runs/seedsets_noisy/seed$$s --json docs/results/seeds/eval_noisy_data_100_seed$${s}_e2e_bc.json || exit 1; \
 	done  # the same for the noisy-partial models
 	for t in default thunderhill; do \
 	  $(VENV)/bin/nnod-eval --setting id --start settled --track $$t --methods neural_nod,mlp_ig,e2e_bc,game,expert \

@@ -206,7 +206,9 @@ def test_report_rewrites_only_the_tables(tmp_path):
     res.mkdir()
     met = {"SR": 0.9, "SR_ci95": [0.8, 0.95], "OR": 0.5, "OR_ci95": [0.4, 0.6], "AELD_mean": 3.25,
            "AELD_std": 1.5, "n_collided": 7, "n_off_track": 3}
-    (res / "eval_id_100.json").write_text(json.dumps({"methods": {"mlp_ig": {"metrics": met}}}))
+    cfg = {"trials": 100, "seed": 0, "duration": 20.0, "track": "default", "plan_dt": 0.2, "contact_guard": 1.0}
+    (res / "eval_id_100.json").write_text(json.dumps({"config": cfg, "methods": {"mlp_ig": {"metrics": met}}}))
+    (res / "eval_ood_100.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {}}))
     doc = tmp_path / "R.md"
     (res / "endurance_drawn").mkdir()
     for k, (lap, ov) in enumerate([(180.04, 3), (None, 1)]):
@@ -220,7 +222,9 @@ def test_report_rewrites_only_the_tables(tmp_path):
     assert text.startswith("# keep me") and "commentary stays" in text and "\nold\n" not in text
     assert "| MLP-IG | 95 % | 93.7 % | 42.9 | 90 % [80, 95] | 50 % [40, 60] | 3.2 +- 1.5 | 7 / 3 |" in text
     assert "| Neural NOD | 95 % | 96.8 % | 50.9 | not run |" in text
-    assert "eval_ood_100.json missing" in text
+    assert "track default, plan steps of 0.2 s, the ego's contact guard 1 s;" in text
+    assert "eval_bc_rival_100.json missing" in text
+    assert text.count("plan steps of") == 1  # a run from before --plan-dt says nothing about it
     assert "| fixed-weight game (ours only) | 0, 1 | 180.0 s, DNF | 3, 1 (mean 2.0) | 0, 1 | 1 / 2 |" in text
     assert "| MLP-IG | not run |" in text
     doc.write_text("no markers")
@@ -240,7 +244,14 @@ def test_report_seed_table_means_over_the_training_seeds(tmp_path):
         "neural_nod": {"metrics": met(0.9, 0.5, 30.0)}, "game": {"metrics": met(1.0, 0.2, 10.0)}}}))
     (res / "seeds" / "eval_id_100_seed2.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
         "neural_nod": {"metrics": met(0.8, 0.7, 40.0)}}}))
+    (res / "eval_id_100.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
+        "neural_nod": {"metrics": met(0.9, 0.5, 30.0)}, "game": {"metrics": met(1.0, 0.2, 10.0)},
+        "e2e_bc": {"metrics": met(0.3, 0.1, 5.0)}}}))
+    # a seed's E2E-BC raced apart (its own file) joins that seed's rows
+    (res / "seeds" / "eval_id_100_seed2_e2e_bc.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
+        "e2e_bc": {"metrics": met(0.5, 0.3, 7.0)}}}))
     text = report.seed_table(res)
+    assert "| **E2E-BC, mean (range) of 2 seeds** | | 40 % (30 %-50 %) | 20 % (10 %-30 %) | 6.0 (5.0-7.0) | |" in text
     assert "| Neural NOD | 0 | 90 % | 50 % | 30.0 | - |" in text and "| Neural NOD | 2 | 80 % | 70 % | 40.0 | - |" in text
     assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 %-90 %) | 60 % (50 %-70 %) | 35.0 (30.0-40.0) | |" in text
     assert "fixed-weight game" not in text

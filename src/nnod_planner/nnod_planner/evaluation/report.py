@@ -48,8 +48,10 @@ def eval_table(results: pathlib.Path, setting: str) -> str:
     methods, cfg = doc["methods"], doc.get("config", {})
     mc = doc.get("mcnemar_vs_neural_nod", {})
     rows = [f"Protocol: {cfg.get('trials', '?')} paired trials (every method the same starts and rivals), seed "
-            f"{cfg.get('seed', '?')}, races of {cfg.get('duration', '?')} s, track {cfg.get('track', '?')}; "
-            f"Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
+            f"{cfg.get('seed', '?')}, races of {cfg.get('duration', '?')} s, track {cfg.get('track', '?')}"
+            + (f", plan steps of {cfg['plan_dt']:g} s, the ego's contact guard {cfg.get('contact_guard', 0):g} s"
+               if "plan_dt" in cfg else "")
+            + "; Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
     for m in [m for m in ORDER if m in methods or m in PAPER[setting]]:
         p = PAPER[setting].get(m)
         ps = ("-", "-", "-") if p is None else (f"{p[0]} %", f"{p[1]} %", "-" if p[2] is None else f"{p[2]}")
@@ -170,12 +172,20 @@ def lap_table(results: pathlib.Path, names=("laps_game.json", "laps_learned.json
 
 def seed_table(results: pathlib.Path, setting: str = "id") -> str:
     """Training seeds on the same trials: one row per method and seed (seed 0 = the shipped
-    checkpoints, eval_<setting>_100.json; seed k = seeds/eval_<setting>_100_seed<k>.json), then
-    the mean and range over the seeds a method has. McNemar p vs Neural NOD within each seed."""
-    files = {0: results / f"eval_{setting}_100.json"}
-    files.update({int(m.group(1)): p for p in sorted((results / "seeds").glob(f"eval_{setting}_100_seed*.json"))
-                  if (m := re.fullmatch(rf"eval_{setting}_100_seed(\d+)\.json", p.name))})
-    docs = {k: json.loads(p.read_text()) for k, p in sorted(files.items()) if p.is_file()}
+    checkpoints, eval_<setting>_100.json; seed k = seeds/eval_<setting>_100_seed<k>.json and
+    seeds/eval_<setting>_100_seed<k>_<methods>.json, a seed's other methods raced apart), then the
+    mean and range over the seeds a method has. McNemar p vs Neural NOD within each seed's file."""
+    files = {0: [results / f"eval_{setting}_100.json"]}
+    for p in sorted((results / "seeds").glob(f"eval_{setting}_100_seed*.json")):
+        if m := re.fullmatch(rf"eval_{setting}_100_seed(\d+)(_\w+)?\.json", p.name):
+            files.setdefault(int(m.group(1)), []).append(p)
+    docs = {}
+    for k, paths in sorted(files.items()):
+        for p in (p for p in paths if p.is_file()):
+            d = json.loads(p.read_text())
+            doc = docs.setdefault(k, {"config": d.get("config", {}), "methods": {}, "mcnemar_vs_neural_nod": {}})
+            doc["methods"].update({m: v for m, v in d["methods"].items() if m not in doc["methods"]})
+            doc["mcnemar_vs_neural_nod"].update(d.get("mcnemar_vs_neural_nod", {}))
     head = ("| method | training seed | SR | OR | AELD (m) | McNemar p vs Neural NOD (SR / OR) |"
             "\n|---|---|---|---|---|---|")
     methods = [m for m in ORDER if sum(m in d["methods"] for d in docs.values()) > 1]
