@@ -9,14 +9,15 @@ fig2_snapshots.png  (paper Fig. 2) One race of `--duration` s (default 8) on `--
     trials.draw_trials(seed, 1, track, "id"): randomised start, ego behind, rival block weight
     ~ U[0, 30]). Three snapshots at 1/8, 4/8 and 7/8 of the race show the local track (edges,
     racing line dashed black), both cars' 5 x 2 m footprints and every car's trajectory as
-    planned by the ego (transparent); below, the ego's opinions z [N, K] (= the game's cost
-    weights) over time, one line per active slot (costs.option_labels / option_mask).
+    planned by the ego (transparent); below, the cost weights the ego's game plays over time,
+    costs.opinion_weights(z) of its opinions z [N, K] (Neural NOD's bounded map), one line per
+    active slot (costs.option_labels / option_mask).
 fig4_replay.png  (paper Fig. 4) Ground truth against simulation: the recorded joint states
     (/race/state) of one expert bag (`--bag`, default the first bags/expert/*.mcap written by
     nnod-collect), and a race from the recorded initial state in which the ego is the Neural
     NOD and the rival replays its recorded trajectory by pure pursuit (planner_step.replay_step).
     Panels: x-y paths of both cars (recorded solid, simulated dashed) over the track, ego
-    speed (m/s) over time (recorded vs simulated), the simulated ego's opinions over time.
+    speed (m/s) over time (recorded vs simulated), the simulated ego's cost weights over time.
     The bag's own track (nnod_collect metadata) is used when it names one.
 
 Units: m, rad, s, m/s; states q = (x, y, psi, v), joint states [N, 4] with car 0 = ego and
@@ -212,17 +213,21 @@ def frame(ax, pts: np.ndarray, pad: float) -> None:
 
 
 def plot_opinions(ax, t: np.ndarray, z: np.ndarray, marks=()) -> None:
-    """One line per active opinion slot of z [S, N, K] over t [S] (s); dotted lines at marks."""
-    from ..costs import option_labels, option_mask
+    """One line per active option slot: the cost weight costs.opinion_weights(z) of opinions
+    z [S, N, K] over t [S] (s); dotted lines at marks."""
+    import jax.numpy as jnp
+
+    from ..costs import opinion_weights, option_labels, option_mask
 
     mask = option_mask(z.shape[1])
     labels = option_labels(CARS[: z.shape[1]])
-    for lab, col in zip(labels, z[:, mask].T):
+    theta = np.asarray(opinion_weights(jnp.asarray(z)))  # what the game sees (Neural NOD's bounded map)
+    for lab, col in zip(labels, theta[:, mask].T):
         ax.plot(t, col, lw=1.3, ls="-" if lab.startswith("ego/") else "--", label=lab)
     for tm in marks:
         ax.axvline(tm, color="k", lw=0.6, ls=":")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("opinion z = cost weight")
+    ax.set_ylabel("cost weight (of opinion z)")
     ax.legend(ncol=4, fontsize=7, loc="best")
     ax.grid(alpha=0.3)
 
@@ -252,7 +257,7 @@ def fig2_png(path: pathlib.Path, track, ro: Rollout, snap_ticks, title: str) -> 
         ax.legend(fontsize=7, loc="best")
     ax = fig.add_subplot(gs[1, :])
     plot_opinions(ax, ro.t[:-1], ro.z, marks=[ro.t[k] for k in snap_ticks])
-    ax.set_title("ego's opinions (Neural NOD): its own options and its model of the rival's")
+    ax.set_title("ego's cost weights from its opinions (Neural NOD): its own options and its model of the rival's")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
