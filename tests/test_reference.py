@@ -6,8 +6,8 @@ import pytest
 
 from race_sim import track as T
 from race_sim.circuits import HAIRPIN_RADIUS
-from race_sim.reference import (KAPPA_MAX, RACE_MARGIN, SpeedLimits, lap_time, path_geometry,
-                                racing_line, speed_profile)
+from race_sim.reference import (KAPPA_MAX, LANE_BLEND, RACE_MARGIN, SpeedLimits, lane_fraction, lap_time,
+                                path_geometry, racing_line, speed_profile)
 from race_sim.track import known_tracks, load_track
 
 NAMED = known_tracks()
@@ -36,6 +36,63 @@ def test_reference_respects_every_limit(name):
     assert np.max(v**2 * np.abs(k)) <= lim.a_lat * 1.05
     dv2 = (np.roll(v, -1) ** 2 - v**2) / (2 * seg)
     assert dv2.max() <= lim.a_accel * 1.05 and dv2.min() >= -lim.a_brake * 1.05
+
+
+def _lanes(tr):
+    """The passing lanes' offsets as costs.racing_cost plays them: e_in, e_out [M] (m)."""
+    e, wl, wr = (np.asarray(a) for a in (tr.e_race, tr.w_left, tr.w_right))
+    li, lo = np.asarray(tr.lane_in), np.asarray(tr.lane_out)
+    return 0.5 * (e + wl) - (1 - li) * 0.5 * (wl - e), 0.5 * (e - wr) + (1 - lo) * 0.5 * (e + wr)
+
+
+@pytest.mark.parametrize("name", NAMED + ["random:0", "random:3"])
+def test_passing_lanes_are_drivable(name):
+    """Both passing lanes stay within the car's turning limit, on every track (the midpoint
+    lanes of the centre line's chart do not: Thunderhill's outside lane had a 2.3 m radius)."""
+    tr = load_track(name)
+    xy, h = np.asarray(tr.xy), np.asarray(tr.heading)
+    for e_lane in _lanes(tr):
+        _, k, _ = path_geometry(xy, h, e_lane)
+        assert np.abs(k).max() <= KAPPA_MAX * 1.02  # the fractions are computed on the ~1 m grid
+    for a in (tr.lane_in, tr.lane_out):
+        assert float(jnp.min(a)) >= 0.0 and float(jnp.max(a)) == 1.0
+
+
+def test_drivable_lanes_are_left_alone_and_tight_ones_pulled_in():
+    """lane_fraction on a stadium (400 m straights, 12 m-radius hairpins; 0.5 m spacing), the
+    racing line 3 m outside the centre line (a 15 m radius), the inside lane 1.5 m inside it
+    (10.5 m in the hairpins: tighter than the car's 11.4 m). The fraction pulls the lane in
+    around the hairpins, drivable there, and leaves it exactly where it was on the straights."""
+    ds, straight, r = 0.5, 400.0, 12.0
+    n_s, n_t = int(straight / ds), int(round(np.pi * r / ds))
+    xs = np.arange(n_s) * ds
+    arc = -np.pi / 2 + np.pi * np.arange(n_t) / n_t
+    xy = np.concatenate([np.stack([xs, np.full(n_s, -r)], -1),  # bottom straight, then the hairpins
+                         np.stack([straight + r * np.cos(arc), r * np.sin(arc)], -1),
+                         np.stack([straight - xs, np.full(n_s, r)], -1),
+                         np.stack([-r * np.cos(arc), -r * np.sin(arc)], -1)])
+    h = np.concatenate([np.zeros(n_s), arc + np.pi / 2, np.full(n_s, np.pi), arc + 3 * np.pi / 2])
+    kappa = np.concatenate([np.zeros(n_s), np.full(n_t, 1 / r)] * 2)
+    m = len(kappa)
+    race, lane = np.full(m, -3.0), np.full(m, 1.5)
+    assert np.abs(path_geometry(xy, h, race)[1]).max() <= KAPPA_MAX
+    assert np.abs(path_geometry(xy, h, lane)[1]).max() > KAPPA_MAX  # not drivable as it is
+    a = lane_fraction(xy, h, race, lane, ds)
+    assert np.abs(path_geometry(xy, h, race + a * (lane - race))[1]).max() <= KAPPA_MAX + 1e-9
+    s = np.arange(m) * ds  # arc length, to within the hairpins' 0.5 % longer spacing
+    turn = kappa > 0
+    gap = np.abs(np.mod(s[:, None] - s[turn][None, :] + 0.5 * m * ds, m * ds) - 0.5 * m * ds).min(axis=1)
+    far = gap > 3 * LANE_BLEND
+    assert far.sum() >= 0.2 * m and np.all(a[far] == 1.0)
+    assert a[turn].max() < 1.0 and a[turn].min() > 0.5  # pulled in, not dropped onto the racing line
+
+
+def test_the_default_tracks_lanes_are_the_midpoints():
+    """The built-in track's passing lanes are drivable as they are: fractions exactly 1, so its
+    games (the training data's and the in-distribution evaluation's) are bit for bit the ones
+    before the fractions existed."""
+    tr = load_track("default")
+    assert np.all(np.asarray(tr.lane_in) == 1.0) and np.all(np.asarray(tr.lane_out) == 1.0)
 
 
 def test_speed_profile_is_the_fastest_feasible():

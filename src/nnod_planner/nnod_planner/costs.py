@@ -24,6 +24,8 @@ KLGame (Lidard et al. 2024, *Blending Data-Driven Priors in Dynamic Games*):
   follow    max(ds + 5, 0)                      (penalises not staying 5 m behind)
   inside    lane * (e - e_in(s))^2,  e_in  = midpoint of racing line and left (inner) edge
   outside   lane * (e - e_out(s))^2, e_out = midpoint of racing line and right (outer) edge
+            (each pulled towards the racing line where that offset path is tighter than the car
+            can turn: Track.lane_in / lane_out, race_sim.reference.lane_fraction)
             Both are passing lanes: a game with one car (a solo lap) has none. With them, the
             4.2 s plans (plan_dt 0.2) of a solo car crawled through tight corners where the
             racing line and the inside lane part (docs/results/experiments/plan_dt/solo_kink/).
@@ -203,8 +205,11 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
         tp = trk.lookup(args.track, s)
         prog = trk.wrap_ds(args.track, s - args.s0)
         alat = lateral_accel(q, u, vp)
-        e_in = 0.5 * (tp.e_race + tp.w_left)
-        e_out = 0.5 * (tp.e_race - tp.w_right)
+        # passing lanes: the midpoints of racing line and edge, pulled towards the racing line
+        # where they would be too tight to drive (Track.lane_in / lane_out < 1; exactly these
+        # midpoints where the fractions are 1)
+        e_in = 0.5 * (tp.e_race + tp.w_left) - (1.0 - tp.lane_in) * 0.5 * (tp.w_left - tp.e_race)
+        e_out = 0.5 * (tp.e_race - tp.w_right) + (1.0 - tp.lane_out) * 0.5 * (tp.e_race + tp.w_right)
         car = jnp.stack([
             e - tp.e_race,
             q[:, 3] - p.v_scale * tp.v_ref,

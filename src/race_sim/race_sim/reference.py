@@ -97,6 +97,40 @@ def path_geometry(xy: np.ndarray, heading: np.ndarray, e: np.ndarray):
     return p, kappa, seg
 
 
+LANE_BLEND = 50.0  # m, half-length of the raised-cosine stretch over which a passing lane is pulled in
+
+
+def lane_fraction(xy: np.ndarray, heading: np.ndarray, e_race: np.ndarray, e_lane: np.ndarray, ds: float,
+                  *, kappa_max: float = KAPPA_MAX, blend: float = LANE_BLEND, max_iter: int = 300) -> np.ndarray:
+    """How far a passing lane may go from the racing line towards its target, alpha [M] in [0, 1]
+    (the lane is e_race + alpha (e_lane - e_race)), so that the car can follow it: the offset path's
+    curvature stays within kappa_max (the car's turning limit) wherever the racing line's does.
+
+    A lane target defined by offsets in the centre line's chart (the midpoint of racing line and
+    edge) inherits every kink of the surveyed centre line: Thunderhill's 6.5 m-radius stretch at
+    s = 2378 m makes a 2.3 m-radius outside lane, and 4.2 s plans crawl there rather than follow
+    it. Where the path is too tight, alpha is lowered by raised-cosine bumps of half-length
+    `blend` m around the offending points until none is left (at worst the racing line itself,
+    which is within kappa_max); elsewhere alpha is exactly 1, so a track whose lanes are
+    drivable is unchanged bit for bit."""
+    m = len(e_race)
+    d = np.asarray(e_lane, float) - np.asarray(e_race, float)
+    half = max(int(round(blend / ds)), 1)
+    bump = 0.5 * (1.0 + np.cos(np.pi * np.arange(-half, half + 1) / (half + 1)))  # peak 1 at 0
+    pull = np.zeros(m)  # 1 - alpha
+    for _ in range(max_iter):
+        _, k, _ = path_geometry(xy, heading, e_race + (1.0 - pull) * d)
+        bad = np.flatnonzero(np.abs(k) > kappa_max + 1e-9)
+        if bad.size == 0:
+            return 1.0 - pull
+        hit = np.zeros(m)
+        for j in bad:  # the largest bump over the offending points (a max-filter, periodic)
+            idx = np.mod(j + np.arange(-half, half + 1), m)
+            hit[idx] = np.maximum(hit[idx], bump)
+        pull = np.minimum(pull + 0.1 * hit, 1.0)
+    return np.zeros(m)  # not settled (not met on any track here): the racing line as the lane
+
+
 def racing_line(kappa: np.ndarray, ds: float, w_left, w_right, *, margin: float = RACE_MARGIN,
                 e_ref: np.ndarray | None = None, w_ref: float = 1e-4, reg: float = 1e-7,
                 max_iter: int = 200) -> np.ndarray:

@@ -161,7 +161,9 @@ def load_track(spec: str | os.PathLike = "default", *, ds: float = 1.0, grid_cel
     regression with a ~smoothing-metre smoothing length; the widths are re-measured from the
     edges to the fitted centre line). The racing line e_race is the minimum-curvature line
     within RACE_MARGIN of the edges, kept near the given line if there is one, and v_ref is
-    its feasible speed profile for the car (`race_sim.reference`), kappa_race its curvature. grid_cell (m) sets the
+    its feasible speed profile for the car (`race_sim.reference`), kappa_race its curvature;
+    lane_in / lane_out how far the passing lanes may leave the racing line towards their edge
+    midpoints and stay drivable (`reference.lane_fraction`). grid_cell (m) sets the
     lookup grid used by `frenet`.
     Raises TrackError (a ValueError) naming the file (and line) on any problem.
     """

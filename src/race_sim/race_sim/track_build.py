@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from . import circuits
 from . import default_track as dtk
-from .reference import KAPPA_MAX, path_geometry, racing_line, speed_profile
+from .reference import KAPPA_MAX, lane_fraction, path_geometry, racing_line, speed_profile
 from .track_geometry import Track
 
 MIN_POINTS = 8
@@ -150,7 +150,8 @@ def _float_dtype():
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
-def assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, kappa_race, length, grid_cell) -> Track:
+def assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, kappa_race, lane_in, lane_out, length,
+             grid_cell) -> Track:
     """Track from uniformly sampled numpy arrays ([M], xy [M, 2]) and the lap length (m)."""
     m = len(xy)
     margin = float(max(np.max(w_left), np.max(w_right))) + 20.0
@@ -184,7 +185,7 @@ def assemble(xy, heading, kappa, w_left, w_right, e_race, v_ref, kappa_race, len
     return Track(
         xy=f(xy), heading=f(np.angle(np.exp(1j * heading))), kappa=f(kappa),
         w_left=f(w_left), w_right=f(w_right), e_race=f(e_race), v_ref=f(v_ref),
-        kappa_race=f(kappa_race),
+        kappa_race=f(kappa_race), lane_in=f(lane_in), lane_out=f(lane_out),
         ds=f(length / m), length=f(length), grid_origin=f(lo), grid_cell=f(grid_cell),
         grid_index=jnp.asarray(nearest, dtype=jnp.int32))
 
@@ -203,11 +204,11 @@ def _given_line(centre: _Polyline, s_k, race, smoothing, src):
 
 
 def _reference(xy, heading, kappa, w_left, w_right, ds, e_given, src):
-    """Racing line e_race [M], its feasible speed v_ref [M] (m/s) and its curvature kappa_race [M]
-    (1/m) on a uniformly sampled
-    centre line (race_sim.reference): the minimum-curvature line within the track, kept near
-    e_given [M] if a racing line was given. Computed on a ~1 m grid (so the result does not
-    depend on ds) and interpolated back."""
+    """Racing line e_race [M], its feasible speed v_ref [M] (m/s), its curvature kappa_race [M]
+    (1/m) and the passing lanes' fractions lane_in, lane_out [M] (reference.lane_fraction) on a
+    uniformly sampled centre line (race_sim.reference): the minimum-curvature line within the
+    track, kept near e_given [M] if a racing line was given. Computed on a ~1 m grid (so the
+    result does not depend on ds) and interpolated back."""
     m = len(kappa)
     period = m * ds
     n = max(int(round(period / _REF_DS)), MIN_POINTS)
@@ -225,7 +226,12 @@ def _reference(xy, heading, kappa, w_left, w_right, ds, e_given, src):
                          f"s = {s_c[j]:.1f} m (radius {1 / abs(k_r[j]):.1f} m < {1 / KAPPA_MAX:.1f} m)")
     v_c = speed_profile(k_r, seg)
     back = lambda a: _periodic_interp(s_all, s_c, a, period)
-    return back(e_c), back(v_c), back(k_r)
+    wl_c, wr_c = at(w_left), at(w_right)
+    lanes = []
+    for target in (0.5 * (e_c + wl_c), 0.5 * (e_c - wr_c)):  # inside (left), outside (right) passing lanes
+        a = np.clip(back(lane_fraction(xy_c, h_c, e_c, target, period / n)), 0.0, 1.0)
+        lanes.append(np.where(a > 1.0 - 1e-12, 1.0, a))  # exactly 1 where the lane is drivable
+    return back(e_c), back(v_c), back(k_r), *lanes
 
 
 def from_points(centre, left, right, race, *, ds, grid_cell, smoothing, src) -> Track:

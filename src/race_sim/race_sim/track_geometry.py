@@ -39,6 +39,8 @@ class Track(NamedTuple):
     e_race: jax.Array       # [M] racing-line lateral offset from the centre line (m, left +)
     v_ref: jax.Array        # [M] reference speed along the racing line (m/s)
     kappa_race: jax.Array   # [M] curvature of the racing line at its point abreast sample k (1/m)
+    lane_in: jax.Array      # [M] in [0, 1]: how far the inside passing lane goes from the racing line
+    lane_out: jax.Array     # [M] to the midpoint with its edge (1; less where that is too tight to drive)
     ds: jax.Array           # [] sample spacing (m)
     length: jax.Array       # [] lap length (m) = M * ds
     grid_origin: jax.Array  # [2] lower-left corner of the lookup grid (m)
@@ -57,6 +59,8 @@ class TrackPoint(NamedTuple):
     e_race: jax.Array
     v_ref: jax.Array
     kappa_race: jax.Array
+    lane_in: jax.Array
+    lane_out: jax.Array
 
 
 # ----------------------------------------------------------------------------------------
@@ -231,7 +235,8 @@ def lookup(track: Track, s: jax.Array) -> TrackPoint:
     h = wrap_angle(track.heading[i] + t * wrap_angle(track.heading[i1] - track.heading[i]))
     return TrackPoint(xy=xy, heading=h, kappa=lerp(track.kappa), w_left=lerp(track.w_left),
                       w_right=lerp(track.w_right), e_race=lerp(track.e_race),
-                      v_ref=lerp(track.v_ref), kappa_race=lerp(track.kappa_race))
+                      v_ref=lerp(track.v_ref), kappa_race=lerp(track.kappa_race),
+                      lane_in=lerp(track.lane_in), lane_out=lerp(track.lane_out))
 
 
 @host_jit
