@@ -251,9 +251,9 @@ def test_report_seed_table_means_over_the_training_seeds(tmp_path):
     (res / "seeds" / "eval_id_100_seed2_e2e_bc.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
         "e2e_bc": {"metrics": met(0.5, 0.3, 7.0)}}}))
     text = report.seed_table(res)
-    assert "| **E2E-BC, mean (range) of 2 seeds** | | 40 % (30 %-50 %) | 20 % (10 %-30 %) | 6.0 (5.0-7.0) | |" in text
+    assert "| **E2E-BC, mean (range) of 2 seeds** | | 40 % (30 % to 50 %) | 20 % (10 % to 30 %) | 6.0 (5.0 to 7.0) | |" in text
     assert "| Neural NOD | 0 | 90 % | 50 % | 30.0 | - |" in text and "| Neural NOD | 2 | 80 % | 70 % | 40.0 | - |" in text
-    assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 %-90 %) | 60 % (50 %-70 %) | 35.0 (30.0-40.0) | |" in text
+    assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 % to 90 %) | 60 % (50 % to 70 %) | 35.0 (30.0 to 40.0) | |" in text
     assert "fixed-weight game" not in text
 
 

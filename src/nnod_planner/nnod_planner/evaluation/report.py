@@ -201,7 +201,7 @@ def seed_table(results: pathlib.Path, setting: str = "id") -> str:
             mcn = "-" if t is None else f"{t['SR']['p']:.2g} / {t['OR']['p']:.2g}"
             rows.append(f"| {NAMES.get(m, m)} | {k} | {_pct(r['SR'])} | {_pct(r['OR'])} | {r['AELD_mean']:.1f} | {mcn} |")
         col = lambda key: [d["methods"][m]["metrics"][key] for _, d in got]  # noqa: E731
-        rng = lambda xs, f: f"{f(sum(xs) / len(xs))} ({f(min(xs))}-{f(max(xs))})"  # noqa: E731
+        rng = lambda xs, f: f"{f(sum(xs) / len(xs))} ({f(min(xs))} to {f(max(xs))})"  # noqa: E731
         pct = lambda x: f"{100 * x:.0f} %"  # noqa: E731
         rows.append(f"| **{NAMES.get(m, m)}, mean (range) of {len(got)} seeds** | | {rng(col('SR'), pct)} | "
                     f"{rng(col('OR'), pct)} | {rng(col('AELD_mean'), lambda x: f'{x:.1f}')} | |")
