@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT
 from nnod_planner.evaluation import metrics
 from nnod_planner.evaluation.eval import main
 from nnod_planner.evaluation.methods import METHODS, EvalContext, MethodUnavailable, bc_rival
@@ -130,8 +131,23 @@ def test_learned_methods_load_checkpoints(tmp_path):
         assert main(["--methods", "game", f"--rival-lane={bad}"]) == 2, bad
     for bad in (["--ego-circles", "1"], ["--ego-circles", "7"], ["--ego-circles", "3", "--ros"],
                 ["--plan-dt", "0.05"], ["--plan-dt", "nan"], ["--plan-dt", "2"],
-                ["--contact-guard", "-1"], ["--contact-guard", "nan"], ["--contact-guard", "1", "--ros"]):
+                ["--contact-guard", "-1"], ["--contact-guard", "nan"]):
         assert main(["--methods", "game", *bad]) == 2, bad
+
+
+def test_ros_trials_give_the_ego_the_guard_and_the_rival_none():
+    """nnod-eval --ros: the ego node gets --contact-guard, the rival's stays off (as headless)."""
+    import jax.numpy as jnp
+
+    from nnod_planner.costs import CostParams
+    from nnod_planner.evaluation.ros_trials import ros_trial_params
+
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]), alat_dev=jnp.zeros(2))
+    q0 = jnp.zeros((2, 4))
+    doc = ros_trial_params("game", EvalContext(), q0, cost, 21, False, False, jnp.zeros((2, 4)), 0.2, 1.0)
+    assert doc["/ego_planner"]["ros__parameters"]["contact_guard"] == 1.0
+    assert doc["/rival_planner"]["ros__parameters"]["contact_guard"] == 0.0
+    assert doc["/**"]["ros__parameters"]["plan_dt"] == 0.2
 
 
 def test_four_race_evaluation_end_to_end(tmp_path, capsys):
@@ -143,7 +159,8 @@ def test_four_race_evaluation_end_to_end(tmp_path, capsys):
     rep = json.loads(out.read_text())
     g = rep["methods"]["game"]
     m, trials = g["metrics"], g["trials"]
-    assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"] and "plan_dt" not in rep["config"]
+    assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"]
+    assert (rep["config"]["plan_dt"], rep["config"]["contact_guard"]) == (PLAN_DT, CONTACT_GUARD)  # the defaults
     assert m["n_safe"] == sum(t["safe"] for t in trials)
     assert m["n_overtake"] == sum(t["overtook"] for t in trials) <= m["n_safe"]
     assert m["n_collided"] == sum(t["collided"] for t in trials)
@@ -189,7 +206,9 @@ def test_report_rewrites_only_the_tables(tmp_path):
     res.mkdir()
     met = {"SR": 0.9, "SR_ci95": [0.8, 0.95], "OR": 0.5, "OR_ci95": [0.4, 0.6], "AELD_mean": 3.25,
            "AELD_std": 1.5, "n_collided": 7, "n_off_track": 3}
-    (res / "eval_id_100.json").write_text(json.dumps({"methods": {"mlp_ig": {"metrics": met}}}))
+    cfg = {"trials": 100, "seed": 0, "duration": 20.0, "track": "default", "plan_dt": 0.2, "contact_guard": 1.0}
+    (res / "eval_id_100.json").write_text(json.dumps({"config": cfg, "methods": {"mlp_ig": {"metrics": met}}}))
+    (res / "eval_ood_100.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {}}))
     doc = tmp_path / "R.md"
     (res / "endurance_drawn").mkdir()
     for k, (lap, ov) in enumerate([(180.04, 3), (None, 1)]):
@@ -203,7 +222,9 @@ def test_report_rewrites_only_the_tables(tmp_path):
     assert text.startswith("# keep me") and "commentary stays" in text and "\nold\n" not in text
     assert "| MLP-IG | 95 % | 93.7 % | 42.9 | 90 % [80, 95] | 50 % [40, 60] | 3.2 +- 1.5 | 7 / 3 |" in text
     assert "| Neural NOD | 95 % | 96.8 % | 50.9 | not run |" in text
-    assert "eval_ood_100.json missing" in text
+    assert "track default, plan steps of 0.2 s, the ego's contact guard 1 s;" in text
+    assert "eval_bc_rival_100.json missing" in text
+    assert text.count("plan steps of") == 1  # a run from before --plan-dt says nothing about it
     assert "| fixed-weight game (ours only) | 0, 1 | 180.0 s, DNF | 3, 1 (mean 2.0) | 0, 1 | 1 / 2 |" in text
     assert "| MLP-IG | not run |" in text
     doc.write_text("no markers")
@@ -223,9 +244,16 @@ def test_report_seed_table_means_over_the_training_seeds(tmp_path):
         "neural_nod": {"metrics": met(0.9, 0.5, 30.0)}, "game": {"metrics": met(1.0, 0.2, 10.0)}}}))
     (res / "seeds" / "eval_id_100_seed2.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
         "neural_nod": {"metrics": met(0.8, 0.7, 40.0)}}}))
+    (res / "eval_id_100.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
+        "neural_nod": {"metrics": met(0.9, 0.5, 30.0)}, "game": {"metrics": met(1.0, 0.2, 10.0)},
+        "e2e_bc": {"metrics": met(0.3, 0.1, 5.0)}}}))
+    # a seed's E2E-BC raced apart (its own file) joins that seed's rows
+    (res / "seeds" / "eval_id_100_seed2_e2e_bc.json").write_text(json.dumps({"config": {"trials": 100}, "methods": {
+        "e2e_bc": {"metrics": met(0.5, 0.3, 7.0)}}}))
     text = report.seed_table(res)
+    assert "| **E2E-BC, mean (range) of 2 seeds** | | 40 % (30 % to 50 %) | 20 % (10 % to 30 %) | 6.0 (5.0 to 7.0) | |" in text
     assert "| Neural NOD | 0 | 90 % | 50 % | 30.0 | - |" in text and "| Neural NOD | 2 | 80 % | 70 % | 40.0 | - |" in text
-    assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 %-90 %) | 60 % (50 %-70 %) | 35.0 (30.0-40.0) | |" in text
+    assert "| **Neural NOD, mean (range) of 2 seeds** | | 85 % (80 % to 90 %) | 60 % (50 % to 70 %) | 35.0 (30.0 to 40.0) | |" in text
     assert "fixed-weight game" not in text
 
 
