@@ -25,7 +25,7 @@ from .metrics import bootstrap_mean_interval, mcnemar
 DRAW_KEYS = ("setting", "seed", "trials", "track", "start", "duration", "n_cars", "rival_speed", "rival_lane",
              "block_range")
 # what a key absent from an older run's config meant then (runs from before --start drew random starts)
-OLD_DEFAULTS = {"start": "random", "rival_lane": None}
+OLD_DEFAULTS = {"start": "random"}
 
 
 class CompareError(ValueError):
