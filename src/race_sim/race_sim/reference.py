@@ -107,8 +107,9 @@ def lane_fraction(xy: np.ndarray, heading: np.ndarray, e_race: np.ndarray, e_lan
     curvature stays within kappa_max (the car's turning limit) wherever the racing line's does.
 
     A lane target defined by offsets in the centre line's chart (the midpoint of racing line and
-    edge) inherits every kink of the surveyed centre line: Thunderhill's 6.5 m-radius stretch at
-    s = 2378 m makes a 2.3 m-radius outside lane, and 4.2 s plans crawl there rather than follow
+    edge) inherits every bend of the centre line and every bulge of the edges: at Thunderhill's
+    s = 2378 m (centre radius 12.4 m, the right width 3.7 -> 7.7 -> 4.0 m within 16 m) the outside
+    lane has a 2.3 m radius, and 4.2 s plans crawl there rather than follow
     it. Where the path is too tight, alpha is lowered by raised-cosine bumps of half-length
     `blend` m around the offending points until none is left (at worst the racing line itself,
     which is within kappa_max); elsewhere alpha is exactly 1, so a track whose lanes are
