@@ -56,7 +56,7 @@ SLOW_TESTS = {"test_faster_ego_passes_slower_rival_safely_in_a_20s_race"}  # tes
 # cannot do it here: pytest-xdist 3.8 marks a group by rewriting `item._nodeid`, which pytest 9
 # no longer reads.) The files that take longest go first, largest first, so that the small ones
 # fill the end of both workers instead of one long file running alone at the end.
-LONGEST_FILES = ("test_ros_race.py", "test_ros_reverse.py",  # the ROS phase's longest
+LONGEST_FILES = ("test_ros_eval.py", "test_ros_race.py", "test_ros_reverse.py",  # the ROS phase's longest
                  "test_opinion_learning.py", "test_learning.py", "test_indecision_game.py",
                  "test_tools_behave.py", "test_figures.py", "test_evaluation.py", "test_laps.py",
                  "test_planner_fuzz.py", "test_racing_game.py", "test_aot.py", "test_planner_poison.py")
