@@ -280,6 +280,29 @@ def test_report_settled_table_has_a_row_per_track_and_method(tmp_path):
         assert game_row + " 1 / 0.031 |" in text
 
 
+def test_report_heldout_table_names_each_runs_track_seed_and_trials(tmp_path):
+    """The held-out table reads every heldout/eval_*.json: one row per run and method, the run
+    named by its track, trial seed, trials and race length."""
+    from nnod_planner.evaluation import report
+
+    res = tmp_path / "results"
+    assert "not run" in report.heldout_table(res)
+    (res / "heldout").mkdir(parents=True)
+    met = {"SR": 0.5, "SR_ci95": [0.2, 0.8], "OR": 0.25, "OR_ci95": [0.1, 0.4], "AELD_mean": -3.0,
+           "AELD_std": 1.5, "n_collided": 2, "n_off_track": 3}
+    for name, track, seed, n in (("a", "default", 1, 100), ("b", "random:101", 0, 50)):
+        (res / "heldout" / f"eval_{name}.json").write_text(json.dumps({
+            "config": {"trials": n, "seed": seed, "duration": 20.0, "track": track},
+            "methods": {"mlp_ig": {"metrics": met}, "neural_nod": {"metrics": met}},
+            "mcnemar_vs_neural_nod": {"mlp_ig": {"SR": {"p": 0.5}, "OR": {"p": 0.25}}}}))
+    text = report.heldout_table(res)
+    for first in ("default, seed 1, 100 x 20.0 s", "random:101, seed 0, 50 x 20.0 s"):
+        nn = f"| {first} | Neural NOD | 50 % [20, 80] | 25 % [10, 40] | -3.0 +- 1.5 | 2 / 3 | - |"
+        assert nn in text, text
+        assert f"| {first} | MLP-IG | 50 % [20, 80] | 25 % [10, 40] | -3.0 +- 1.5 | 2 / 3 | 0.5 / 0.25 |" in text
+        assert text.index(nn) < text.index(f"| {first} | MLP-IG |")  # ORDER, not the file's order
+
+
 def test_report_lap_table_shows_the_recoveries_a_clean_lap_can_hide(tmp_path):
     """A lap that the stall creep rescued is still clean (no off-track, no stall), so the lap table
     counts the creep and reverse recoveries per named track and summed over the random circuits."""

@@ -7,7 +7,8 @@ endurance_<track>_<method>.json (nnod-endurance --json), endurance_drawn/ (the s
 --rival-draw K: endurance_<track>_<method>_draw<K>.json) and laps_game.json, laps_learned.json
 (the lap tables, `python -m nnod_planner.evaluation.lap_table`), seeds/eval_id_100_seed<k>.json
 (the same trials with training seed k's checkpoints, `nnod-eval --checkpoint-dir`; seed 0 is
-eval_id_100.json), settled/eval_settled_<track>.json (`nnod-eval --start settled`) and rewrites the blocks between
+eval_id_100.json), settled/eval_settled_<track>.json (`nnod-eval --start settled`), heldout/eval_*.json (the id setting
+on other trial seeds and tracks) and rewrites the blocks between
 `<!-- table:<name> -->` and `<!-- /table:<name> -->` in the document; everything else (the
 commentary) is left alone. A missing result file gives a row that says so.
 """
@@ -110,29 +111,59 @@ def endurance_drawn_table(results: pathlib.Path, track: str = "thunderhill") -> 
     return "\n".join(rows)
 
 
+def _paired_rows(doc: dict, first: str) -> list[str]:
+    """Table rows `| first | method | SR | OR | AELD | collisions / off-tracks | McNemar p |` of one
+    nnod-eval report, in ORDER."""
+    mc = doc.get("mcnemar_vs_neural_nod", {})
+    rows = []
+    for m in [m for m in ORDER if m in doc["methods"]]:
+        r, t = doc["methods"][m]["metrics"], mc.get(m)
+        rows.append(f"| {first} | {NAMES.get(m, m)} | "
+                    f"{_pct(r['SR'], r['SR_ci95'])} | {_pct(r['OR'], r['OR_ci95'])} | "
+                    f"{r['AELD_mean']:.1f} +- {r['AELD_std']:.1f} | {r['n_collided']} / {r['n_off_track']} | "
+                    + ("-" if t is None else f"{t['SR']['p']:.2g} / {t['OR']['p']:.2g}") + " |")
+    return rows
+
+
+_PAIRED_HEAD = ("| {first} | method | SR [95 % CI] | OR [95 % CI] | AELD (m, mean +- std) | collisions / off-tracks | "
+                "McNemar p vs Neural NOD (SR / OR) |\n|---|---|---|---|---|---|---|")
+
+
 def settled_table(results: pathlib.Path) -> str:
     """Passing from following (`nnod-eval --start settled`): one row per track and method from
     <results>/settled/eval_settled_<track>.json: SR / OR with intervals, AELD, collisions /
     off-tracks and the McNemar p-values against Neural NOD on the same trials."""
     runs = sorted((results / "settled").glob("eval_settled_*.json"))
-    head = ("| track | method | SR [95 % CI] | OR [95 % CI] | AELD (m, mean +- std) | collisions / off-tracks | "
-            "McNemar p vs Neural NOD (SR / OR) |\n|---|---|---|---|---|---|---|")
+    head = _PAIRED_HEAD.format(first="track")
     if not runs:
         return head + "\n| (not run: no settled/eval_settled_<track>.json) | | | | | | |"
     rows = []
     for f in runs:
         doc = json.loads(f.read_text())
-        cfg, mc = doc.get("config", {}), doc.get("mcnemar_vs_neural_nod", {})
+        cfg = doc.get("config", {})
         if not rows:
             rows += [f"Protocol: {cfg.get('trials', '?')} paired trials per track (the id rivals of seed "
                      f"{cfg.get('seed', '?')}, each start made settled), races of {cfg.get('duration', '?')} s; "
                      "Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
-        for m in [m for m in ORDER if m in doc["methods"]]:
-            r, t = doc["methods"][m]["metrics"], mc.get(m)
-            rows.append(f"| {cfg.get('track', f.stem.removeprefix('eval_settled_'))} | {NAMES.get(m, m)} | "
-                        f"{_pct(r['SR'], r['SR_ci95'])} | {_pct(r['OR'], r['OR_ci95'])} | "
-                        f"{r['AELD_mean']:.1f} +- {r['AELD_std']:.1f} | {r['n_collided']} / {r['n_off_track']} | "
-                        + ("-" if t is None else f"{t['SR']['p']:.2g} / {t['OR']['p']:.2g}") + " |")
+        rows += _paired_rows(doc, cfg.get("track", f.stem.removeprefix("eval_settled_")))
+    return "\n".join(rows)
+
+
+def heldout_table(results: pathlib.Path) -> str:
+    """The id setting on starts and circuits nothing was tuned on (<results>/heldout/*.json,
+    `nnod-eval --setting id` with another trial seed or track): one row per run and method, the
+    run named by its track, trial seed and number of trials."""
+    runs = sorted((results / "heldout").glob("eval_*.json"))
+    head = _PAIRED_HEAD.format(first="track, trial seed, trials")
+    if not runs:
+        return head + "\n| (not run: no heldout/eval_*.json) | | | | | | |"
+    rows = ["Protocol: the id setting (rival block U[0, 30], its lane preference drawn), every method the "
+            "same trials within a run; Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
+    for f in runs:
+        doc = json.loads(f.read_text())
+        cfg = doc.get("config", {})
+        rows += _paired_rows(doc, f"{cfg.get('track', '?')}, seed {cfg.get('seed', '?')}, {cfg.get('trials', '?')} "
+                                  f"x {cfg.get('duration', '?')} s")
     return "\n".join(rows)
 
 
@@ -231,6 +262,8 @@ def main(argv=None) -> int:
             text = replace_block(text, "endurance_drawn", endurance_drawn_table(results))
         if "<!-- table:settled -->" in text:  # optional, as the lap table
             text = replace_block(text, "settled", settled_table(results))
+        if "<!-- table:heldout -->" in text:  # optional, as the lap table
+            text = replace_block(text, "heldout", heldout_table(results))
         if "<!-- table:laps -->" in text:  # optional: a document may leave the lap table out
             text = replace_block(text, "laps", lap_table(results))
         for setting in PAPER:  # optional, as the lap table: seeds_id, seeds_noisy_data, ...
