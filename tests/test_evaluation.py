@@ -131,7 +131,8 @@ def test_learned_methods_load_checkpoints(tmp_path):
         assert main(["--methods", "game", f"--rival-lane={bad}"]) == 2, bad
     for bad in (["--ego-circles", "1"], ["--ego-circles", "7"], ["--ego-circles", "3", "--ros"],
                 ["--plan-dt", "0.05"], ["--plan-dt", "nan"], ["--plan-dt", "2"],
-                ["--contact-guard", "-1"], ["--contact-guard", "nan"]):
+                ["--contact-guard", "-1"], ["--contact-guard", "nan"],
+                ["--stall-stop", "-1"], ["--stall-stop", "101"], ["--stall-stop", "1", "--ros"]):
         assert main(["--methods", "game", *bad]) == 2, bad
 
 

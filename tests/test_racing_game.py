@@ -217,6 +217,35 @@ def test_smooth_alat_term_makes_receding_solves_converge(thunderhill, alat_dev):
         assert np.mean(its) >= 6, (np.mean(conv), np.mean(its), str(its))
 
 
+def test_stall_stop_ends_drifting_receding_solves_sooner(thunderhill):
+    """The benchmark's receding start at the planners' plan step: with stall_stop = 1 a solve ends
+    at the first short line-search step that raised the summed cost, so the receding solves take
+    fewer iterations (stop 34, at 0.2 s: a median of 2 against 6) and every plan stays finite; it
+    never reports such a solve as converged."""
+    from nnod_planner.defaults import PLAN_DT
+    from nnod_planner.ilq_game import shift_controls
+    from race_sim.vehicle import clip_controls, step as joint_step
+
+    cost = CostParams(v_scale=jnp.array([0.7, 0.5]))
+    q0 = grid_start(thunderhill, 600.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([20.0, 15.0]))
+    z = jnp.asarray(default_weights(2))
+    runs = {}
+    for k in (0, 1):
+        game = RacingGame(n_cars=2, opinion="fixed", dt=PLAN_DT, stall_stop=k)
+        q, U, its, conv = q0, game.initial_controls(thunderhill, q0), [], []
+        for _ in range(30):
+            sol = game.solve(thunderhill, q, z, U, cost)
+            assert np.isfinite(np.asarray(sol.X)).all() and np.isfinite(np.asarray(sol.U)).all()
+            its.append(int(sol.iterations))
+            conv.append(bool(sol.converged))
+            q = joint_step(q, clip_controls(q, sol.U[0]), 0.1)
+            U = shift_controls(sol.U, 0.1 / game.dt)
+        runs[k] = (np.array(its), np.array(conv))
+    (i0, c0), (i1, c1) = runs[0], runs[1]
+    assert np.median(i1) < np.median(i0) and np.mean(i1) < 0.75 * np.mean(i0), (i0.tolist(), i1.tolist())
+    assert c1.sum() <= c0.sum()  # stopping early is never reported as convergence
+
+
 def test_alat_dev_weight_is_per_car_and_off_by_default(thunderhill):
     from nnod_planner.costs import GameArgs, _term_layout
 

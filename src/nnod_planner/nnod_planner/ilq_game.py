@@ -196,13 +196,17 @@ def solve_game(
     ls_base: float = 1.1,
     reg: float = S_REG,
     r_reg: float = R_REG,
+    stall_stop: int = 0,
 ) -> GameSolution:
     """Feedback-Nash ILQ game from x0 [n], starting from controls U0 [T, N, m].
 
     `dynamics`, `cost`, `project_u` (x, u) -> u (e.g. actuator limits) and the keyword options are
     static: wrap calls in jax.jit with them bound (functools.partial), as `RacingGame.solve` does.
     `args` is any pytree of traced data (track, opinions, weights). `r_reg` is added to every
-    R^{ii} and `reg` to the coupled matrix of each LQ step.
+    R^{ii} and `reg` to the coupled matrix of each LQ step. `stall_stop` k > 0 ends the iteration,
+    not converged, after k consecutive steps that the line search cut short and that raised the
+    summed cost (accepted only through the tolerance's allowance: the LQ model overshoots there
+    and further steps drift); 0 (the default) never does, bit for bit the solver without it.
     Returns a GameSolution.
     """
     T, N, m = U0.shape
@@ -253,12 +257,18 @@ def solve_game(
         # step that changes little is not convergence (the LQ model is poor there): iterate on.
         conv = ok & full & (jnp.abs(Jn - s["J"]) <= tol * jnp.maximum(jnp.abs(s["J"]), 1.0))
         keep = lambda new, old: jnp.where(ok, new, old)
-        return dict(
+        out = dict(
             X=keep(Xn, s["X"]), U=keep(Un, s["U"]), c=keep(cn, s["c"]), J=keep(Jn, s["J"]),
             P=P, alpha=alpha, it=s["it"] + 1, done=conv | ~ok, conv=conv,
         )
+        if stall_stop > 0:
+            rises = jnp.where(ok & ~full & (Jn > s["J"]), s["rises"] + 1, 0)
+            out.update(rises=rises, done=out["done"] | (rises >= stall_stop))
+        return out
 
     s0 = dict(X=X, U=U0, c=c, J=J, P=P0, alpha=a0, it=jnp.array(0), done=jnp.array(False), conv=jnp.array(False))
+    if stall_stop > 0:
+        s0["rises"] = jnp.array(0)
     s = jax.lax.while_loop(it_cond, it_body, s0)
     return GameSolution(s["X"], s["U"], s["P"], s["alpha"], s["c"], s["it"], s["conv"])
 

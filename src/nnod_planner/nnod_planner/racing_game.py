@@ -69,6 +69,7 @@ class RacingGame(NamedTuple):
     weight_map: str = "identity"  # opinions -> weights: "identity" (the paper's z = theta) | "bounded"
     prox_circles: int = 2  # collision circles per car (costs.racing_cost; CostParams.prox_offset / prox_radius)
     contact_guard: float = 0.0  # s of plan checked for contact with a car ahead (planner_step.planned_contact); 0: off
+    stall_stop: int = 0  # end a solve after this many rising short steps (ilq_game.solve_game); 0: off
 
     @property
     def nx(self) -> int:
@@ -160,7 +161,7 @@ def _solve_impl(game: RacingGame, track, q, z, U0, cost, nod):
     args = GameArgs(track=track, s0=s0, cost=cost, nod=nod, Z=game.weights(Z))
     sol = solve_game(
         game.physical_dynamics, planned_cost(game.n_cars, game.vehicle, game.prox_circles), q.reshape(-1), U0, args,
-        project_u=game.project_u, max_iter=game.max_iter, tol=game.tol,
+        project_u=game.project_u, max_iter=game.max_iter, tol=game.tol, stall_stop=game.stall_stop,
     )
     return sol._replace(X=jnp.concatenate([sol.X, Z.reshape(Z.shape[0], -1).astype(sol.X.dtype)], -1))
 
