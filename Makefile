@@ -67,7 +67,7 @@ eval: $(STAMP)
 	done  # passing from following: the id rivals, the ego settled 10 m behind (the settled table)
 	$(VENV)/bin/nnod-eval --setting id --methods neural_nod,mlp_ig,game,expert,e2e_bc --trials 100 --batch 10 --duration 20 --seed 1 \
 	  --no-progress --json docs/results/heldout/eval_id_100_trialseed1.json
-	$(VENV)/bin/nnod-eval --setting id --methods neural_nod,mlp_ig,game,expert,e2e_bc --trials 50 --batch 10 --duration 20 --seed 0 \
+	$(VENV)/bin/nnod-eval --setting id --methods neural_nod,mlp_ig,e2e_bc,game --trials 50 --batch 10 --duration 20 --seed 0 \
 	  --track random:101 --no-progress --json docs/results/heldout/eval_id_50_random101.json  # held out: other starts, an unseen circuit
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods game --scales 0.7,1.0 --random 20 --json docs/results/laps_game.json --no-progress  # resumable
