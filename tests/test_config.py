@@ -6,7 +6,7 @@ import pytest
 
 from nnod_msgs_py.node_params import yaml_defaults
 from nnod_planner.costs import CostParams, default_weights
-from nnod_planner.defaults import CONTACT_GUARD, HORIZON, PLAN_DT, RIVAL_BLOCK
+from nnod_planner.defaults import CONTACT_GUARD, HORIZON, PLAN_DT, RIVAL_BLOCK, STALL_STOP
 from nnod_planner.planner_core import PlannerCore
 from nnod_planner.racing_game import RacingGame
 from race_sim.timing import CONTROL_HZ, DT
@@ -29,5 +29,6 @@ def test_planner_yaml_game_defaults_are_the_code_defaults():
     core = inspect.signature(PlannerCore).parameters
     assert y["plan_dt"] == PLAN_DT == core["plan_dt"].default == 2 * DT
     assert y["contact_guard"] == CONTACT_GUARD == core["contact_guard"].default
-    # the core's own defaults stay neutral: plan steps of one control period, no guard
-    assert RacingGame().dt == DT == 1.0 / CONTROL_HZ and RacingGame().contact_guard == 0.0
+    assert y["stall_stop"] == STALL_STOP == core["stall_stop"].default == 1
+    # the core's own defaults stay neutral: plan steps of one control period, no guard, no stall stop
+    assert RacingGame().dt == DT == 1.0 / CONTROL_HZ and RacingGame().contact_guard == 0.0 == RacingGame().stall_stop

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT
+from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT, STALL_STOP
 from nnod_planner.evaluation import metrics
 from nnod_planner.evaluation.eval import main
 from nnod_planner.evaluation.methods import METHODS, EvalContext, MethodUnavailable, bc_rival
@@ -132,12 +132,13 @@ def test_learned_methods_load_checkpoints(tmp_path):
     for bad in (["--ego-circles", "1"], ["--ego-circles", "7"], ["--ego-circles", "3", "--ros"],
                 ["--plan-dt", "0.05"], ["--plan-dt", "nan"], ["--plan-dt", "2"],
                 ["--contact-guard", "-1"], ["--contact-guard", "nan"],
-                ["--stall-stop", "-1"], ["--stall-stop", "101"], ["--stall-stop", "1", "--ros"]):
+                ["--stall-stop", "-1"], ["--stall-stop", "101"]):
         assert main(["--methods", "game", *bad]) == 2, bad
 
 
 def test_ros_trials_give_the_ego_the_guard_and_the_rival_none():
-    """nnod-eval --ros: the ego node gets --contact-guard, the rival's stays off (as headless)."""
+    """nnod-eval --ros: the ego node gets --contact-guard, the rival's stays off (as headless);
+    every node gets the stall stop."""
     import jax.numpy as jnp
 
     from nnod_planner.costs import CostParams
@@ -145,8 +146,9 @@ def test_ros_trials_give_the_ego_the_guard_and_the_rival_none():
 
     cost = CostParams(v_scale=jnp.array([0.7, 0.55]), alat_dev=jnp.zeros(2))
     q0 = jnp.zeros((2, 4))
-    doc = ros_trial_params("game", EvalContext(), q0, cost, 21, False, False, jnp.zeros((2, 4)), 0.2, 1.0)
+    doc = ros_trial_params("game", EvalContext(), q0, cost, 21, False, False, jnp.zeros((2, 4)), 0.2, 1.0, 0)
     assert doc["/ego_planner"]["ros__parameters"]["contact_guard"] == 1.0
+    assert doc["/**"]["ros__parameters"]["stall_stop"] == 0
     assert doc["/rival_planner"]["ros__parameters"]["contact_guard"] == 0.0
     assert doc["/**"]["ros__parameters"]["plan_dt"] == 0.2
 
@@ -161,7 +163,8 @@ def test_four_race_evaluation_end_to_end(tmp_path, capsys):
     g = rep["methods"]["game"]
     m, trials = g["metrics"], g["trials"]
     assert rep["config"]["steps"] == 30 and len(trials) == 4 == m["n_trials"]
-    assert (rep["config"]["plan_dt"], rep["config"]["contact_guard"]) == (PLAN_DT, CONTACT_GUARD)  # the defaults
+    assert (rep["config"]["plan_dt"], rep["config"]["contact_guard"], rep["config"]["stall_stop"]) == (
+        PLAN_DT, CONTACT_GUARD, STALL_STOP)  # the defaults
     assert m["n_safe"] == sum(t["safe"] for t in trials)
     assert m["n_overtake"] == sum(t["overtook"] for t in trials) <= m["n_safe"]
     assert m["n_collided"] == sum(t["collided"] for t in trials)

@@ -203,3 +203,6 @@ def test_policy_errors(track, tmp_path):
     for bad in (-1.0, 11.0, float("nan")):
         with pytest.raises(PlannerConfigError, match="contact_guard"):
             PlannerCore(track, CARS, "ego", "game", contact_guard=bad)
+    for bad in (-1, 101):
+        with pytest.raises(PlannerConfigError, match="stall_stop"):
+            PlannerCore(track, CARS, "ego", "game", stall_stop=bad)

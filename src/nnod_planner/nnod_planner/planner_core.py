@@ -26,7 +26,7 @@ from . import nod as nodm
 from . import nod_guard
 from .aot import aot_jit
 from .costs import EGO_OPTIONS, K_OPTIONS, RIVAL_OPTIONS, CostParams, default_weights, option_labels, option_mask
-from .defaults import CONTACT_GUARD, HORIZON, PLAN_DT, RIVAL_BLOCK
+from .defaults import CONTACT_GUARD, HORIZON, PLAN_DT, RIVAL_BLOCK, STALL_STOP
 from .planner_step import Memory, StepArgs, game_step, idle_step, replay_step
 from .racing_game import RacingGame, constant_nod, timing_problem
 
@@ -124,7 +124,7 @@ class PlannerCore:
     step (jit/vmap it: `batch_fn`), built by STEP_BUILDERS[policy]."""
 
     def __init__(self, track, cars, agent, policy="game", *, horizon=HORIZON, plan_dt=PLAN_DT, contact_guard=CONTACT_GUARD,
-                 max_iter=15, tol=5e-3,
+                 max_iter=15, tol=5e-3, stall_stop=STALL_STOP,
                  block_weight=RIVAL_BLOCK, weights=None, cost=None, nod_params=None, nod_method="euler",
                  break_indecision=True, replay=None, replay_lookahead=0.6, diverge_margin=2.0,
                  checkpoint=""):
@@ -134,6 +134,8 @@ class PlannerCore:
             raise PlannerConfigError(f"agent {agent!r} is not one of cars {list(cars)}")
         if int(horizon) < 1:
             raise PlannerConfigError(f"horizon must be >= 1, got {horizon}")
+        if not 0 <= int(stall_stop) <= 100:
+            raise PlannerConfigError(f"stall_stop must be a count in [0, 100] (0: off), got {stall_stop}")
         problem = timing_problem(float(plan_dt), float(contact_guard))
         if problem:
             raise PlannerConfigError(problem)
@@ -147,7 +149,7 @@ class PlannerCore:
         opinion = "nod" if policy == "neural_nod" else "fixed"
         self.game = RacingGame(n_cars=N, horizon=int(horizon), dt=float(plan_dt), contact_guard=float(contact_guard),
                                opinion=opinion, nod_method=nod_method,
-                               max_iter=int(max_iter), tol=float(tol))
+                               max_iter=int(max_iter), tol=float(tol), stall_stop=int(stall_stop))
         self.nod_params = nod_T = model = self.checkpoint = self.predictor = None
         if uses_network(policy, checkpoint):
             model = self._load_network(policy, checkpoint, N)

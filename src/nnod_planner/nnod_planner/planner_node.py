@@ -44,7 +44,7 @@ unreadable, out_of_order, backlog, new_race), and each reason is logged at least
 episode.
 
 Parameters (defaults in nnod_planner/config/planner.yaml): agent, cars, policy, track, horizon,
-plan_dt, contact_guard, max_iter, tol, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
+plan_dt, contact_guard, max_iter, tol, stall_stop, block_weight, weights, checkpoint, nod.{d,b,alpha,gamma,beta,delta,lam,method,
 break_indecision}, bag, replay_car, replay_lookahead, lockstep, deadline_ms, diverge_margin,
 float32, and cost.<field> for every costs.CostParams field (cost.v_scale and cost.alat_dev: a scalar or one
 value per car). The solve is compiled (warm-up)
@@ -178,7 +178,7 @@ class PlannerNode:
         self.core = PlannerCore(
             track, self.cars, self.agent, p["policy"], horizon=p["horizon"], plan_dt=p["plan_dt"],
             contact_guard=p["contact_guard"], max_iter=p["max_iter"],
-            tol=p["tol"], block_weight=p["block_weight"], weights=weights, cost=cost,
+            tol=p["tol"], stall_stop=p["stall_stop"], block_weight=p["block_weight"], weights=weights, cost=cost,
             nod_params=nod, nod_method=p["nod.method"], break_indecision=p["nod.break_indecision"],
             replay=replay, replay_lookahead=p["replay_lookahead"], diverge_margin=p["diverge_margin"],
             checkpoint=p["checkpoint"])

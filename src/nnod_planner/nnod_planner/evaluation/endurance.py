@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE, STALL_STOP
 
 CHUNK = 100  # ticks per run_race call
 MAX_RIVALS = 64  # --rival-draw: draws made (rival k >= MAX_RIVALS plays the last one)
@@ -152,7 +152,7 @@ def main(argv=None) -> int:
         return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
     ctx = EvalContext(2, cost, args.checkpoint_dir)
-    game = RacingGame(n_cars=2, horizon=args.horizon, dt=args.plan_dt)
+    game = RacingGame(n_cars=2, horizon=args.horizon, dt=args.plan_dt, stall_stop=STALL_STOP)
     try:
         ego = METHODS[args.method](game._replace(contact_guard=args.contact_guard), 0, ctx)
     except MethodUnavailable as e:

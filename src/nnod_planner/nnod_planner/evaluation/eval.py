@@ -46,7 +46,7 @@ import sys
 
 from race_sim.timing import DT
 
-from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE, STALL_STOP
 from .methods import METHODS, EvalContext, MethodUnavailable, bc_rival, ego_weights, method_label
 from .ros_trials import ROS_POLICY, ros_evaluate
 from .trials import BLOCK_RANGE, SETTINGS, STARTS, build_egos, draw_trials, evaluate
@@ -77,10 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--alat-dev", default="0", metavar="W[,W_RIVAL]",
                     help="weight of the smooth lateral-acceleration term of every planner (costs.CostParams.alat_dev; "
                          "0: off, the default); two values: the ego's planners, then the rival's")
-    ap.add_argument("--stall-stop", type=int, default=0, metavar="K",
+    ap.add_argument("--stall-stop", type=int, default=STALL_STOP, metavar="K",
                     help="every planner's solves end, not converged, after K consecutive short line-search steps "
-                         "that raised the summed cost (ilq_game.solve_game; 0: off, the default; "
-                         "docs/results/experiments/stall_stop/)")
+                         f"that raised the summed cost (ilq_game.solve_game; default {STALL_STOP}; 0: off, the "
+                         "solver of the tables before 2026-12-24; docs/results/experiments/stall_stop/)")
     ap.add_argument("--rival-lane", default=None, metavar="LO,HI",
                     help="the rival's lane-preference weight ~ U[LO, HI] (default: the data's, 0,1; 0,0: a rival "
                          "that holds the racing line; starts and block weights unchanged)")
@@ -164,9 +164,6 @@ def main(argv=None) -> int:
         return 2
     if not 0 <= args.stall_stop <= 100:
         print(f"{prog}: --stall-stop wants a count in [0, 100] (0: off), got {args.stall_stop}", file=sys.stderr)
-        return 2
-    if args.stall_stop and args.ros:
-        print(f"{prog}: --stall-stop runs headless only (the planner nodes play the default solver)", file=sys.stderr)
         return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]),
                       alat_dev=jnp.array(alat_dev * (3 - len(alat_dev)))[:n_cars])

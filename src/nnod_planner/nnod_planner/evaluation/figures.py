@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 from race_sim.timing import DT
 
-from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE, STALL_STOP
 
 CARS = ("ego", "rival")
 EXPERT_DIR = pathlib.Path("bags/expert")
@@ -318,7 +318,7 @@ def _setup(track_name: str):
     except TrackError as e:
         raise FigureError(str(e)) from None
     cost = CostParams(v_scale=jnp.array([EGO_V_SCALE, RIVAL_V_SCALE]))
-    return track, cost, RacingGame(n_cars=2, horizon=HORIZON, dt=PLAN_DT)
+    return track, cost, RacingGame(n_cars=2, horizon=HORIZON, dt=PLAN_DT, stall_stop=STALL_STOP)
 
 
 def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) -> str:

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from ..defaults import PLAN_DT
+from ..defaults import PLAN_DT, STALL_STOP
 
 SECTOR_M = 50.0  # m
 STALL_SPEED = 0.5  # m/s
@@ -228,7 +228,7 @@ def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: 
     n = q0.shape[0]
     cost = CostParams(v_scale=jnp.array([v_scale] + [rival_speed] * (n - 1)))
     ctx = EvalContext(n, cost, checkpoint_dir)
-    game = RacingGame(n_cars=n, horizon=horizon, dt=plan_dt)
+    game = RacingGame(n_cars=n, horizon=horizon, dt=plan_dt, stall_stop=STALL_STOP)
     ego = METHODS[method](game, 0, ctx)
     others = tuple(game_policy(game, k, default_weights(n), cost) for k in range(1, n))
     steps = int(np.ceil((budget * laps * limit_profile(track, v_scale)[2][-1] + 20.0) / DT))

@@ -18,17 +18,20 @@ OUTCOME_KEYS = {"safe": "safe", "overtook": "overtook", "leading_distance": "lea
 
 
 def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, float32: bool, bc_rival: bool,
-                     theta_r=None, plan_dt: float | None = None, contact_guard: float | None = None) -> dict:
+                     theta_r=None, plan_dt: float | None = None, contact_guard: float | None = None,
+                     stall_stop: int | None = None) -> dict:
     """The params YAML document of one --ros trial: the trial's start for the sim, the ego's
     weights / checkpoint and contact guard, the rival's drawn weights theta_r [N, K] (its game;
     its contact guard off, as headless) and every planner's cost (per-car speed scales and
-    alat_dev weights), horizon and plan step (None: the node's default)."""
+    alat_dev weights), horizon, plan step and stall stop (None: the node's default)."""
     import numpy as np
 
     common = {"horizon": int(horizon), "float32": bool(float32),
               "cost": {f: np.asarray(getattr(cost, f), float).reshape(-1).tolist() for f in ("v_scale", "alat_dev")}}
     if plan_dt is not None:
         common["plan_dt"] = float(plan_dt)
+    if stall_stop is not None:
+        common["stall_stop"] = int(stall_stop)
     ego = {"weights": ego_weights(ctx.n_cars).reshape(-1).tolist()}
     if contact_guard is not None:
         ego["contact_guard"] = float(contact_guard)
@@ -72,7 +75,7 @@ def ros_evaluate(method: str, ctx: EvalContext, q0s, blocks, cost, args, bc_riva
                       disable=not progress, unit="race"):
             doc = ros_trial_params(method, ctx, q0s[i], cost, args.horizon, args.float32, bc_rival,
                                    None if thetas is None else thetas[i], getattr(args, "plan_dt", None),
-                                   getattr(args, "contact_guard", None))
+                                   getattr(args, "contact_guard", None), getattr(args, "stall_stop", None))
             pfile = os.path.join(work, f"trial{i}.yaml")
             with open(pfile, "w") as f:
                 yaml.safe_dump(doc, f)

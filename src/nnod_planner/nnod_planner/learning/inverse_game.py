@@ -288,11 +288,13 @@ def game_for(kind: str, n_cars: int, horizon: int, max_iter: int = 50, tol: floa
     with plan steps of `dt` s.
     The forward solve is run tighter than a planner's (50 iterations, relative cost change
     1e-6): the LQ rebuild assumes an equilibrium, where the Newton step alpha is ~0; the
-    planner's 5e-3 stops on a small cost change that can leave alpha at metres per step."""
+    planner's 5e-3 stops on a small cost change that can leave alpha at metres per step. For the
+    same reason it never stops on a stall (stall_stop 0): a planner's anytime answer is not an
+    equilibrium."""
     opinion = {"neural_nod": "nod", "mlp_ig": "fixed"}.get(kind)
     if opinion is None:
         raise ValueError(f"{kind} plays no game")
-    return RacingGame(n_cars=n_cars, horizon=horizon, dt=dt, opinion=opinion, max_iter=max_iter, tol=tol,
+    return RacingGame(n_cars=n_cars, horizon=horizon, dt=dt, opinion=opinion, max_iter=max_iter, tol=tol, stall_stop=0,
                       weight_map="bounded" if kind == "neural_nod" else "identity")
 
 

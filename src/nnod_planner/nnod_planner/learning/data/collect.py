@@ -22,7 +22,7 @@ from typing import Sequence
 
 from race_sim.timing import DT
 
-from ...defaults import HORIZON, PLAN_DT
+from ...defaults import HORIZON, PLAN_DT, STALL_STOP
 from .bags import bag_name, manifest_path, read_manifest, sha256, write_bag, write_manifest
 from .config import CARS, FORMAT, VERSION, CollectConfig
 from .races import simulate
@@ -103,14 +103,19 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--settled-every", type=int, default=0, metavar="K",
                     help="start every K-th race (i %% K == 0) settled: the ego 10 m behind the rival, both on the "
                          "racing line at the rival's speed (scenario.settled_start; default 0: none)")
+    ap.add_argument("--stall-stop", type=int, default=0, metavar="K",
+                    help="both players' solves end, not converged, after K consecutive short line-search steps that "
+                         "raised the summed cost (RacingGame.stall_stop; default 0: off, the rule the shipped datasets "
+                         f"were collected with; the planners' default is {STALL_STOP})")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    if a.races < 0 or a.duration <= 0 or a.horizon < 1 or a.settled_every < 0:
-        print("nnod-collect: --races >= 0, --duration > 0, --horizon >= 1 and --settled-every >= 0 required",
+    if a.races < 0 or a.duration <= 0 or a.horizon < 1 or a.settled_every < 0 or not 0 <= a.stall_stop <= 100:
+        print("nnod-collect: --races >= 0, --duration > 0, --horizon >= 1, --settled-every >= 0 and --stall-stop "
+              "in [0, 100] required",
               file=sys.stderr)
         return 2
     worker_init()
@@ -127,7 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nnod-collect: --plan-dt: {problem}", file=sys.stderr)
         return 2
     cfg = CollectConfig(track=a.track, duration=a.duration, horizon=a.horizon, noisy=a.noisy,
-                        settled_every=a.settled_every, plan_dt=a.plan_dt)
+                        settled_every=a.settled_every, plan_dt=a.plan_dt, stall_stop=a.stall_stop)
     try:
         m = collect(Path(a.out), a.races, a.seed, cfg, a.workers, progress=not a.quiet)
     except ValueError as exc:

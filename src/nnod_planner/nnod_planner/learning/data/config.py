@@ -63,6 +63,8 @@ class CollectConfig(NamedTuple):
     settled_every: int = 0  # race i starts settled (scenario.settled_start) if i % settled_every == 0; 0: none
     plan_dt: float = DT  # s per plan step of both players' games (RacingGame.dt; a manifest without it: DT;
     # nnod-collect's default is defaults.PLAN_DT)
+    stall_stop: int = 0  # both players' solver rule (RacingGame.stall_stop; a manifest without it: 0, the rule
+    # the shipped data were collected with; the deployed planner's default is defaults.STALL_STOP)
 
     @property
     def steps(self) -> int:
@@ -73,7 +75,7 @@ class CollectConfig(NamedTuple):
         d["noise"] = self.noise._asdict()
         d["expert"] = self.expert._asdict()
         d["expert"]["options"] = [[k, list(v)] for k, v in self.expert.options]  # ordered: option indices
-        for k, default in (("settled_every", 0), ("plan_dt", DT)):  # left out at their defaults:
+        for k, default in (("settled_every", 0), ("plan_dt", DT), ("stall_stop", 0)):  # left out at their defaults:
             if d[k] == default:  # datasets made before them still resume
                 del d[k]
         return json.loads(json.dumps(d))
@@ -99,10 +101,12 @@ def cost_params(cfg: CollectConfig):
 
 
 def race_game(cfg: CollectConfig):
-    """The racing game both players plan with (horizon, plan step, ILQ iterations and tolerance of cfg)."""
+    """The racing game both players plan with (horizon, plan step, ILQ iterations, tolerance and
+    stall stop of cfg)."""
     from ...racing_game import RacingGame
 
-    return RacingGame(n_cars=2, horizon=cfg.horizon, dt=cfg.plan_dt, max_iter=cfg.max_iter, tol=cfg.tol)
+    return RacingGame(n_cars=2, horizon=cfg.horizon, dt=cfg.plan_dt, max_iter=cfg.max_iter, tol=cfg.tol,
+                      stall_stop=cfg.stall_stop)
 
 
 @functools.lru_cache(maxsize=4)
