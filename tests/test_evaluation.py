@@ -226,7 +226,8 @@ def test_report_rewrites_only_the_tables(tmp_path):
     assert text.startswith("# keep me") and "commentary stays" in text and "\nold\n" not in text
     assert "| MLP-IG | 95 % | 93.7 % | 42.9 | 90 % [80, 95] | 50 % [40, 60] | 3.2 +- 1.5 | 7 / 3 |" in text
     assert "| Neural NOD | 95 % | 96.8 % | 50.9 | not run |" in text
-    assert "track default, plan steps of 0.2 s, the ego's contact guard 1 s;" in text
+    # a run from before --stall-stop had none
+    assert "track default, plan steps of 0.2 s, the ego's contact guard 1 s, the solvers' stall stop 0;" in text
     assert "eval_bc_rival_100.json missing" in text
     assert text.count("plan steps of") == 1  # a run from before --plan-dt says nothing about it
     assert "| fixed-weight game (ours only) | 0, 1 | 180.0 s, DNF | 3, 1 (mean 2.0) | 0, 1 | 1 / 2 |" in text

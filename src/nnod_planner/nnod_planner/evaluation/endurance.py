@@ -229,7 +229,8 @@ def main(argv=None) -> int:
         "stall": stall, "sim_time_s": round(float(log_t[-1]), 1),
         "progress_m": round(float(log_s[-1]), 1), "overtakes": len(passes),
         "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs, "crash_events": events,
-        "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1),
+        "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1), "plan_dt": args.plan_dt,
+        "stall_stop": game.stall_stop,
         "rivals": ({"block_weight": args.rival_block_weight, "lane_weight": 0.0} if draws is None else
                    {"draw_seed": args.rival_draw, "raced": [
                        {"block_weight": round(float(draws["block"][k]), 3), "lane_weight": round(float(draws["lane"][k]), 3),

@@ -16,7 +16,7 @@ import pathlib
 import sys
 import time
 
-from ..defaults import PLAN_DT
+from ..defaults import PLAN_DT, STALL_STOP
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,8 +51,10 @@ def main(argv=None) -> int:
     scales = [float(x) for x in args.scales.split(",")]
     path = pathlib.Path(args.json)
     rows = json.loads(path.read_text())["rows"] if path.is_file() else []
-    # a row is done for this run only if it was raced at the same plan step (rows without plan_dt: 0.1 s)
-    done = {(r["track"], r["method"], r["speed_scale"]) for r in rows if r.get("plan_dt", 0.1) == args.plan_dt}
+    # a row is done for this run only if it was raced at the same plan step and stall stop (rows
+    # without them: 0.1 s, 0)
+    done = {(r["track"], r["method"], r["speed_scale"]) for r in rows
+            if (r.get("plan_dt", 0.1), r.get("stall_stop", 0)) == (args.plan_dt, STALL_STOP)}
     todo = [(t, m, v) for m in methods for v in scales for t in tracks if (t, m, v) not in done]
     path.parent.mkdir(parents=True, exist_ok=True)
     for t, m, v in tqdm(todo, desc="laps", disable=args.no_progress):
@@ -62,7 +64,7 @@ def main(argv=None) -> int:
         except MethodUnavailable as e:
             print(f"nnod-lap-table: {t} {m}: {e}", file=sys.stderr)
             continue
-        row = {"track": t, "method": m, "label": label, "speed_scale": v, "plan_dt": args.plan_dt}
+        row = {"track": t, "method": m, "label": label, "speed_scale": v, "plan_dt": args.plan_dt, "stall_stop": STALL_STOP}
         row.update({k: x for k, x in summ.items() if not k.startswith("_")})
         row["wall_s"] = round(time.perf_counter() - t0, 1)
         rows.append(row)

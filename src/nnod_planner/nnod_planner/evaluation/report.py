@@ -50,8 +50,8 @@ def eval_table(results: pathlib.Path, setting: str) -> str:
     mc = doc.get("mcnemar_vs_neural_nod", {})
     rows = [f"Protocol: {cfg.get('trials', '?')} paired trials (every method the same starts and rivals), seed "
             f"{cfg.get('seed', '?')}, races of {cfg.get('duration', '?')} s, track {cfg.get('track', '?')}"
-            + (f", plan steps of {cfg['plan_dt']:g} s, the ego's contact guard {cfg.get('contact_guard', 0):g} s"
-               if "plan_dt" in cfg else "")
+            + (f", plan steps of {cfg['plan_dt']:g} s, the ego's contact guard {cfg.get('contact_guard', 0):g} s, "
+               f"the solvers' stall stop {cfg.get('stall_stop', 0)}" if "plan_dt" in cfg else "")
             + "; Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
     for m in [m for m in ORDER if m in methods or m in PAPER[setting]]:
         p = PAPER[setting].get(m)
