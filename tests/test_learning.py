@@ -210,6 +210,12 @@ def test_windows_of_longer_plan_steps_sample_the_recorded_ticks():
     cfg = D.CollectConfig(plan_dt=0.2)  # the dataset's plan step: in its JSON, and both players' game
     assert cfg.to_json()["plan_dt"] == 0.2 and D.CollectConfig.from_json(cfg.to_json()) == cfg
     assert "plan_dt" not in D.CollectConfig().to_json() and D.race_game(cfg).dt == 0.2
+    # the solver rule: 0 for the shipped datasets (a manifest without it), stored when not 0
+    assert "stall_stop" not in D.CollectConfig().to_json() and D.race_game(D.CollectConfig()).stall_stop == 0
+    ss = D.CollectConfig(stall_stop=1)
+    assert D.CollectConfig.from_json(ss.to_json()) == ss and D.race_game(ss).stall_stop == 1
+    from nnod_planner.learning.inverse_game import game_for
+    assert game_for("neural_nod", 2, 21).stall_stop == 0 == game_for("mlp_ig", 2, 21).stall_stop  # an equilibrium
 
 
 def test_inverse_game_at_longer_plan_steps_fits_a_race_recorded_every_tick(track):
@@ -418,6 +424,8 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
     capsys.readouterr()
     assert D.main(args + ["--races", "3", "--plan-dt", "0.15"]) == 2  # not a whole number of ticks
     assert "whole number of control periods" in capsys.readouterr().err
+    assert D.main(args + ["--races", "3", "--stall-stop", "-1"]) == 2
+    assert "--stall-stop in [0, 100]" in capsys.readouterr().err
 
     # nnod-train end to end on it (e2e_bc: no game to compile), then resumed.
     models = tmp_path / "bc"
