@@ -32,3 +32,18 @@ def test_planner_yaml_game_defaults_are_the_code_defaults():
     assert y["stall_stop"] == STALL_STOP == core["stall_stop"].default == 1
     # the core's own defaults stay neutral: plan steps of one control period, no guard, no stall stop
     assert RacingGame().dt == DT == 1.0 / CONTROL_HZ and RacingGame().contact_guard == 0.0 == RacingGame().stall_stop
+
+
+def test_nnod_race_rivals_play_the_scenario_and_the_ego_the_planner():
+    """nnod-race: every rival node gets the contact guard off and the scenario's stall stop (as
+    nnod-eval's rival); the ego keeps planner.yaml's."""
+    from nnod_planner.defaults import SCENARIO_STALL_STOP
+    from nnod_planner.launch import parse_args, race_plan
+
+    cars, doc, per = race_plan(parse_args(["--rivals", "2"]))
+    assert cars == ["ego", "rival1", "rival2"]
+    for r in ("rival1", "rival2"):
+        args = per[f"{r}_planner"]
+        assert "contact_guard:=0.0" in args and f"stall_stop:={SCENARIO_STALL_STOP}" in args
+    assert not any(a.startswith("stall_stop") for a in per["ego_planner"])
+    assert yaml_defaults(PLANNER_YAML)["stall_stop"] == STALL_STOP != SCENARIO_STALL_STOP

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT, STALL_STOP
+from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT, SCENARIO_STALL_STOP, STALL_STOP
 from nnod_planner.evaluation import metrics
 from nnod_planner.evaluation.eval import main
 from nnod_planner.evaluation.methods import METHODS, EvalContext, MethodUnavailable, bc_rival
@@ -138,7 +138,7 @@ def test_learned_methods_load_checkpoints(tmp_path):
 
 def test_ros_trials_give_the_ego_the_guard_and_the_rival_none():
     """nnod-eval --ros: the ego node gets --contact-guard, the rival's stays off (as headless);
-    every node gets the stall stop."""
+    the ego gets the stall stop, the rival the scenario's."""
     import jax.numpy as jnp
 
     from nnod_planner.costs import CostParams
@@ -148,7 +148,8 @@ def test_ros_trials_give_the_ego_the_guard_and_the_rival_none():
     q0 = jnp.zeros((2, 4))
     doc = ros_trial_params("game", EvalContext(), q0, cost, 21, False, False, jnp.zeros((2, 4)), 0.2, 1.0, 0)
     assert doc["/ego_planner"]["ros__parameters"]["contact_guard"] == 1.0
-    assert doc["/**"]["ros__parameters"]["stall_stop"] == 0
+    assert doc["/ego_planner"]["ros__parameters"]["stall_stop"] == 0 and "stall_stop" not in doc["/**"]["ros__parameters"]
+    assert doc["/rival_planner"]["ros__parameters"]["stall_stop"] == SCENARIO_STALL_STOP == 0  # the data's scenario
     assert doc["/rival_planner"]["ros__parameters"]["contact_guard"] == 0.0
     assert doc["/**"]["ros__parameters"]["plan_dt"] == 0.2
 

@@ -15,7 +15,7 @@ import time
 
 from race_sim.timing import DT
 
-from .defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE, STALL_STOP
+from .defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE, SCENARIO_STALL_STOP, STALL_STOP
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,8 +66,8 @@ def main(argv=None) -> int:
     v_scale = jnp.array([args.ego_speed] + [args.rival_speed] * args.rivals)
     cost = CostParams(v_scale=v_scale)
     theta = jnp.asarray(default_weights(n, args.rival_block_weight))
-    rival_game = RacingGame(n_cars=n, horizon=args.horizon, dt=args.plan_dt, stall_stop=STALL_STOP)
-    ego_game = rival_game._replace(opinion=args.opinion, contact_guard=args.contact_guard)
+    rival_game = RacingGame(n_cars=n, horizon=args.horizon, dt=args.plan_dt, stall_stop=SCENARIO_STALL_STOP)
+    ego_game = rival_game._replace(opinion=args.opinion, contact_guard=args.contact_guard, stall_stop=STALL_STOP)
     nod_p = None
     if args.opinion == "nod":
         from .costs import option_mask

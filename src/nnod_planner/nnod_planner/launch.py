@@ -45,6 +45,7 @@ from pathlib import Path
 
 import yaml
 
+from .defaults import SCENARIO_STALL_STOP
 from .launch_children import Child, find_script, stop_all
 from .launch_monitor import Monitor
 from .launch_summary import braked_outcome, print_next_steps, print_summary
@@ -125,7 +126,8 @@ def race_plan(a) -> tuple[list[str], dict, dict[str, list[str]]]:
     per = {"nnod_sim": []}
     per["ego_planner"] = ["-p", "agent:=ego", "-p", f"policy:={a.ego}"]
     for r in rivals:
-        args = ["-p", f"agent:={r}", "-p", f"policy:={a.rival}", "-p", "contact_guard:=0.0"]  # as nnod-eval's rival
+        args = ["-p", f"agent:={r}", "-p", f"policy:={a.rival}", "-p", "contact_guard:=0.0",  # as nnod-eval's rival
+                "-p", f"stall_stop:={SCENARIO_STALL_STOP}"]
         if a.rival_block_weight is not None:
             args += ["-p", f"block_weight:={a.rival_block_weight}"]
         per[f"{r}_planner"] = args

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE, STALL_STOP
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_BLOCK, RIVAL_V_SCALE, SCENARIO_STALL_STOP, STALL_STOP
 
 CHUNK = 100  # ticks per run_race call
 MAX_RIVALS = 64  # --rival-draw: draws made (rival k >= MAX_RIVALS plays the last one)
@@ -152,9 +152,9 @@ def main(argv=None) -> int:
         return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
     ctx = EvalContext(2, cost, args.checkpoint_dir)
-    game = RacingGame(n_cars=2, horizon=args.horizon, dt=args.plan_dt, stall_stop=STALL_STOP)
+    game = RacingGame(n_cars=2, horizon=args.horizon, dt=args.plan_dt, stall_stop=SCENARIO_STALL_STOP)  # the rivals'
     try:
-        ego = METHODS[args.method](game._replace(contact_guard=args.contact_guard), 0, ctx)
+        ego = METHODS[args.method](game._replace(contact_guard=args.contact_guard, stall_stop=STALL_STOP), 0, ctx)
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
@@ -230,7 +230,7 @@ def main(argv=None) -> int:
         "progress_m": round(float(log_s[-1]), 1), "overtakes": len(passes),
         "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs, "crash_events": events,
         "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1), "plan_dt": args.plan_dt,
-        "stall_stop": game.stall_stop,
+        "stall_stop": STALL_STOP, "rival_stall_stop": game.stall_stop,
         "rivals": ({"block_weight": args.rival_block_weight, "lane_weight": 0.0} if draws is None else
                    {"draw_seed": args.rival_draw, "raced": [
                        {"block_weight": round(float(draws["block"][k]), 3), "lane_weight": round(float(draws["lane"][k]), 3),

@@ -46,7 +46,7 @@ import sys
 
 from race_sim.timing import DT
 
-from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE, STALL_STOP
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE, SCENARIO_STALL_STOP, STALL_STOP
 from .methods import METHODS, EvalContext, MethodUnavailable, bc_rival, ego_weights, method_label
 from .ros_trials import ROS_POLICY, ros_evaluate
 from .trials import BLOCK_RANGE, SETTINGS, STARTS, build_egos, draw_trials, evaluate
@@ -78,9 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="weight of the smooth lateral-acceleration term of every planner (costs.CostParams.alat_dev; "
                          "0: off, the default); two values: the ego's planners, then the rival's")
     ap.add_argument("--stall-stop", type=int, default=STALL_STOP, metavar="K",
-                    help="every planner's solves end, not converged, after K consecutive short line-search steps "
-                         f"that raised the summed cost (ilq_game.solve_game; default {STALL_STOP}; 0: off, the "
-                         "solver of the tables before 2026-12-24; docs/results/experiments/stall_stop/)")
+                    help="the ego's game planners end a solve, not converged, after K consecutive short line-search "
+                         f"steps that raised the summed cost (ilq_game.solve_game; default {STALL_STOP}; 0: off, the "
+                         "solver of the tables before 2026-12-24; docs/results/experiments/stall_stop/); the rival "
+                         f"and the expert keep the data's scenario, {SCENARIO_STALL_STOP}")
     ap.add_argument("--rival-lane", default=None, metavar="LO,HI",
                     help="the rival's lane-preference weight ~ U[LO, HI] (default: the data's, 0,1; 0,0: a rival "
                          "that holds the racing line; starts and block weights unchanged)")
@@ -167,8 +168,8 @@ def main(argv=None) -> int:
         return 2
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]),
                       alat_dev=jnp.array(alat_dev * (3 - len(alat_dev)))[:n_cars])
-    game = RacingGame(n_cars=n_cars, horizon=args.horizon, dt=args.plan_dt, stall_stop=args.stall_stop)
-    ego_cost, ego_game = cost, game._replace(contact_guard=args.contact_guard)
+    game = RacingGame(n_cars=n_cars, horizon=args.horizon, dt=args.plan_dt, stall_stop=SCENARIO_STALL_STOP)  # the rival's
+    ego_cost, ego_game = cost, game._replace(contact_guard=args.contact_guard, stall_stop=args.stall_stop)
     if args.ego_circles != 2:
         off, rad = footprint_cover(args.ego_circles, game.vehicle)
         ego_cost = cost._replace(prox_offset=off, prox_radius=rad)

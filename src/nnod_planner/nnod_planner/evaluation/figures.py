@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 from race_sim.timing import DT
 
-from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE, STALL_STOP
+from ..defaults import CONTACT_GUARD, EGO_V_SCALE, HORIZON, PLAN_DT, RIVAL_V_SCALE, SCENARIO_STALL_STOP, STALL_STOP
 
 CARS = ("ego", "rival")
 EXPERT_DIR = pathlib.Path("bags/expert")
@@ -318,7 +318,7 @@ def _setup(track_name: str):
     except TrackError as e:
         raise FigureError(str(e)) from None
     cost = CostParams(v_scale=jnp.array([EGO_V_SCALE, RIVAL_V_SCALE]))
-    return track, cost, RacingGame(n_cars=2, horizon=HORIZON, dt=PLAN_DT, stall_stop=STALL_STOP)
+    return track, cost, RacingGame(n_cars=2, horizon=HORIZON, dt=PLAN_DT, stall_stop=SCENARIO_STALL_STOP)  # the rival's
 
 
 def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) -> str:
@@ -328,7 +328,7 @@ def make_fig2(out: pathlib.Path, track_name: str, seed: int, duration: float) ->
     from .trials import draw_trials
 
     track, cost, game = _setup(track_name)
-    ego = neural_nod_ego(game._replace(contact_guard=CONTACT_GUARD), cost)
+    ego = neural_nod_ego(game._replace(contact_guard=CONTACT_GUARD, stall_stop=STALL_STOP), cost)
     q0s, thetas, blocks = draw_trials(seed, 1, track, "id")
     q0 = q0s[0].astype(jnp.result_type(float))
     steps = max(int(round(duration / DT)), 1)
@@ -365,7 +365,7 @@ def make_fig4(out: pathlib.Path, track_name: str, bag: pathlib.Path | None, dura
         track_name = recorded
     t0, rec_t, rec_q = read_recording(bag)
     track, cost, game = _setup(track_name)
-    ego = neural_nod_ego(game._replace(contact_guard=CONTACT_GUARD), cost)
+    ego = neural_nod_ego(game._replace(contact_guard=CONTACT_GUARD, stall_stop=STALL_STOP), cost)
     span = min(t[-1] for t in rec_t) - t0
     steps = max(int(np.floor((span if duration is None else min(duration, span)) / DT + 1e-9)), 1)
     q0 = np.stack([interp_state(t0, t, q) for t, q in zip(rec_t, rec_q)])

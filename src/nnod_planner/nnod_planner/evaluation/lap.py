@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from ..defaults import PLAN_DT, STALL_STOP
+from ..defaults import PLAN_DT, SCENARIO_STALL_STOP, STALL_STOP
 
 SECTOR_M = 50.0  # m
 STALL_SPEED = 0.5  # m/s
@@ -228,8 +228,8 @@ def run_lap(track, method: str, *, v_scale: float = 0.7, rivals: int = 0, laps: 
     n = q0.shape[0]
     cost = CostParams(v_scale=jnp.array([v_scale] + [rival_speed] * (n - 1)))
     ctx = EvalContext(n, cost, checkpoint_dir)
-    game = RacingGame(n_cars=n, horizon=horizon, dt=plan_dt, stall_stop=STALL_STOP)
-    ego = METHODS[method](game, 0, ctx)
+    game = RacingGame(n_cars=n, horizon=horizon, dt=plan_dt, stall_stop=SCENARIO_STALL_STOP)  # the rivals'
+    ego = METHODS[method](game._replace(stall_stop=STALL_STOP), 0, ctx)
     others = tuple(game_policy(game, k, default_weights(n), cost) for k in range(1, n))
     steps = int(np.ceil((budget * laps * limit_profile(track, v_scale)[2][-1] + 20.0) / DT))
     res = run_race(track, q0, (ego,) + others, steps)

@@ -13,7 +13,7 @@ import functools
 import pathlib
 from typing import Callable, NamedTuple
 
-from ..defaults import RIVAL_BLOCK
+from ..defaults import RIVAL_BLOCK, SCENARIO_STALL_STOP
 
 EGO_OVERTAKE_WEIGHT = 2.0
 NOMINAL_BLOCK = RIVAL_BLOCK  # the ego's model of the rival's block weight
@@ -89,7 +89,9 @@ def _expert(game, car, ctx: EvalContext):
 
     if car != 0:
         raise MethodUnavailable("the expert drives the ego (car 0) only")
-    return expert_policy(game, ctx.cost)
+    # the demonstrator as it made the data: its solves keep the scenario's rule (with the ego
+    # planners' stall stop 1 it collided in 6 of the first 30 id trials, against 1 at 0)
+    return expert_policy(game._replace(stall_stop=SCENARIO_STALL_STOP), ctx.cost)
 
 
 def _nod_prior(game, car, ctx: EvalContext):

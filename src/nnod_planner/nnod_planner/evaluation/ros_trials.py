@@ -9,6 +9,7 @@ import pathlib
 import sys
 import time
 
+from ..defaults import SCENARIO_STALL_STOP
 from .methods import BC_RIVAL_FOLDER, EvalContext, ego_weights, method_checkpoint
 
 ROS_POLICY = {"game": "game", "neural_nod": "neural_nod", "mlp_ig": "mlp_ig", "e2e_bc": "e2e_bc",
@@ -23,18 +24,19 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
     """The params YAML document of one --ros trial: the trial's start for the sim, the ego's
     weights / checkpoint and contact guard, the rival's drawn weights theta_r [N, K] (its game;
     its contact guard off, as headless) and every planner's cost (per-car speed scales and
-    alat_dev weights), horizon, plan step and stall stop (None: the node's default)."""
+    alat_dev weights), horizon and plan step, the ego's stall stop (None: the node's default;
+    the rival's is the scenario's)."""
     import numpy as np
 
     common = {"horizon": int(horizon), "float32": bool(float32),
               "cost": {f: np.asarray(getattr(cost, f), float).reshape(-1).tolist() for f in ("v_scale", "alat_dev")}}
     if plan_dt is not None:
         common["plan_dt"] = float(plan_dt)
-    if stall_stop is not None:
-        common["stall_stop"] = int(stall_stop)
     ego = {"weights": ego_weights(ctx.n_cars).reshape(-1).tolist()}
     if contact_guard is not None:
         ego["contact_guard"] = float(contact_guard)
+    if stall_stop is not None:
+        ego["stall_stop"] = int(stall_stop)
     if method in ("neural_nod", "mlp_ig", "e2e_bc", "neural_nod_unguarded"):
         ego["checkpoint"] = str(method_checkpoint(ROS_POLICY[method], ctx))
     if method == "neural_nod_unguarded":
@@ -44,7 +46,7 @@ def ros_trial_params(method: str, ctx: EvalContext, q0, cost, horizon: int, floa
            "/nnod_sim": {"ros__parameters": {"initial_state": np.asarray(q0, float).reshape(-1).tolist(),
                                              "lockstep_timeout": 120.0}},
            "/ego_planner": {"ros__parameters": ego}}
-    rival = {"contact_guard": 0.0}
+    rival = {"contact_guard": 0.0, "stall_stop": SCENARIO_STALL_STOP}  # the scenario's, as headless
     if bc_rival:
         rival["checkpoint"] = str(method_checkpoint(BC_RIVAL_FOLDER, ctx._replace(subdir="")))
     elif theta_r is not None:

@@ -22,7 +22,7 @@ from typing import Sequence
 
 from race_sim.timing import DT
 
-from ...defaults import HORIZON, PLAN_DT, STALL_STOP
+from ...defaults import HORIZON, PLAN_DT, SCENARIO_STALL_STOP, STALL_STOP
 from .bags import bag_name, manifest_path, read_manifest, sha256, write_bag, write_manifest
 from .config import CARS, FORMAT, VERSION, CollectConfig
 from .races import simulate
@@ -103,10 +103,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--settled-every", type=int, default=0, metavar="K",
                     help="start every K-th race (i %% K == 0) settled: the ego 10 m behind the rival, both on the "
                          "racing line at the rival's speed (scenario.settled_start; default 0: none)")
-    ap.add_argument("--stall-stop", type=int, default=0, metavar="K",
+    ap.add_argument("--stall-stop", type=int, default=SCENARIO_STALL_STOP, metavar="K",
                     help="both players' solves end, not converged, after K consecutive short line-search steps that "
-                         "raised the summed cost (RacingGame.stall_stop; default 0: off, the rule the shipped datasets "
-                         f"were collected with; the planners' default is {STALL_STOP})")
+                         f"raised the summed cost (RacingGame.stall_stop; default {SCENARIO_STALL_STOP}, "
+                         "defaults.SCENARIO_STALL_STOP: the rule the shipped datasets were collected with and the "
+                         f"evaluation's rivals and expert play; the ego planners' default is {STALL_STOP})")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 

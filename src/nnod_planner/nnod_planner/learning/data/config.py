@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 from race_sim.timing import CONTROL_HZ, DT
 
-from ...defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE
+from ...defaults import EGO_V_SCALE, HORIZON, RIVAL_V_SCALE, SCENARIO_STALL_STOP
 from ...defaults import BLOCK_RANGE
 from ..expert import ExpertConfig
 
@@ -63,8 +63,8 @@ class CollectConfig(NamedTuple):
     settled_every: int = 0  # race i starts settled (scenario.settled_start) if i % settled_every == 0; 0: none
     plan_dt: float = DT  # s per plan step of both players' games (RacingGame.dt; a manifest without it: DT;
     # nnod-collect's default is defaults.PLAN_DT)
-    stall_stop: int = 0  # both players' solver rule (RacingGame.stall_stop; a manifest without it: 0, the rule
-    # the shipped data were collected with; the deployed planner's default is defaults.STALL_STOP)
+    stall_stop: int = SCENARIO_STALL_STOP  # both players' solver rule (RacingGame.stall_stop; a manifest without
+    # it: 0, the rule the shipped data were collected with; the ego planners' default is defaults.STALL_STOP)
 
     @property
     def steps(self) -> int:
