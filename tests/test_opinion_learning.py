@@ -163,18 +163,19 @@ def test_expert_beats_the_fixed_weight_game_on_overtakes(track):
     data, the evaluation, the validation races nor the expert's tuning races, which were seed 11
     on 2026-12-18 and seed 1000 before) of 20 s it overtakes more often than the fixed-weight
     game, at an equal or better safe rate. Both as the evaluation races them: plan steps of
-    defaults.PLAN_DT, the egos' contact guard (the expert, which scores its own plans, has none)."""
-    from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT
+    defaults.PLAN_DT, the egos' contact guard (the expert, which scores its own plans, has none),
+    the game ego's stall stop (the expert and the rival keep the scenario's rule)."""
+    from nnod_planner.defaults import CONTACT_GUARD, PLAN_DT, SCENARIO_STALL_STOP, STALL_STOP
     from nnod_planner.evaluation.methods import ego_weights
     from nnod_planner.evaluation.trials import draw_trials
     from nnod_planner.learning.expert import expert_policy
 
-    game = RacingGame(n_cars=2, dt=PLAN_DT)
+    game = RacingGame(n_cars=2, dt=PLAN_DT, stall_stop=SCENARIO_STALL_STOP)
     ego_game = game._replace(contact_guard=CONTACT_GUARD)
     cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
     q0s, thetas, _ = draw_trials(13, 10, track, "id")
     rival = game_policy(game, 1, None, cost)
-    egos = {"game": (game_policy(ego_game, 0, ego_weights(2), cost), False),
+    egos = {"game": (game_policy(ego_game._replace(stall_stop=STALL_STOP), 0, ego_weights(2), cost), False),
             "expert": (expert_policy(ego_game, cost), True)}
     out = {}
     for name, (ego, privileged) in egos.items():
