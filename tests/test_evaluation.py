@@ -228,7 +228,7 @@ def test_report_rewrites_only_the_tables(tmp_path):
     assert "| MLP-IG | 95 % | 93.7 % | 42.9 | 90 % [80, 95] | 50 % [40, 60] | 3.2 +- 1.5 | 7 / 3 |" in text
     assert "| Neural NOD | 95 % | 96.8 % | 50.9 | not run |" in text
     # a run from before --stall-stop had none
-    assert "track default, plan steps of 0.2 s, the ego's contact guard 1 s, the solvers' stall stop 0;" in text
+    assert "track default, plan steps of 0.2 s, the ego's contact guard 1 s, the ego planners' stall stop 0 (the rival's and the expert's 0);" in text
     assert "eval_bc_rival_100.json missing" in text
     assert text.count("plan steps of") == 1  # a run from before --plan-dt says nothing about it
     assert "| fixed-weight game (ours only) | 0, 1 | 180.0 s, DNF | 3, 1 (mean 2.0) | 0, 1 | 1 / 2 |" in text
@@ -281,8 +281,8 @@ def test_report_settled_table_has_a_row_per_track_and_method(tmp_path):
     text = report.settled_table(res)
     assert "50 paired trials per track" in text and "races of 30.0 s" in text
     for t in ("default", "thunderhill"):
-        assert f"| {t} | Neural NOD | 100 % [90, 100] | 25 % [10, 40] | 12.5 +- 2.0 | 1 / 0 | - |" in text
-        game_row = f"| {t} | fixed-weight game (ours only) | 100 % [90, 100] | 25 % [10, 40] | 12.5 +- 2.0 | 1 / 0 |"
+        assert f"| {t}, ego stall stop 0 | Neural NOD | 100 % [90, 100] | 25 % [10, 40] | 12.5 +- 2.0 | 1 / 0 | - |" in text
+        game_row = f"| {t}, ego stall stop 0 | fixed-weight game (ours only) | 100 % [90, 100] | 25 % [10, 40] | 12.5 +- 2.0 | 1 / 0 |"
         assert game_row + " 1 / 0.031 |" in text
 
 
@@ -298,11 +298,12 @@ def test_report_heldout_table_names_each_runs_track_seed_and_trials(tmp_path):
            "AELD_std": 1.5, "n_collided": 2, "n_off_track": 3}
     for name, track, seed, n in (("a", "default", 1, 100), ("b", "random:101", 0, 50)):
         (res / "heldout" / f"eval_{name}.json").write_text(json.dumps({
-            "config": {"trials": n, "seed": seed, "duration": 20.0, "track": track},
+            "config": {"trials": n, "seed": seed, "duration": 20.0, "track": track, **({"stall_stop": 1} if seed else {})},
             "methods": {"mlp_ig": {"metrics": met}, "neural_nod": {"metrics": met}},
             "mcnemar_vs_neural_nod": {"mlp_ig": {"SR": {"p": 0.5}, "OR": {"p": 0.25}}}}))
     text = report.heldout_table(res)
-    for first in ("default, seed 1, 100 x 20.0 s", "random:101, seed 0, 50 x 20.0 s"):
+    # and the ego's stall stop (a run from before the option: 0)
+    for first in ("default, seed 1, 100 x 20.0 s, ego stall stop 1", "random:101, seed 0, 50 x 20.0 s, ego stall stop 0"):
         nn = f"| {first} | Neural NOD | 50 % [20, 80] | 25 % [10, 40] | -3.0 +- 1.5 | 2 / 3 | - |"
         assert nn in text, text
         assert f"| {first} | MLP-IG | 50 % [20, 80] | 25 % [10, 40] | -3.0 +- 1.5 | 2 / 3 | 0.5 / 0.25 |" in text

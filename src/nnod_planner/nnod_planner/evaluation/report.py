@@ -51,7 +51,7 @@ def eval_table(results: pathlib.Path, setting: str) -> str:
     rows = [f"Protocol: {cfg.get('trials', '?')} paired trials (every method the same starts and rivals), seed "
             f"{cfg.get('seed', '?')}, races of {cfg.get('duration', '?')} s, track {cfg.get('track', '?')}"
             + (f", plan steps of {cfg['plan_dt']:g} s, the ego's contact guard {cfg.get('contact_guard', 0):g} s, "
-               f"the solvers' stall stop {cfg.get('stall_stop', 0)}" if "plan_dt" in cfg else "")
+               f"the ego planners' stall stop {cfg.get('stall_stop', 0)} (the rival's and the expert's 0)" if "plan_dt" in cfg else "")
             + "; Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
     for m in [m for m in ORDER if m in methods or m in PAPER[setting]]:
         p = PAPER[setting].get(m)
@@ -84,7 +84,7 @@ def endurance_table(results: pathlib.Path, track: str = "thunderhill") -> str:
                 f"{'stalled' if r.get('stalled') else 'stopped'} at {r['progress_m']:.0f} of "
                 f"{r['lap_length_m']:.0f} m after {r['sim_time_s']:.0f} s")
         rows.append(f"| {NAMES.get(m, m)} | {' | '.join(ps)} | {lap} | {r['overtakes']} | {r['crashes']} | "
-                    f"{note}, mean speed {r['ego_mean_speed_mps']:.1f} m/s |")
+                    f"{note}, mean speed {r['ego_mean_speed_mps']:.1f} m/s, {_stall(r)} |")
     return "\n".join(rows)
 
 
@@ -125,6 +125,11 @@ def _paired_rows(doc: dict, first: str) -> list[str]:
     return rows
 
 
+def _stall(cfg: dict) -> str:
+    """The ego planners' stall stop of a run's config (runs from before the option: 0)."""
+    return f"ego stall stop {cfg.get('stall_stop', 0)}"
+
+
 _PAIRED_HEAD = ("| {first} | method | SR [95 % CI] | OR [95 % CI] | AELD (m, mean +- std) | collisions / off-tracks | "
                 "McNemar p vs Neural NOD (SR / OR) |\n|---|---|---|---|---|---|---|")
 
@@ -145,7 +150,7 @@ def settled_table(results: pathlib.Path) -> str:
             rows += [f"Protocol: {cfg.get('trials', '?')} paired trials per track (the id rivals of seed "
                      f"{cfg.get('seed', '?')}, each start made settled), races of {cfg.get('duration', '?')} s; "
                      "Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
-        rows += _paired_rows(doc, cfg.get("track", f.stem.removeprefix("eval_settled_")))
+        rows += _paired_rows(doc, f"{cfg.get('track', f.stem.removeprefix('eval_settled_'))}, {_stall(cfg)}")
     return "\n".join(rows)
 
 
@@ -163,7 +168,7 @@ def heldout_table(results: pathlib.Path) -> str:
         doc = json.loads(f.read_text())
         cfg = doc.get("config", {})
         rows += _paired_rows(doc, f"{cfg.get('track', '?')}, seed {cfg.get('seed', '?')}, {cfg.get('trials', '?')} "
-                                  f"x {cfg.get('duration', '?')} s")
+                                  f"x {cfg.get('duration', '?')} s, {_stall(cfg)}")
     return "\n".join(rows)
 
 
@@ -223,8 +228,9 @@ def seed_table(results: pathlib.Path, setting: str = "id") -> str:
     if not methods:
         return head + f"\n| (not run: fewer than two seeds of {setting} in {results}) | | | | | |"
     trials = {d.get("config", {}).get("trials", "?") for d in docs.values()}
+    stalls = {_stall(d.get("config", {})) for d in docs.values()}
     rows = [f"Protocol: the same {'/'.join(map(str, sorted(trials, key=str)))} paired trials for every seed "
-            f"(setting {setting}); seed 0 is the shipped checkpoint.\n", head]
+            f"(setting {setting}; {' / '.join(sorted(stalls))}); seed 0 is the shipped checkpoint.\n", head]
     for m in methods:
         got = [(k, d) for k, d in docs.items() if m in d["methods"]]
         for k, d in got:
