@@ -33,10 +33,9 @@ from race_sim import track as trk
 from race_sim.runner import grid_start
 from nnod_planner import nod as nodm
 from nnod_planner.costs import default_weights, CostParams
-from nnod_planner.defaults import PLAN_DT, STALL_STOP
 from nnod_planner.racing_game import RacingGame, constant_nod
 th = trk.load_track(sys.argv[1])
-g = RacingGame(n_cars=2, horizon=21, opinion="nod", dt=PLAN_DT, stall_stop=STALL_STOP)  # the planners' game
+g = RacingGame(n_cars=2, horizon=21, opinion="nod")
 q = grid_start(th, 600.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([20.0, 15.0]))
 p = nodm.default_params(2, 4)
 nod = constant_nod(p._replace(b=jnp.asarray(default_weights(2)) * p.d), 21)
@@ -70,10 +69,10 @@ STARTS = {"moving": (600.0, 12.0, (0.5, -0.5), (20.0, 15.0)),
 
 
 def receding(track, opinion: str, float64: bool, steps: int, start: str = "moving", max_iter: int = 15,
-             alat_dev: float = 0.0, stall_stop: int | None = None):
+             alat_dev: float = 0.0, stall_stop: int = 0):
     """200 receding-horizon solves (at most max_iter ILQ iterations each); the cars move by each
-    solve's first controls. alat_dev: the smooth a_lat term's weight (0: the planners'),
-    stall_stop the solver's stall stop (None: the planners', defaults.STALL_STOP)."""
+    solve's first controls. alat_dev: the smooth a_lat term's weight, stall_stop the solver's
+    stall stop (0: the shipped planner, both)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -81,7 +80,7 @@ def receding(track, opinion: str, float64: bool, steps: int, start: str = "movin
     from nnod_planner import nod as nodm
     from nnod_planner.costs import CostParams, default_weights
     from nnod_planner.ilq_game import shift_controls
-    from nnod_planner.defaults import PLAN_DT, STALL_STOP
+    from nnod_planner.defaults import PLAN_DT
     from nnod_planner.racing_game import RacingGame, constant_nod
     from race_sim import track as trk
     from race_sim.runner import grid_start
@@ -89,7 +88,7 @@ def receding(track, opinion: str, float64: bool, steps: int, start: str = "movin
 
     dt = jnp.float64 if float64 else jnp.float32
     g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=max_iter, dt=PLAN_DT,  # the planners' default step
-                   stall_stop=STALL_STOP if stall_stop is None else stall_stop)
+                   stall_stop=stall_stop)
     r = 0.1 / g.dt  # one control period of the plan's steps
     s0, gap, e0, v0 = STARTS[start]
     q = grid_start(track, s0, jnp.array([0.0, gap]), jnp.array(e0), jnp.array(v0)).astype(dt)
@@ -128,11 +127,11 @@ def measure(track, f64: bool, steps: int) -> dict:
     t_fix, _, _ = receding(track, "fixed", f64, steps)
     t_kl, it_kl, cv_kl = receding(track, "nod", f64, steps, "klgame")
     t_sm, it_sm, cv_sm = receding(track, "nod", f64, steps, alat_dev=1.0)
-    t_ss, it_ss, cv_ss = receding(track, "nod", f64, steps, stall_stop=0)
+    t_ss, it_ss, cv_ss = receding(track, "nod", f64, steps, stall_stop=1)
     return {
-        "stall_stop_0_ms": stats(t_ss),
-        "stall_stop_0_iterations": {"median": float(np.median(it_ss)), "max": int(max(it_ss))},
-        "stall_stop_0_converged_fraction": round(float(np.mean(cv_ss)), 3),
+        "stall_stop_1_ms": stats(t_ss),
+        "stall_stop_1_iterations": {"median": float(np.median(it_ss)), "max": int(max(it_ss))},
+        "stall_stop_1_converged_fraction": round(float(np.mean(cv_ss)), 3),
         "alat_dev_1_ms": stats(t_sm),
         "alat_dev_1_iterations": {"median": float(np.median(it_sm)), "max": int(max(it_sm))},
         "alat_dev_1_converged_fraction": round(float(np.mean(cv_sm)), 3),
@@ -201,8 +200,7 @@ def main(argv=None):
 
     track = trk.load_track(args.track)
     res = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "track": args.track,
-           "date": time.strftime("%Y-%m-%d"),
-           "game": "2 cars, horizon 21 plan steps of 0.2 s, max 15 ILQ iterations, stall stop 1, warm start",
+           "date": time.strftime("%Y-%m-%d"), "game": "2 cars, horizon 21, max 15 ILQ iterations, warm start",
            "receding_steps": args.steps}
     res["float64"] = measure(track, True, args.steps)
     out = subprocess.run([sys.executable, __file__, "--precision-only", "float32", "--track", args.track,
@@ -233,11 +231,11 @@ def main(argv=None):
                 f"{a['alat_dev_1_iterations']['median']}, {a['alat_dev_1_converged_fraction']} | "
                 f"{b['alat_dev_1_ms']['median']} / {b['alat_dev_1_ms']['p99']} / {b['alat_dev_1_ms']['max']}, "
                 f"{b['alat_dev_1_iterations']['median']}, {b['alat_dev_1_converged_fraction']} | |")
-    rows.append(f"| stall_stop = 0 (the solver before 2026-12-24; the default is 1) ms median / p99 / max, iterations median, converged | "
-                f"{a['stall_stop_0_ms']['median']} / {a['stall_stop_0_ms']['p99']} / {a['stall_stop_0_ms']['max']}, "
-                f"{a['stall_stop_0_iterations']['median']}, {a['stall_stop_0_converged_fraction']} | "
-                f"{b['stall_stop_0_ms']['median']} / {b['stall_stop_0_ms']['p99']} / {b['stall_stop_0_ms']['max']}, "
-                f"{b['stall_stop_0_iterations']['median']}, {b['stall_stop_0_converged_fraction']} | |")
+    rows.append(f"| stall_stop = 1 (not the default: docs/results/experiments/stall_stop/) ms median / p99 / max, iterations median, converged | "
+                f"{a['stall_stop_1_ms']['median']} / {a['stall_stop_1_ms']['p99']} / {a['stall_stop_1_ms']['max']}, "
+                f"{a['stall_stop_1_iterations']['median']}, {a['stall_stop_1_converged_fraction']} | "
+                f"{b['stall_stop_1_ms']['median']} / {b['stall_stop_1_ms']['p99']} / {b['stall_stop_1_ms']['max']}, "
+                f"{b['stall_stop_1_iterations']['median']}, {b['stall_stop_1_converged_fraction']} | |")
     rows.append(f"| NOD / fixed-weight median ratio | {res['float64']['ratio_to_baseline_median']} | {res['float32']['ratio_to_baseline_median']} | |")
     rows.append(f"| compile_s cold / cached (first solve, fresh process) | {cold:.2f} / {cached:.2f} | | <= 10 / <= 2 |")
     rows.append(f"| projection_us per query (10^5 vmapped) | {res['projection_us']} | | |")

@@ -29,7 +29,7 @@ def test_planner_yaml_game_defaults_are_the_code_defaults():
     core = inspect.signature(PlannerCore).parameters
     assert y["plan_dt"] == PLAN_DT == core["plan_dt"].default == 2 * DT
     assert y["contact_guard"] == CONTACT_GUARD == core["contact_guard"].default
-    assert y["stall_stop"] == STALL_STOP == core["stall_stop"].default == 1
+    assert y["stall_stop"] == STALL_STOP == core["stall_stop"].default
     # the core's own defaults stay neutral: plan steps of one control period, no guard, no stall stop
     assert RacingGame().dt == DT == 1.0 / CONTROL_HZ and RacingGame().contact_guard == 0.0 == RacingGame().stall_stop
 
@@ -46,4 +46,4 @@ def test_nnod_race_rivals_play_the_scenario_and_the_ego_the_planner():
         args = per[f"{r}_planner"]
         assert "contact_guard:=0.0" in args and f"stall_stop:={SCENARIO_STALL_STOP}" in args
     assert not any(a.startswith("stall_stop") for a in per["ego_planner"])
-    assert yaml_defaults(PLANNER_YAML)["stall_stop"] == STALL_STOP != SCENARIO_STALL_STOP
+    assert yaml_defaults(PLANNER_YAML)["stall_stop"] == STALL_STOP

@@ -15,7 +15,7 @@
     #                          # 0: off (nnod-race's rivals, as nnod-eval's)
     max_iter: 15               # ILQ iterations per solve
     tol: 0.005                 # relative change of the summed cost that ends a solve
-    stall_stop: 1              # > 0: a solve also ends, not converged, after this many consecutive short
+    stall_stop: 0              # > 0: a solve also ends, not converged, after this many consecutive short
     #                          # line-search steps that raised the summed cost (ilq_game.solve_game); 0: off
     block_weight: 30.0         # game: the rivals' block weight theta_bl (in this agent's game)
     # weights: [...]           # game: override theta, N*K values (row-major [N, K]) or one

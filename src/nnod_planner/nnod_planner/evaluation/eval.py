@@ -79,9 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "0: off, the default); two values: the ego's planners, then the rival's")
     ap.add_argument("--stall-stop", type=int, default=STALL_STOP, metavar="K",
                     help="the ego's game planners end a solve, not converged, after K consecutive short line-search "
-                         f"steps that raised the summed cost (ilq_game.solve_game; default {STALL_STOP}; 0: off, the "
-                         "solver of the tables before 2026-12-24; docs/results/experiments/stall_stop/); the rival "
-                         f"and the expert keep the data's scenario, {SCENARIO_STALL_STOP}")
+                         f"steps that raised the summed cost (ilq_game.solve_game; default {STALL_STOP}; 0: off; "
+                         "docs/results/experiments/stall_stop/); the rival and the expert keep the data's scenario, "
+                         f"{SCENARIO_STALL_STOP}")
     ap.add_argument("--rival-lane", default=None, metavar="LO,HI",
                     help="the rival's lane-preference weight ~ U[LO, HI] (default: the data's, 0,1; 0,0: a rival "
                          "that holds the racing line; starts and block weights unchanged)")
