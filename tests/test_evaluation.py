@@ -231,6 +231,11 @@ def test_report_rewrites_only_the_tables(tmp_path):
     assert "track default, plan steps of 0.2 s, the ego's contact guard 1 s, the ego planners' stall stop 0 (the rival's and the expert's 0);" in text
     assert "eval_bc_rival_100.json missing" in text
     assert text.count("plan steps of") == 1  # a run from before --plan-dt says nothing about it
+    cfg.update(stall_stop=2, scenario_stall_stop=3)  # both rules are read from the run
+    (res / "eval_id_100.json").write_text(json.dumps({"config": cfg, "methods": {"mlp_ig": {"metrics": met}}}))
+    doc.write_text("# keep me\n" + blocks)
+    assert report.main(["--results", str(res), "--doc", str(doc)]) == 0
+    assert "the ego planners' stall stop 2 (the rival's and the expert's 3);" in doc.read_text()
     assert "| fixed-weight game (ours only) | 0, 1 | 180.0 s, DNF | 3, 1 (mean 2.0) | 0, 1 | 1 / 2 |" in text
     assert "| MLP-IG | not run |" in text
     doc.write_text("no markers")

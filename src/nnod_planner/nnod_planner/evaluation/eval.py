@@ -192,7 +192,8 @@ def main(argv=None) -> int:
     thetas = thetas.astype(q0s.dtype)
     config = {k: v for k, v in vars(args).items() if k not in ("json", "no_progress")}
     config.update(steps=steps, dt=DT, n_cars=n_cars, block_range=BLOCK_RANGE[args.setting],
-                  ego_weights=ego_weights(n_cars).tolist(), rival="fixed-weight game" if args.setting != "bc_rival" else "e2e_bc")
+                  ego_weights=ego_weights(n_cars).tolist(), rival="fixed-weight game" if args.setting != "bc_rival" else "e2e_bc",
+                  scenario_stall_stop=SCENARIO_STALL_STOP)  # the rival's and the expert's rule
     report = {"config": config, "methods": {}}
     out_path = pathlib.Path(args.json) if args.json else (
         pathlib.Path("runs") / f"eval_{args.setting}_seed{args.seed}" / "eval.json")

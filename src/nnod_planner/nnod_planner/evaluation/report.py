@@ -51,7 +51,8 @@ def eval_table(results: pathlib.Path, setting: str) -> str:
     rows = [f"Protocol: {cfg.get('trials', '?')} paired trials (every method the same starts and rivals), seed "
             f"{cfg.get('seed', '?')}, races of {cfg.get('duration', '?')} s, track {cfg.get('track', '?')}"
             + (f", plan steps of {cfg['plan_dt']:g} s, the ego's contact guard {cfg.get('contact_guard', 0):g} s, "
-               f"the ego planners' stall stop {cfg.get('stall_stop', 0)} (the rival's and the expert's 0)" if "plan_dt" in cfg else "")
+               f"the ego planners' stall stop {cfg.get('stall_stop', 0)} (the rival's and the expert's "
+               f"{cfg.get('scenario_stall_stop', 0)})" if "plan_dt" in cfg else "")
             + "; Wilson 95 % intervals; exact McNemar tests on the paired outcomes.\n", head]
     for m in [m for m in ORDER if m in methods or m in PAPER[setting]]:
         p = PAPER[setting].get(m)
