@@ -161,3 +161,43 @@ def test_batch_loss_of_a_mixture_model_is_its_mixture_nll():
     np.testing.assert_allclose(float(loss), float(want) / int(n), rtol=1e-12)
     np.testing.assert_allclose(np.asarray(Up[0]), np.asarray(pred.control(p, track, Q[:-1])), atol=1e-12)
     np.testing.assert_allclose(np.asarray(Qp[0]), np.asarray(Q), atol=1e-12)
+
+
+def test_closing_features_are_the_decelerations_that_stop_closing(tmp_path):
+    """`closing`: per rival, min(relu(v_0 - v_1)^2 / (2 max(gap, 0.5)), 20) for a rival 0-40 m
+    ahead (gap = centre gap - 5 m), alone and times the lateral-overlap ramp; 0 for a rival
+    behind, a rival pulling away or one beyond 40 m. The checkpoint round trip keeps the option,
+    and a model without it sees the 24 features it had."""
+    from nnod_planner.learning.checkpoint import load_checkpoint, save_checkpoint
+    from nnod_planner.learning.networks import features, n_features
+    from race_sim import track as trk
+    from race_sim.track import load_track
+
+    track = load_track("default")
+    # ego at s = 300 m, 20 m/s; rival at gaps 10, 10 (2 m to the side), 5.2, -10, 10 (faster), 50 m
+    ds = np.array([10.0, 10.0, 5.2, -10.0, 10.0, 50.0])
+    de = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])
+    v1 = np.array([15.0, 15.0, 10.0, 15.0, 25.0, 0.0])
+    s = np.stack([np.full(6, 300.0), 300.0 + ds], -1)
+    e = np.stack([np.zeros(6), de], -1)
+    pose = jax.jit(lambda s, e: (trk.to_xy(track, s, e), trk.lookup(track, s).heading))
+    xy, psi = pose(jnp.asarray(s), jnp.asarray(e))
+    Q = jnp.concatenate([xy, psi[..., None], jnp.stack([jnp.full(6, 20.0), jnp.asarray(v1)], -1)[..., None]], -1)
+    f = np.asarray(jax.jit(lambda q: features(track, q, True, True))(Q))
+    assert f.shape == (6, n_features(2, True, True)) == (6, 26)
+    want = np.array([25.0 / 10.0, 25.0 / 10.0, 20.0, 0.0, 0.0, 0.0])  # 100 / (2 * 0.5) capped at 20
+    np.testing.assert_allclose(f[:, -2], want, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(f[:, -1], want * np.array([1.0, 0.5, 1.0, 1.0, 1.0, 1.0]), rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(jax.jit(lambda q: features(track, q, True))(Q)), f[:, :24])
+
+    pred = make_predictor("e2e_bc", 2, (8,), closing=True)
+    p = pred.init(jax.random.PRNGKey(0))
+    stats = dict(feature_mean=np.asarray(pred.norm.mean).tolist(), feature_std=np.asarray(pred.norm.std).tolist())
+    save_checkpoint(tmp_path, "e2e_bc", p, dict(n_cars=2, hidden=[8], closing=True, norm=stats))
+    ck = load_checkpoint(tmp_path, kind="e2e_bc")
+    assert ck.predictor().closing and ck.predictor().norm.mean.shape == (26,)
+    np.testing.assert_array_equal(np.asarray(jax.jit(ck.predictor().control)(ck.params, track, Q)),
+                                  np.asarray(jax.jit(pred.control)(p, track, Q)))
+    with pytest.raises(ValueError, match="closing"):
+        make_predictor("mlp_ig", 2, (8,), closing=True)
+    assert not make_predictor("e2e_bc", 2, (8,)).closing
