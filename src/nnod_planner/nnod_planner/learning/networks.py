@@ -11,13 +11,7 @@ track and to the ego, so a model does not depend on where on the lap a race happ
   per rival j >= 1:  wrap(s_j - s_0) (m, arc-length gap), e_j - e_0 (m), v_j - v_0 (m/s)
 E2E-BC also sees the road ahead (`lookahead`: per car the curvature 5, 10, 20, 30 m ahead, the
 offset from the racing line and the feasible speed v_ref; F = 24 for two cars): without a plan
-it cannot anticipate a corner. With `closing` (an E2E-BC option, off for older checkpoints)
-it also sees, per rival, the deceleration that stops its closing on that rival before contact,
-min(relu(v_0 - v_j)^2 / (2 max(gap_j, 0.5)), 20) (m/s^2; gap_j the bumper gap along the track,
-0 unless the rival is 0-40 m ahead), alone and times a lateral-overlap ramp (1 for |e_j - e_0|
-<= 1.5 m, 0 beyond 2.5 m): a regression on the gap and the speed difference cannot resolve the
-late braking of the expert from them (docs/results/experiments/bc_crashes.txt); F = 26 for two
-cars. Networks see the features standardised, (f - mean) / std with
+it cannot anticipate a corner. Networks see the features standardised, (f - mean) / std with
 the training set's statistics (`data.windows.normalisation_stats`, stored in each checkpoint's
 sidecar).
 
@@ -69,20 +63,14 @@ def lookahead(kind: str) -> bool:
     return kind == "e2e_bc"
 
 
-CLOSING_RANGE = 40.0  # m: a rival further ahead needs no braking (`closing` features)
-CLOSING_CAP = 20.0  # m/s^2: beyond the brake limit a larger required deceleration tells nothing more
-CAR_LENGTH = VehicleParams().length  # m, the bumper gap is the centre gap less this
+def n_features(n_cars: int, ahead: bool = False) -> int:
+    return 3 + 3 * n_cars + 3 * (n_cars - 1) + (len(LOOKAHEAD) + 2) * n_cars * ahead
 
 
-def n_features(n_cars: int, ahead: bool = False, closing: bool = False) -> int:
-    return 3 + 3 * n_cars + 3 * (n_cars - 1) + (len(LOOKAHEAD) + 2) * n_cars * ahead + 2 * (n_cars - 1) * closing
-
-
-def features(track: trk.Track, q: jax.Array, ahead: bool = False, closing: bool = False) -> jax.Array:
+def features(track: trk.Track, q: jax.Array, ahead: bool = False) -> jax.Array:
     """Relative features of joint states q [..., N, 4] -> [..., F] (module docstring); with
     `ahead` also per car the curvature LOOKAHEAD m ahead (1/m), the offset from the racing line
-    and the feasible speed v_ref (m/s) at the car; with `closing` per rival the required
-    deceleration (m/s^2), alone and gated by the lateral overlap."""
+    and the feasible speed v_ref (m/s) at the car."""
     s, e, dpsi = trk.frenet_pose(track, q[..., :2], q[..., 2])  # [..., N]
     tp = trk.lookup(track, s[..., 0])
     v = q[..., 3]
@@ -93,24 +81,16 @@ def features(track: trk.Track, q: jax.Array, ahead: bool = False, closing: bool 
         at = trk.lookup(track, s)
         parts += [trk.lookup(track, jnp.mod(s + d, track.length)).kappa for d in LOOKAHEAD]
         parts += [e - at.e_race, at.v_ref]
-    if closing:
-        gap = jnp.maximum(ds - CAR_LENGTH, 0.5)
-        a_req = jnp.minimum(jnp.maximum(v[..., :1] - v[..., 1:], 0.0) ** 2 / (2.0 * gap), CLOSING_CAP)
-        a_req = jnp.where((ds > 0.0) & (ds < CLOSING_RANGE), a_req, 0.0)
-        overlap = jnp.clip(2.5 - jnp.abs(e[..., 1:] - e[..., :1]), 0.0, 1.0)
-        parts += [a_req, a_req * overlap]
     return jnp.concatenate(parts, -1)
 
 
-def std_floor(n_cars: int, ahead: bool = False, closing: bool = False) -> np.ndarray:
+def std_floor(n_cars: int, ahead: bool = False) -> np.ndarray:
     """Smallest standard deviation used to standardise each feature [F] (a feature that barely
     varies in a small dataset, e.g. the width of a constant-width track, is not blown up)."""
     base = [[5e-3, 0.5, 0.5], np.full(n_cars, 0.2), np.full(n_cars, 0.02), np.full(n_cars, 0.5),
             np.full(n_cars - 1, 1.0), np.full(n_cars - 1, 0.2), np.full(n_cars - 1, 0.5)]
     if ahead:
         base += [np.full(n_cars, 5e-3)] * len(LOOKAHEAD) + [np.full(n_cars, 0.2), np.full(n_cars, 0.5)]
-    if closing:
-        base += [np.full(n_cars - 1, 0.5)] * 2
     return np.concatenate(base)
 
 
@@ -240,14 +220,12 @@ class E2EBC(nn.Module):
     (`mixture=True` returns the M means [..., N, M, 2] and their logits [..., N, M]); the
     control is the mean of the most probable mode. One mean regressed on demonstrations that
     pass either side of a rival (or brake behind it) from the same state lands between them;
-    a mode picks one of them. `closing`: the features include the required decelerations
-    (module docstring)."""
+    a mode picks one of them."""
 
     n_cars: int = 2
     hidden: Sequence[int] = DEFAULT_HIDDEN
     modes: int = 1
     feedforward: bool = False
-    closing: bool = False
     vehicle: VehicleParams = VehicleParams()
 
     @nn.compact
@@ -301,13 +279,13 @@ class Norm(NamedTuple):
         return Norm(np.zeros(F), np.ones(F))
 
     @staticmethod
-    def identity_for(kind: str, n_cars: int, closing: bool = False) -> "Norm":
-        F = n_features(n_cars, lookahead(kind), closing)
+    def identity_for(kind: str, n_cars: int) -> "Norm":
+        F = n_features(n_cars, lookahead(kind))
         return Norm(np.zeros(F), np.ones(F))
 
 
 def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN, modes: int = 1,
-                feedforward: bool = False, closing: bool = False) -> nn.Module:
+                feedforward: bool = False) -> nn.Module:
     """The Flax module of a model kind (`MODEL_KINDS`)."""
     hidden = tuple(int(h) for h in hidden)
     if kind == "neural_nod":
@@ -315,7 +293,7 @@ def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDD
     if kind == "mlp_ig":
         return MLPIG(n_cars, hidden)
     if kind == "e2e_bc":
-        return E2EBC(n_cars, hidden, modes, feedforward, closing)
+        return E2EBC(n_cars, hidden, modes, feedforward)
     raise ValueError(f"unknown model kind {kind!r}; known: {', '.join(MODEL_KINDS)}")
 
 
@@ -336,12 +314,8 @@ class Predictor(NamedTuple):
     def n_cars(self) -> int:
         return self.module.n_cars
 
-    @property
-    def closing(self) -> bool:
-        return bool(getattr(self.module, "closing", False))
-
     def init(self, key, dtype=jnp.float32):
-        F = n_features(self.module.n_cars, lookahead(self.kind), self.closing)
+        F = n_features(self.module.n_cars, lookahead(self.kind))
         f = jnp.zeros((F,), dtype)
         if self.kind == "neural_nod":
             return jax.jit(self.module.init)(key, f, f)["params"]
@@ -350,7 +324,7 @@ class Predictor(NamedTuple):
         return jax.jit(self.module.init)(key, f)["params"]
 
     def _f(self, track, q):
-        return self.norm.apply(features(track, q, lookahead(self.kind), self.closing))
+        return self.norm.apply(features(track, q, lookahead(self.kind)))
 
     def z0(self, params, track, q0):
         return self.module.apply({"params": params}, self._f(track, q0), method=NeuralNOD.z0)
@@ -373,13 +347,10 @@ class Predictor(NamedTuple):
 
 
 def make_predictor(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN,
-                   norm: Norm | None = None, modes: int = 1, feedforward: bool = False,
-                   closing: bool = False) -> Predictor:
-    """`modes`, `feedforward`: e2e_bc's control head, `closing` its extra features (E2EBC); the
-    game models have none of them."""
-    if int(modes) < 1 or (kind != "e2e_bc" and (int(modes) != 1 or feedforward or closing)):
-        raise ValueError(f"modes must be >= 1, and 1 without feedforward or closing for {kind!r} (only e2e_bc "
-                         f"has them), got modes={modes!r}, feedforward={feedforward!r}, closing={closing!r}")
-    norm = (Norm.identity_for(kind, n_cars, bool(closing)) if norm is None
-            else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std)))
-    return Predictor(kind, make_module(kind, n_cars, hidden, int(modes), bool(feedforward), bool(closing)), norm)
+                   norm: Norm | None = None, modes: int = 1, feedforward: bool = False) -> Predictor:
+    """`modes`, `feedforward`: e2e_bc's control head (E2EBC); the game models have neither."""
+    if int(modes) < 1 or (kind != "e2e_bc" and (int(modes) != 1 or feedforward)):
+        raise ValueError(f"modes must be >= 1, and 1 without feedforward for {kind!r} (only e2e_bc has a "
+                         f"control head), got modes={modes!r}, feedforward={feedforward!r}")
+    norm = Norm.identity_for(kind, n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
+    return Predictor(kind, make_module(kind, n_cars, hidden, int(modes), bool(feedforward)), norm)

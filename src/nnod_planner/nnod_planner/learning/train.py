@@ -85,7 +85,6 @@ class TrainConfig(NamedTuple):
     oversample: int = 1  # windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)
     modes: int = 1  # e2e_bc: control modes of a mixture head (networks.E2EBC; 1 = one mean, as before)
     feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
-    closing: bool = False  # e2e_bc: the features include the decelerations that stop closing on a rival (networks)
     plan_dt: float = 0.0  # s per plan step of the inverse game and of selection (0: the dataset's, CollectConfig.plan_dt)
 
 
@@ -164,13 +163,13 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     if max_windows:
         w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
         w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
-    stats = normalisation_stats(w_tr, track, n_cars, cfg.model, cfg.closing)
+    stats = normalisation_stats(w_tr, track, n_cars, cfg.model)
     horizon = max(cfg.horizon, cfg.window)
     if cfg.model != "e2e_bc":
         w_tr, w_va = pad_windows(w_tr, horizon), pad_windows(w_va, horizon)
     pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
                                                               np.asarray(stats["feature_std"])), cfg.modes,
-                          cfg.feedforward, cfg.closing)
+                          cfg.feedforward)
     game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol, plan_dt)
     sigma = Sigma(tuple(cfg.sigma_x), tuple(cfg.sigma_u))
     mesh = make_mesh(cfg.devices)
@@ -228,7 +227,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         return S / max(C, 1.0)
 
     sidecar_base = dict(
-        n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward, closing=cfg.closing, cars=manifest["cars"], norm=stats,
+        n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward, cars=manifest["cars"], norm=stats,
         game=None if game is None else dict(horizon=game.horizon, max_iter=game.max_iter, tol=game.tol,
                                             opinion=game.opinion, dt=game.dt, restarts=cfg.restarts),
         cost=dict(v_scale=[ccfg.ego_v_scale, ccfg.rival_v_scale]), sigma=sigma._asdict(),
@@ -397,9 +396,6 @@ def build_parser() -> argparse.ArgumentParser:
                     help="e2e_bc: control modes of a mixture head (the most probable mode drives; 1 = one mean)")
     ap.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=d.feedforward,
                     help="e2e_bc: the network gives the steering relative to the racing line's feed-forward")
-    ap.add_argument("--closing", action=argparse.BooleanOptionalAction, default=d.closing,
-                    help="e2e_bc: the features include, per rival ahead, the deceleration that stops the ego "
-                         "closing on it before contact")
     ap.add_argument("--plan-dt", type=float, default=d.plan_dt, metavar="S",
                     help="seconds per plan step of the inverse game and of selection, a whole number of control "
                          "periods (default 0: the dataset's, nnod-collect --plan-dt)")
@@ -422,7 +418,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       select_role=a.select_role, dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races,
                       dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
-                      feedforward=a.feedforward, closing=a.closing, plan_dt=a.plan_dt)
+                      feedforward=a.feedforward, plan_dt=a.plan_dt)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:

@@ -161,10 +161,9 @@ def opinion_context(races: np.ndarray, Z: np.ndarray, episode, start, L: int):
     return OpinionContext(z_hist, q_hist, ticks >= 0, ticks == 0, start == 0)
 
 
-def normalisation_stats(windows: Windows, track, n_cars: int = 2, kind: str = "neural_nod",
-                        closing: bool = False) -> dict:
+def normalisation_stats(windows: Windows, track, n_cars: int = 2, kind: str = "neural_nod") -> dict:
     """Feature mean/std over every state of the windows (filled as the losses fill them),
-    and the observed controls' mean/std; `closing`: e2e_bc's extra features. -> dict of lists."""
+    and the observed controls' mean/std. -> dict of lists."""
     from ..inverse_game import fill_masked
     from ..networks import features, lookahead, std_floor
 
@@ -172,9 +171,8 @@ def normalisation_stats(windows: Windows, track, n_cars: int = 2, kind: str = "n
     Q = np.asarray(fill(jnp.asarray(windows.x), jnp.asarray(windows.mask_x)))
     Q = Q.reshape(-1, n_cars, 4)
     ahead = lookahead(kind)
-    f = np.asarray(jax.jit(jax.vmap(lambda q: features(track, q, ahead, closing)))(jnp.asarray(Q)))
+    f = np.asarray(jax.jit(jax.vmap(lambda q: features(track, q, ahead)))(jnp.asarray(Q)))
     u = np.where(windows.mask_u, windows.u, np.nan).reshape(-1, 2)
-    return dict(feature_mean=f.mean(0).tolist(),
-                feature_std=np.maximum(f.std(0), std_floor(n_cars, ahead, closing)).tolist(),
+    return dict(feature_mean=f.mean(0).tolist(), feature_std=np.maximum(f.std(0), std_floor(n_cars, ahead)).tolist(),
                 u_mean=np.nanmean(u, 0).tolist(), u_std=np.nanstd(u, 0).tolist(),
                 windows=int(len(windows)), states=int(Q.shape[0]))
