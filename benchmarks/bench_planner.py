@@ -69,10 +69,10 @@ STARTS = {"moving": (600.0, 12.0, (0.5, -0.5), (20.0, 15.0)),
 
 
 def receding(track, opinion: str, float64: bool, steps: int, start: str = "moving", max_iter: int = 15,
-             alat_dev: float = 0.0, stall_stop: int = 0):
+             alat_dev: float = 0.0, stall_stop: int = 0, lane_toll: bool = False):
     """200 receding-horizon solves (at most max_iter ILQ iterations each); the cars move by each
     solve's first controls. alat_dev: the smooth a_lat term's weight, stall_stop the solver's
-    stall stop (0: the shipped planner, both)."""
+    stall stop, lane_toll the cost less the lanes' toll (0 / False: the shipped planner, all)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -88,7 +88,7 @@ def receding(track, opinion: str, float64: bool, steps: int, start: str = "movin
 
     dt = jnp.float64 if float64 else jnp.float32
     g = RacingGame(n_cars=2, horizon=21, opinion=opinion, max_iter=max_iter, dt=PLAN_DT,  # the planners' default step
-                   stall_stop=stall_stop)
+                   stall_stop=stall_stop, lane_toll=lane_toll)
     r = 0.1 / g.dt  # one control period of the plan's steps
     s0, gap, e0, v0 = STARTS[start]
     q = grid_start(track, s0, jnp.array([0.0, gap]), jnp.array(e0), jnp.array(v0)).astype(dt)
@@ -126,9 +126,15 @@ def measure(track, f64: bool, steps: int) -> dict:
     t_nod, it_nod, cv = receding(track, "nod", f64, steps)
     t_fix, _, _ = receding(track, "fixed", f64, steps)
     t_kl, it_kl, cv_kl = receding(track, "nod", f64, steps, "klgame")
+    kl_speed = receding.klgame_end_speed
     t_sm, it_sm, cv_sm = receding(track, "nod", f64, steps, alat_dev=1.0)
     t_ss, it_ss, cv_ss = receding(track, "nod", f64, steps, stall_stop=1)
+    t_lt, it_lt, cv_lt = receding(track, "nod", f64, steps, "klgame", lane_toll=True)
     return {
+        "klgame_lane_toll_ms": stats(t_lt),
+        "klgame_lane_toll_iterations": {"median": float(np.median(it_lt)), "max": int(max(it_lt))},
+        "klgame_lane_toll_converged_fraction": round(float(np.mean(cv_lt)), 3),
+        "klgame_lane_toll_ego_speed_after_mps": round(receding.klgame_end_speed, 2),
         "stall_stop_1_ms": stats(t_ss),
         "stall_stop_1_iterations": {"median": float(np.median(it_ss)), "max": int(max(it_ss))},
         "stall_stop_1_converged_fraction": round(float(np.mean(cv_ss)), 3),
@@ -138,7 +144,7 @@ def measure(track, f64: bool, steps: int) -> dict:
         "klgame_start_ms": stats(t_kl),
         "klgame_start_iterations": {"median": float(np.median(it_kl)), "max": int(max(it_kl))},
         "klgame_start_converged_fraction": round(float(np.mean(cv_kl)), 3),
-        "klgame_start_ego_speed_after_mps": round(receding.klgame_end_speed, 2),
+        "klgame_start_ego_speed_after_mps": round(kl_speed, 2),
         "planner_step_ms": stats(t_nod),
         "iterations": {"median": float(np.median(it_nod)), "max": int(max(it_nod))},
         "converged_fraction": round(float(np.mean(cv)), 3),
@@ -226,6 +232,14 @@ def main(argv=None):
                 f"{a['klgame_start_converged_fraction']}, {a['klgame_start_ego_speed_after_mps']} m/s | "
                 f"{b['klgame_start_iterations']['median']} / {b['klgame_start_iterations']['max']}, "
                 f"{b['klgame_start_converged_fraction']}, {b['klgame_start_ego_speed_after_mps']} m/s | |")
+    rows.append(f"| lane_toll on, KLGame start (not the default: docs/results/experiments/lane_toll/) ms median / p99 / max, "
+                f"iterations median, converged, ego speed after | "
+                f"{a['klgame_lane_toll_ms']['median']} / {a['klgame_lane_toll_ms']['p99']} / {a['klgame_lane_toll_ms']['max']}, "
+                f"{a['klgame_lane_toll_iterations']['median']}, {a['klgame_lane_toll_converged_fraction']}, "
+                f"{a['klgame_lane_toll_ego_speed_after_mps']} m/s | "
+                f"{b['klgame_lane_toll_ms']['median']} / {b['klgame_lane_toll_ms']['p99']} / {b['klgame_lane_toll_ms']['max']}, "
+                f"{b['klgame_lane_toll_iterations']['median']}, {b['klgame_lane_toll_converged_fraction']}, "
+                f"{b['klgame_lane_toll_ego_speed_after_mps']} m/s | |")
     rows.append(f"| alat_dev = 1 (not the default: fewer passes, costs.py) ms median / p99 / max, iterations median, converged | "
                 f"{a['alat_dev_1_ms']['median']} / {a['alat_dev_1_ms']['p99']} / {a['alat_dev_1_ms']['max']}, "
                 f"{a['alat_dev_1_iterations']['median']}, {a['alat_dev_1_converged_fraction']} | "

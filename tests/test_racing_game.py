@@ -90,6 +90,68 @@ def test_a_solo_game_has_no_passing_lanes(thunderhill):
         assert (costs[0] == costs[1]) == (n == 1), (n, costs)
 
 
+def test_lane_toll_is_the_least_lateral_cost():
+    """lane_toll(w_c, w_in, w_out, d_in, d_out) = min over e of the three lateral squares, for
+    weights including zeros (checked against a dense grid of offsets)."""
+    from nnod_planner.costs import lane_toll
+
+    rng = np.random.default_rng(0)
+    e = np.linspace(-12.0, 12.0, 240001)
+    for _ in range(20):
+        wc, wi, wo = rng.uniform(0, 30, 3) * (rng.uniform(size=3) > 0.2)
+        wc = wc + 0.1
+        di, do = rng.uniform(-6, 6, 2)
+        grid = wc * e**2 + wi * (e - di) ** 2 + wo * (e - do) ** 2
+        np.testing.assert_allclose(float(lane_toll(wc, wi, wo, di, do)), grid.min(), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("e_ego", [-2.0, 0.0, 1.3, 3.0])
+def test_lane_toll_leaves_each_cars_lateral_terms_zero_at_best_and_nothing_else(thunderhill, e_ego):
+    """With toll, a car's stage cost is the cost without it less its lanes' toll: the contour and
+    lane terms less the toll are >= 0 (0 at their best offset), every other term unchanged."""
+    from nnod_planner.costs import GameArgs, lane_toll
+
+    q = grid_start(thunderhill, 2405.0, jnp.array([0.0, 12.0]), jnp.array([e_ego, 0.5]), jnp.array([12.0, 11.0]))
+    u = jnp.array([[0.5, 0.02], [0.0, -0.01]])
+    s0, _ = trk.frenet(thunderhill, q[:, :2])
+    theta = jnp.asarray(default_weights(2)).at[0, 3].set(0.4).at[1, 1].set(0.7)  # both of the ego's lanes, a rival lane
+    x = jnp.concatenate([q.reshape(-1), theta.reshape(-1)])
+    args = GameArgs(thunderhill, s0, CostParams())
+    base, tolled = racing_cost(2), racing_cost(2, toll=True)
+    assert len(tolled.kinds) == len(base.kinds) + 2
+    c0, c1 = (np.asarray(jax.jit(lambda x, c=c: c.stage(x, u, 0, args))(x)) for c in (base, tolled))
+    s, e = trk.frenet(thunderhill, q[:, :2])
+    tp = trk.lookup(thunderhill, s)
+    p = CostParams()
+    e_in = 0.5 * (tp.e_race + tp.w_left) - (1 - tp.lane_in) * 0.5 * (tp.w_left - tp.e_race)
+    e_out = 0.5 * (tp.e_race - tp.w_right) + (1 - tp.lane_out) * 0.5 * (tp.e_race + tp.w_right)
+    w_in, w_out = p.lane * jnp.array([theta[0, 2], theta[1, 1]]), p.lane * jnp.array([theta[0, 3], theta[1, 2]])
+    toll = lane_toll(p.contour, w_in, w_out, e_in - tp.e_race, e_out - tp.e_race)
+    np.testing.assert_allclose(c1, c0 - np.asarray(toll), rtol=1e-12, atol=1e-9)
+    lateral = p.contour * (e - tp.e_race) ** 2 + w_in * (e - e_in) ** 2 + w_out * (e - e_out) ** 2
+    assert np.all(np.asarray(lateral - toll) >= -1e-9)
+    W = p.contour + w_in + w_out
+    e_bar = (p.contour * tp.e_race + w_in * e_in + w_out * e_out) / W
+    np.testing.assert_allclose(np.asarray(lateral - toll - W * (e - e_bar) ** 2), 0.0, atol=1e-8)
+
+
+def test_lane_toll_ends_the_crawl_in_thunderhills_turn(thunderhill):
+    """KLGame's two-car crawl (docs/results/experiments/lane_toll/README.txt): the ego at 5 m/s on
+    the inside lane in turn 14 (s = 2378 m), the rival 10 m ahead. Without the toll its plan
+    brakes (reaching the exit, where the lanes part from the racing line, later lowers the
+    toll); with it the plan accelerates out of the turn."""
+    th = jnp.asarray(default_weights(2)).at[1, 0].set(0.0)
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
+    q = grid_start(thunderhill, 2378.3, jnp.array([0.0, 10.4]), jnp.array([4.07, 2.02]), jnp.array([4.97, 8.12]))
+    first, v_end = {}, {}
+    for toll in (False, True):
+        game = RacingGame(n_cars=2, opinion="fixed", dt=0.2, lane_toll=toll)
+        sol = game.solve(thunderhill, q, th, game.initial_controls(thunderhill, q), cost)
+        first[toll], v_end[toll] = float(sol.U[0, 0, 0]), float(sol.X[-1, 3])
+    assert first[False] < 0.0 and first[True] > 2.0, first
+    assert v_end[True] > v_end[False] + 3.0, v_end
+
+
 @pytest.mark.parametrize("gap", [150.0, 1336.0])
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_distant_rival_gives_finite_residual_jacobians(thunderhill, gap, dtype):

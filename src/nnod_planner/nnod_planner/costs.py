@@ -33,6 +33,10 @@ KLGame (Lidard et al. 2024, *Blending Data-Driven Priors in Dynamic Games*):
             the rival matches the ego's lateral position while the ego is up to 20 m behind.
 All terms are `ilq_game.ResidualCost` residuals, so the solver's Gauss-Newton quadratisation
 applies; a negative opinion weight keeps its gradient but adds no curvature.
+Optional (racing_cost's `toll`, RacingGame.lane_toll; off by default): each car's cost less the
+least its contour and lane terms can cost where it is (`lane_toll`), a toll that depends only on
+the arc length and that a finite-horizon plan otherwise lowers by crawling where the lanes meet
+the racing line (docs/results/experiments/lane_toll/README.txt).
 """
 from __future__ import annotations
 
@@ -187,16 +191,41 @@ def _term_layout(n_cars: int, circles: int = 2):
 N_PER_CAR = 14
 
 
-def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int = 2) -> ResidualCost:
+def lane_toll(w_contour, w_in, w_out, d_in, d_out):
+    """The least lateral cost a car can pay at one point of the track, min over e of
+    w_contour e^2 + w_in (e - d_in)^2 + w_out (e - d_out)^2 (offsets d_in, d_out (m) of the
+    passing lanes from the racing line; weights >= 0, shapes broadcast):
+    (w_c w_in d_in^2 + w_c w_out d_out^2 + w_in w_out (d_in - d_out)^2) / (w_c + w_in + w_out).
+    It depends on where the car is along the track (s), not on the lateral choice: a toll for
+    being where the lanes part from the racing line (racing_cost's `toll`)."""
+    num = w_contour * w_in * d_in**2 + w_contour * w_out * d_out**2 + w_in * w_out * (d_in - d_out) ** 2
+    return num / (w_contour + w_in + w_out)
+
+
+def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int = 2,
+                toll: bool = False) -> ResidualCost:
     """The racing game's ResidualCost for n_cars cars, each car's collision footprint `circles`
     circles (CostParams.prox_offset / prox_radius; footprint_cover gives an exact cover).
 
     The game state is x = (physical states [N*4], opinions z [N*K]); controls u [N, 2];
-    args is a GameArgs. Player i's option weights are read from z[i], so they follow the plan.
+    args is a GameArgs. Player i's option weights are read from z[i], so they follow the plan
+    (or from args.Z[t] when x holds the physical states only, as in RacingGame's solves).
+
+    toll: each car's cost also gets -lane_toll (a linear term of weight 1) of its contour and
+    lane weights at its arc length, so that its lateral terms cost 0 at their best offset
+    everywhere. Without it a car pays an unavoidable toll for being where its lanes part from
+    the racing line, and a finite-horizon plan lowers it by getting there later: by crawling
+    through a turn where the lanes are pulled in towards the racing line
+    (docs/results/experiments/lane_toll/README.txt). False: the game without it, bit
+    for bit.
     """
     names, kinds = _term_layout(n_cars, circles)
     N = n_cars
     nx = 4 * N
+    K0 = len(kinds)
+    if toll:
+        names, kinds = names + tuple(f"{c}.toll" for c in range(N)), kinds + (LINEAR,) * N
+    lane_slot = np.array([(2, 3) if c == 0 else (1, 2) for c in range(N)])  # z slots of inside, outside
 
     def residuals(x, u, t, args: GameArgs):
         p = args.cost
@@ -251,9 +280,18 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
                 ]),
                 d_safe - dist,
             ]))
+        if toll and N > 1:
+            zt = x[nx:].reshape(N, K_OPTIONS) if x.shape[0] > nx else args.Z[t]
+            w_lane = jnp.maximum(p.lane * jnp.take_along_axis(zt, jnp.asarray(lane_slot), 1), 0.0)  # [N, 2]
+            pairs.append(-lane_toll(p.contour, w_lane[:, 0], w_lane[:, 1], e_in - tp.e_race, e_out - tp.e_race))
+        elif toll:
+            pairs.append(jnp.zeros(N, car.dtype))
         return jnp.concatenate([car.reshape(-1)] + pairs)
 
     fixed_sel, z_sel = _weight_selectors(N, len(kinds), circles)
+    toll_sel = np.zeros((N, len(kinds)))  # car c pays its own toll, weight 1
+    if toll:
+        toll_sel[np.arange(N), K0 + np.arange(N)] = 1.0
     alat_sel = np.zeros((N, len(kinds), N))  # car c's alat_dev slot <- CostParams.alat_dev[c]
     for c in range(N):
         alat_sel[c, c * N_PER_CAR + 13, c] = 1.0
@@ -267,8 +305,9 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
                                                              p.alat, p.edge, p.speed_limit, p.prox)])
         scale = jnp.asarray(z_sel[1], x.dtype) * p.lane + jnp.asarray(z_sel[2], x.dtype)
         alat_dev = jnp.broadcast_to(jnp.asarray(p.alat_dev, x.dtype), (N,))
-        return (jnp.einsum("jik,j->ik", jnp.asarray(fixed_sel, x.dtype), fixed) + jnp.einsum("iko,o->ik", scale, x[nx:])
-                + jnp.einsum("ikc,c->ik", jnp.asarray(alat_sel, x.dtype), alat_dev))
+        w = (jnp.einsum("jik,j->ik", jnp.asarray(fixed_sel, x.dtype), fixed) + jnp.einsum("iko,o->ik", scale, x[nx:])
+             + jnp.einsum("ikc,c->ik", jnp.asarray(alat_sel, x.dtype), alat_dev))
+        return w + jnp.asarray(toll_sel, x.dtype) if toll else w
 
     return ResidualCost(residuals, weights, kinds, n_res=nx)
 

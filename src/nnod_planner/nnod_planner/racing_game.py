@@ -70,6 +70,7 @@ class RacingGame(NamedTuple):
     prox_circles: int = 2  # collision circles per car (costs.racing_cost; CostParams.prox_offset / prox_radius)
     contact_guard: float = 0.0  # s of plan checked for contact with a car ahead (planner_step.planned_contact); 0: off
     stall_stop: int = 0  # end a solve after this many rising short steps (ilq_game.solve_game); 0: off
+    lane_toll: bool = False  # every car's cost less its lanes' unavoidable toll (costs.racing_cost's toll)
 
     @property
     def nx(self) -> int:
@@ -143,10 +144,12 @@ class RacingGame(NamedTuple):
         return _initial_controls(self, track, q)
 
 
-def planned_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int = 2) -> ResidualCost:
+def planned_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int = 2,
+                 toll: bool = False) -> ResidualCost:
     """The racing cost over physical states x [N*4], every player's option weights read
-    from the opinion trajectory args.Z [T+1, N, K] at step t (module docstring)."""
-    rc = racing_cost(n_cars, vp, circles)
+    from the opinion trajectory args.Z [T+1, N, K] at step t (module docstring); toll:
+    costs.racing_cost's."""
+    rc = racing_cost(n_cars, vp, circles, toll)
     nq = 4 * n_cars
 
     def weights(x, t, args: GameArgs):
@@ -160,7 +163,7 @@ def _solve_impl(game: RacingGame, track, q, z, U0, cost, nod):
     s0, _ = trk.frenet(track, q[:, :2])
     args = GameArgs(track=track, s0=s0, cost=cost, nod=nod, Z=game.weights(Z))
     sol = solve_game(
-        game.physical_dynamics, planned_cost(game.n_cars, game.vehicle, game.prox_circles), q.reshape(-1), U0, args,
+        game.physical_dynamics, planned_cost(game.n_cars, game.vehicle, game.prox_circles, game.lane_toll), q.reshape(-1), U0, args,
         project_u=game.project_u, max_iter=game.max_iter, tol=game.tol, stall_stop=game.stall_stop,
     )
     return sol._replace(X=jnp.concatenate([sol.X, Z.reshape(Z.shape[0], -1).astype(sol.X.dtype)], -1))

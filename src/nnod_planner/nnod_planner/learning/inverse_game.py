@@ -171,7 +171,7 @@ def lq_policy_rollout(game: RacingGame, track, cost: CostParams, sol, q0, z0, op
     Z = game.opinions(z0, opin)  # [T+1, N, K], depends on the parameters
     args = GameArgs(track=track, s0=sg(s0), cost=cost, Z=game.weights(Z))
     Xs, Us = sg(sol.X[:, :nq]), sg(sol.U)
-    lq = lq_approximation(game.physical_dynamics, planned_cost(N, game.vehicle, game.prox_circles), Xs, Us, args)
+    lq = lq_approximation(game.physical_dynamics, planned_cost(N, game.vehicle, game.prox_circles, game.lane_toll), Xs, Us, args)
     P, ff = solve_lq_approximation(lq._replace(A=sg(lq.A), B=sg(lq.B)))  # ff: the LQ alpha (not NOD's)
 
     # The feed-forward's value at the forward solution is a residual of the solver (it stops on
