@@ -48,3 +48,35 @@ def breakdown(lane, U):
 s1 = g.solve(track, q, theta(1.0), Uw, cost); s0_ = g.solve(track, q, theta(0.0), Uw, cost)
 print("crawl plan, ego's terms under lane 1:", breakdown(1.0, s1.U))
 print("accelerating plan (lane-0 solve), ego's terms under lane 1:", breakdown(1.0, s0_.U))
+
+# Stop 38 (lane_toll/README.txt): a controller plan that follows the inside lane at up to 0.7 v_ref, costed term by term,
+# and the solves from it (output: lane_toll/follow2.txt).
+from race_sim.vehicle import step as vstep, clip_box
+L = g.vehicle.wheelbase
+def lane_follow_U(q, Uw, speed=0.7, alat=4.0, look=5.0):
+    """ego follows the inside lane (lane_in fraction) tracking min(speed v_ref, sqrt(alat/|kappa|)); rival keeps Uw."""
+    U = []
+    qq = q
+    for t in range(21):
+        s_, e_, dpsi = trk.frenet_pose(track, qq[:, :2], qq[:, 2])
+        se = s_[0] + look
+        tp = trk.lookup(track, se)
+        e_in = tp.e_race + tp.lane_in * (0.5 * (tp.e_race + tp.w_left) - tp.e_race)
+        tp0 = trk.lookup(track, s_[0])
+        kap = tp0.kappa
+        vt = jnp.minimum(speed * tp0.v_ref, jnp.sqrt(alat / jnp.maximum(jnp.abs(tp.kappa), 1e-4)))
+        a = jnp.clip(2.0 * (vt - qq[0, 3]), -8, 4)
+        st = jnp.arctan(L * kap) - 0.8 * dpsi[0] - 0.15 * (e_[0] - e_in)
+        u0 = clip_box(jnp.stack([a, st])[None], g.vehicle)[0]
+        u = jnp.stack([u0, Uw[t, 1]])
+        U.append(u)
+        qq = vstep(qq, u, 0.2, g.vehicle)
+    return jnp.stack(U)
+Ul = lane_follow_U(q, Uw)
+c1, v1, _ = cost_of(1.0, Ul)
+print(f"lane-follow controller plan: ego cost under lane1 {c1[0]:.1f}, v {np.round(v1[::4],1).tolist()}")
+print("its terms:", breakdown(1.0, Ul))
+for lab, U0 in (("warm", Uw), ("lanefollow", Ul)):
+    sol = g.solve(track, q, theta(1.0), U0, cost)
+    c1, v1, _ = cost_of(1.0, sol.U)
+    print(f"solve from {lab}: it {int(sol.iterations)} conv {bool(sol.converged)} first a {float(sol.U[0,0,0]):+.2f} v {np.round(v1[::4],1).tolist()} ego cost {c1[0]:.1f} rival {c1[1]:.1f}")

@@ -58,8 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rival-draw", type=int, metavar="SEED",
                     help="draw each rival's weights as the in-distribution evaluation does, from SEED "
                          "(default: every rival blocks with --rival-block-weight, no lane preference)")
-    ap.add_argument("--lane-toll", action="store_true",
-                    help="every planner's cost less its lanes' unavoidable toll (costs.racing_cost's toll; off by default)")
+    ap.add_argument("--lane-toll", nargs="?", const="all", choices=("all", "ego"), default=None,
+                    help="take each car's unavoidable lane toll out of the planners' costs (costs.racing_cost's toll; "
+                         "off by default): all (the flag alone): every planner (ego and rivals); ego: the ego's planners only "
+                         "(docs/results/experiments/lane_toll/README.txt)")
     ap.add_argument("--ego-speed", type=float, default=EGO_V_SCALE)
     ap.add_argument("--rival-speed", type=float, default=RIVAL_V_SCALE)
     ap.add_argument("--start-speed", type=float, default=15.0, help="m/s of both cars at (re)spawn")
@@ -155,9 +157,10 @@ def main(argv=None) -> int:
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]))
     ctx = EvalContext(2, cost, args.checkpoint_dir)
     game = RacingGame(n_cars=2, horizon=args.horizon, dt=args.plan_dt, stall_stop=SCENARIO_STALL_STOP,
-                      lane_toll=args.lane_toll)  # the rivals'
+                      lane_toll=args.lane_toll == "all")  # the rivals'
     try:
-        ego = METHODS[args.method](game._replace(contact_guard=args.contact_guard, stall_stop=STALL_STOP), 0, ctx)
+        ego = METHODS[args.method](game._replace(contact_guard=args.contact_guard, stall_stop=STALL_STOP,
+                                                 lane_toll=args.lane_toll is not None), 0, ctx)
     except MethodUnavailable as e:
         print(f"{prog}: {e}", file=sys.stderr)
         return 2
@@ -233,7 +236,7 @@ def main(argv=None) -> int:
         "progress_m": round(float(log_s[-1]), 1), "overtakes": len(passes),
         "crashes": crashes + offs, "collisions": crashes, "off_tracks": offs, "crash_events": events,
         "ego_mean_speed_mps": float(np.mean(log_v)), "wall_s": round(wall, 1), "plan_dt": args.plan_dt,
-        "stall_stop": STALL_STOP, "rival_stall_stop": game.stall_stop, "lane_toll": bool(args.lane_toll),
+        "stall_stop": STALL_STOP, "rival_stall_stop": game.stall_stop, "lane_toll": args.lane_toll or "off",
         "rivals": ({"block_weight": args.rival_block_weight, "lane_weight": 0.0} if draws is None else
                    {"draw_seed": args.rival_draw, "raced": [
                        {"block_weight": round(float(draws["block"][k]), 3), "lane_weight": round(float(draws["lane"][k]), 3),

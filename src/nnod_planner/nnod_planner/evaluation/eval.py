@@ -82,9 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
                          f"steps that raised the summed cost (ilq_game.solve_game; default {STALL_STOP}; 0: off; "
                          "docs/results/experiments/stall_stop/); the rival and the expert keep the data's scenario, "
                          f"{SCENARIO_STALL_STOP}")
-    ap.add_argument("--lane-toll", action="store_true",
-                    help="every planner's cost (ego, rival, expert) less its lanes' unavoidable toll "
-                         "(costs.racing_cost's toll; off by default; docs/results/experiments/lanes/README.txt)")
+    ap.add_argument("--lane-toll", nargs="?", const="all", choices=("all", "ego"), default=None,
+                    help="take each car's unavoidable lane toll out of the planners' costs (costs.racing_cost's toll; "
+                         "off by default): all (the flag alone): every planner (ego, rival, expert); ego: the ego's planners only "
+                         "(docs/results/experiments/lane_toll/README.txt)")
     ap.add_argument("--rival-lane", default=None, metavar="LO,HI",
                     help="the rival's lane-preference weight ~ U[LO, HI] (default: the data's, 0,1; 0,0: a rival "
                          "that holds the racing line; starts and block weights unchanged)")
@@ -175,8 +176,9 @@ def main(argv=None) -> int:
     cost = CostParams(v_scale=jnp.array([args.ego_speed, args.rival_speed]),
                       alat_dev=jnp.array(alat_dev * (3 - len(alat_dev)))[:n_cars])
     game = RacingGame(n_cars=n_cars, horizon=args.horizon, dt=args.plan_dt, stall_stop=SCENARIO_STALL_STOP,
-                      lane_toll=args.lane_toll)  # the rival's
-    ego_cost, ego_game = cost, game._replace(contact_guard=args.contact_guard, stall_stop=args.stall_stop)
+                      lane_toll=args.lane_toll == "all")  # the rival's
+    ego_cost, ego_game = cost, game._replace(contact_guard=args.contact_guard, stall_stop=args.stall_stop,
+                                             lane_toll=args.lane_toll is not None)
     if args.ego_circles != 2:
         off, rad = footprint_cover(args.ego_circles, game.vehicle)
         ego_cost = cost._replace(prox_offset=off, prox_radius=rad)
