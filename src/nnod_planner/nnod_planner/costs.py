@@ -211,7 +211,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
     args is a GameArgs. Player i's option weights are read from z[i], so they follow the plan
     (or from args.Z[t] when x holds the physical states only, as in RacingGame's solves).
 
-    toll: each car's cost also gets -lane_toll (a linear term of weight 1) of its contour and
+    toll (two or more cars): each car's cost also gets -lane_toll (a linear term of weight 1) of its contour and
     lane weights at its arc length, so that its lateral terms cost 0 at their best offset
     everywhere. Without it a car pays an unavoidable toll for being where its lanes part from
     the racing line, and a finite-horizon plan lowers it by getting there later: by crawling
@@ -223,6 +223,7 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
     N = n_cars
     nx = 4 * N
     K0 = len(kinds)
+    toll = toll and N > 1  # a solo game has no passing lanes, so no toll
     if toll:
         names, kinds = names + tuple(f"{c}.toll" for c in range(N)), kinds + (LINEAR,) * N
     lane_slot = np.array([(2, 3) if c == 0 else (1, 2) for c in range(N)])  # z slots of inside, outside
@@ -280,12 +281,10 @@ def racing_cost(n_cars: int, vp: VehicleParams = VehicleParams(), circles: int =
                 ]),
                 d_safe - dist,
             ]))
-        if toll and N > 1:
+        if toll:
             zt = x[nx:].reshape(N, K_OPTIONS) if x.shape[0] > nx else args.Z[t]
             w_lane = jnp.maximum(p.lane * jnp.take_along_axis(zt, jnp.asarray(lane_slot), 1), 0.0)  # [N, 2]
             pairs.append(-lane_toll(p.contour, w_lane[:, 0], w_lane[:, 1], e_in - tp.e_race, e_out - tp.e_race))
-        elif toll:
-            pairs.append(jnp.zeros(N, car.dtype))
         return jnp.concatenate([car.reshape(-1)] + pairs)
 
     fixed_sel, z_sel = _weight_selectors(N, len(kinds), circles)
