@@ -192,9 +192,7 @@ class PlannerCore:
         return aot_jit(self.fn, f"planner_step.{policy}", key=f"{self.game!r}|{ck}|guard={bool(break_indecision)}")
 
     def init_memory(self) -> Memory:
-        L = 0 if self.predictor is None else self.predictor.history_len  # E2E-BC's past states
-        hist = jnp.zeros((L, self.game.n_cars, 4), self.dtype) if L else None
-        return Memory(self.game.zero_controls(self.dtype), jnp.asarray(self.theta, self.dtype), jnp.asarray(True), hist)
+        return Memory(self.game.zero_controls(self.dtype), jnp.asarray(self.theta, self.dtype), jnp.asarray(True))
 
     def reset(self) -> None:
         """Forget the warm start and reset the opinions (new race, respawned rival)."""

@@ -43,7 +43,6 @@ class Memory(NamedTuple):
     U: Any  # [T, N, 2] warm start (previous plan shifted)
     z: Any  # [N, K] opinions (mode "nod") or the fixed weights theta
     cold: Any  # [] bool: no usable warm start; start from RacingGame.initial_controls
-    hist: Any = None  # [L, N, 4] the last L ticks' states (E2E-BC with history lags), else None
 
 
 class StepArgs(NamedTuple):

@@ -38,7 +38,7 @@ class Checkpoint(NamedTuple):
         c = self.config
         return make_predictor(self.kind, c["n_cars"], tuple(c["hidden"]),
                               Norm(np.asarray(c["norm"]["feature_mean"]), np.asarray(c["norm"]["feature_std"])),
-                              int(c.get("modes", 1)), bool(c.get("feedforward", False)), tuple(c.get("history", ())))
+                              int(c.get("modes", 1)), bool(c.get("feedforward", False)))
 
     def game(self):
         """The racing game of the inverse game it was trained with (None for e2e_bc)."""
@@ -83,12 +83,12 @@ def _paths(path: Path) -> tuple[Path, Path]:
     return path, path.with_suffix(".json")
 
 
-def _template(kind: str, n_cars: int, hidden, modes: int = 1, feedforward: bool = False, history=()) -> dict:
+def _template(kind: str, n_cars: int, hidden, modes: int = 1, feedforward: bool = False) -> dict:
     import jax
 
     from .networks import make_predictor
 
-    pred = make_predictor(kind, n_cars, hidden, modes=modes, feedforward=feedforward, history=history)
+    pred = make_predictor(kind, n_cars, hidden, modes=modes, feedforward=feedforward)
     return jax.eval_shape(pred.init, jax.random.PRNGKey(0))
 
 
@@ -145,7 +145,7 @@ def load_checkpoint(path: Path | str, kind: str | None = None) -> Checkpoint:
         raise CheckpointError(f"{mp_path}: not a msgpack parameter file ({type(exc).__name__}: {exc})") from None
     try:
         template = _template(got, int(side["n_cars"]), tuple(side["hidden"]), int(side.get("modes", 1)),
-                             bool(side.get("feedforward", False)), tuple(side.get("history", ())))
+                             bool(side.get("feedforward", False)))
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{js_path}: bad model config ({exc})") from None
     _match(template, raw)

@@ -322,17 +322,12 @@ def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams
                       restarts: int = 8, mesh=None):
     """A model's predictions for a batch (leading axis B) of windows: (Q [B, T+1, N, 4],
     U [B, T, N, 2]). The inverse game's equilibrium for neural_nod / mlp_ig (`forward_batch`,
-    then `lq_policy_rollout`); for e2e_bc the filled observed states and h(x_t) (with history
-    lags, of each tick and the L before it, the window's `ctx.q_hist` holding those before it)."""
+    then `lq_policy_rollout`); for e2e_bc the filled observed states and h(x_t)."""
     N = pred.n_cars
     if pred.kind == "e2e_bc":
         def bc(w):
             Qf = filled_states(w, N)
-            if not pred.history_len:
-                return Qf, pred.control(params, track, Qf[:-1])
-            L, T = pred.history_len, Qf.shape[0] - 1  # each tick with the L before it (w.ctx: before the window)
-            Qs = jnp.concatenate([w.ctx.q_hist.astype(Qf.dtype), Qf[:-1]], 0)  # [L+T, N, 4]
-            return Qf, pred.control(params, track, Qs[jnp.arange(T)[:, None] + jnp.arange(L + 1)[None]])
+            return Qf, pred.control(params, track, Qf[:-1])
 
         return jax.vmap(bc)(batch)
 

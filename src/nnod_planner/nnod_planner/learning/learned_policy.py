@@ -13,9 +13,7 @@ in `args.model` (so one compiled step serves every checkpoint of a kind):
               every weight is `costs.opinion_weights` of its opinion.
   mlp_ig      theta_k = h(x_k) of the current state, a fixed-weight game (weights bounded by
               the same map).
-  e2e_bc      u = h(x)[car], no game; with history lags, h sees the last L + 1 ticks (the memory's
-              `hist`; a cold memory, as at the race start, is filled with the current state,
-              as training fills the ticks before a race).
+  e2e_bc      u = h(x)[car], no game.
 Every output goes through the guards of `planner_step.game_step` (minimal-risk control on a
 non-finite state or solution or a diverged plan) and is clipped to the actuator limits.
 """
@@ -84,12 +82,7 @@ def learned_step(game: RacingGame, pred: Predictor, guard: bool, track, args: St
     params = args.model
     qs = jnp.where(jnp.isfinite(q), q, 0.0)
     if pred.kind == "e2e_bc":
-        if pred.history_len:
-            past = jnp.where(mem.cold, jnp.broadcast_to(qs, mem.hist.shape), mem.hist)
-            Qh = jnp.concatenate([past, qs[None]], 0)  # [L+1, N, 4], the current tick last
-            u, mem = pred.control(params, track, Qh)[args.car], mem._replace(hist=Qh[1:])
-        else:
-            u = pred.control(params, track, qs)[args.car]
+        u = pred.control(params, track, qs)[args.car]
         gate = state_gate(track, q, game.vehicle)
         ok = (gate == 0) & jnp.all(jnp.isfinite(u))
         u = jnp.where(ok, u, minimal_risk_control(track, qs[args.car], game.vehicle))
@@ -128,10 +121,8 @@ def load_model(kind: str, path: str | Path | None = None, dtype=jnp.float64, pla
     return ck.predictor(), params, ck.path
 
 
-def initial_memory(game: RacingGame, dtype, history_len: int = 0) -> Memory:
-    """A cold memory; `history_len` L > 0 (E2E-BC's history) adds the past states hist [L, N, 4]."""
-    hist = jnp.zeros((history_len, game.n_cars, 4), dtype) if history_len else None
-    return Memory(game.zero_controls(dtype), jnp.zeros((game.n_cars, K_OPTIONS), dtype), jnp.array(True), hist)
+def initial_memory(game: RacingGame, dtype) -> Memory:
+    return Memory(game.zero_controls(dtype), jnp.zeros((game.n_cars, K_OPTIONS), dtype), jnp.array(True))
 
 
 def model_policy(pred: Predictor, params, game: RacingGame, car: int, cost: CostParams = CostParams(),
@@ -143,7 +134,7 @@ def model_policy(pred: Predictor, params, game: RacingGame, car: int, cost: Cost
     step = functools.partial(learned_step, g, pred, guard)
 
     def init(_, q0, track):
-        return initial_memory(g, q0.dtype, pred.history_len)
+        return initial_memory(g, q0.dtype)
 
     def act(traced, mem, state, track):
         dt = state.q.dtype

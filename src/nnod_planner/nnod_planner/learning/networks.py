@@ -11,10 +11,7 @@ track and to the ego, so a model does not depend on where on the lap a race happ
   per rival j >= 1:  wrap(s_j - s_0) (m, arc-length gap), e_j - e_0 (m), v_j - v_0 (m/s)
 E2E-BC also sees the road ahead (`lookahead`: per car the curvature 5, 10, 20, 30 m ahead, the
 offset from the racing line and the feasible speed v_ref; F = 24 for two cars): without a plan
-it cannot anticipate a corner. With `history` lags (ticks, e.g. (5, 10)) it also sees how the
-features changed over the race's last ticks, f(x_t) - f(x_{t-l}) for each lag l (`history_features`;
-F (1 + len(history)) inputs): one state does not show what the expert is doing (its option, how
-the rival has been driving), its recent change does. Networks see the features standardised, (f - mean) / std with
+it cannot anticipate a corner. Networks see the features standardised, (f - mean) / std with
 the training set's statistics (`data.windows.normalisation_stats`, stored in each checkpoint's
 sidecar).
 
@@ -85,22 +82,6 @@ def features(track: trk.Track, q: jax.Array, ahead: bool = False) -> jax.Array:
         parts += [trk.lookup(track, jnp.mod(s + d, track.length)).kappa for d in LOOKAHEAD]
         parts += [e - at.e_race, at.v_ref]
     return jnp.concatenate(parts, -1)
-
-
-def history_features(track: trk.Track, Q: jax.Array, history: Sequence[int], ahead: bool = True) -> jax.Array:
-    """Features of the last L + 1 ticks Q [..., L+1, N, 4] (oldest first, the current last;
-    L = max(history)) -> [..., F (1 + len(history))]: f(x_t), then f(x_t) - f(x_{t-l}) per lag."""
-    idx = [-1] + [-1 - int(l) for l in history]
-    f = features(track, Q[..., jnp.asarray(idx), :, :], ahead)  # [..., 1 + len(history), F]
-    return jnp.concatenate([f[..., 0, :]] + [f[..., 0, :] - f[..., k, :] for k in range(1, len(idx))], -1)
-
-
-def check_history(history) -> tuple:
-    """Validated history lags: distinct positive ticks, ascending."""
-    h = tuple(int(l) for l in history)
-    if any(l < 1 for l in h) or len(set(h)) != len(h):
-        raise ValueError(f"history lags must be distinct whole ticks >= 1, got {history!r}")
-    return tuple(sorted(h))
 
 
 def std_floor(n_cars: int, ahead: bool = False) -> np.ndarray:
@@ -246,7 +227,6 @@ class E2EBC(nn.Module):
     modes: int = 1
     feedforward: bool = False
     vehicle: VehicleParams = VehicleParams()
-    history: tuple = ()  # lags (ticks) of the history features (`history_features`); () = one state
 
     @nn.compact
     def __call__(self, f, ff=None, mixture: bool = False):
@@ -293,9 +273,19 @@ class Norm(NamedTuple):
     def apply(self, f):
         return (f - self.mean) / self.std
 
+    @staticmethod
+    def identity(n_cars: int) -> "Norm":
+        F = n_features(n_cars)
+        return Norm(np.zeros(F), np.ones(F))
+
+    @staticmethod
+    def identity_for(kind: str, n_cars: int) -> "Norm":
+        F = n_features(n_cars, lookahead(kind))
+        return Norm(np.zeros(F), np.ones(F))
+
 
 def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN, modes: int = 1,
-                feedforward: bool = False, history: Sequence[int] = ()) -> nn.Module:
+                feedforward: bool = False) -> nn.Module:
     """The Flax module of a model kind (`MODEL_KINDS`)."""
     hidden = tuple(int(h) for h in hidden)
     if kind == "neural_nod":
@@ -303,7 +293,7 @@ def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDD
     if kind == "mlp_ig":
         return MLPIG(n_cars, hidden)
     if kind == "e2e_bc":
-        return E2EBC(n_cars, hidden, modes, feedforward, history=check_history(history))
+        return E2EBC(n_cars, hidden, modes, feedforward)
     raise ValueError(f"unknown model kind {kind!r}; known: {', '.join(MODEL_KINDS)}")
 
 
@@ -313,8 +303,7 @@ class Predictor(NamedTuple):
     neural_nod: z0(params, track, q0 [N, 4]) -> [N, K];
                 eta(params, track, Q [T, N, 4]) -> NODParams with leading axis [T]
     mlp_ig:     theta(params, track, Q [T+1, N, 4]) -> [T+1, N, K]
-    e2e_bc:     control(params, track, Q [..., N, 4]) -> [..., N, 2]; with history lags, Q is
-                the last L + 1 ticks [..., L+1, N, 4] (oldest first; L = `history_len`)
+    e2e_bc:     control(params, track, Q [..., N, 4]) -> [..., N, 2]
     """
 
     kind: str
@@ -325,17 +314,8 @@ class Predictor(NamedTuple):
     def n_cars(self) -> int:
         return self.module.n_cars
 
-    @property
-    def history(self) -> tuple:
-        return getattr(self.module, "history", ())
-
-    @property
-    def history_len(self) -> int:
-        """L: how many past ticks a control needs besides the current one (0: none)."""
-        return max(self.history, default=0)
-
     def init(self, key, dtype=jnp.float32):
-        F = n_features(self.module.n_cars, lookahead(self.kind)) * (1 + len(self.history))
+        F = n_features(self.module.n_cars, lookahead(self.kind))
         f = jnp.zeros((F,), dtype)
         if self.kind == "neural_nod":
             return jax.jit(self.module.init)(key, f, f)["params"]
@@ -344,8 +324,6 @@ class Predictor(NamedTuple):
         return jax.jit(self.module.init)(key, f)["params"]
 
     def _f(self, track, q):
-        if self.history:
-            return self.norm.apply(history_features(track, q, self.history, lookahead(self.kind)))
         return self.norm.apply(features(track, q, lookahead(self.kind)))
 
     def z0(self, params, track, q0):
@@ -358,9 +336,7 @@ class Predictor(NamedTuple):
         return self.module.apply({"params": params}, self._f(track, Q))
 
     def _ff(self, track, Q):
-        if not self.module.feedforward:
-            return None
-        return steer_feedforward(track, Q[..., -1, :, :] if self.history else Q, self.module.vehicle.wheelbase)
+        return steer_feedforward(track, Q, self.module.vehicle.wheelbase) if self.module.feedforward else None
 
     def control(self, params, track, Q):
         return self.module.apply({"params": params}, self._f(track, Q), self._ff(track, Q))
@@ -371,16 +347,10 @@ class Predictor(NamedTuple):
 
 
 def make_predictor(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN,
-                   norm: Norm | None = None, modes: int = 1, feedforward: bool = False,
-                   history: Sequence[int] = ()) -> Predictor:
-    """`modes`, `feedforward`, `history`: e2e_bc's control head and history lags (E2EBC); the
-    game models have none of them."""
-    if int(modes) < 1 or (kind != "e2e_bc" and (int(modes) != 1 or feedforward or tuple(history))):
-        raise ValueError(f"modes must be >= 1, and 1 without feedforward or history for {kind!r} (only e2e_bc "
-                         f"has a control head), got modes={modes!r}, feedforward={feedforward!r}, history={history!r}")
-    if tuple(history) and int(modes) != 1:
-        raise ValueError("e2e_bc's history features need one control mean (modes 1)")
-    module = make_module(kind, n_cars, hidden, int(modes), bool(feedforward), history)
-    F = n_features(n_cars, lookahead(kind)) * (1 + len(tuple(history)))
-    norm = Norm(np.zeros(F), np.ones(F)) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
-    return Predictor(kind, module, norm)
+                   norm: Norm | None = None, modes: int = 1, feedforward: bool = False) -> Predictor:
+    """`modes`, `feedforward`: e2e_bc's control head (E2EBC); the game models have neither."""
+    if int(modes) < 1 or (kind != "e2e_bc" and (int(modes) != 1 or feedforward)):
+        raise ValueError(f"modes must be >= 1, and 1 without feedforward for {kind!r} (only e2e_bc has a "
+                         f"control head), got modes={modes!r}, feedforward={feedforward!r}")
+    norm = Norm.identity_for(kind, n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
+    return Predictor(kind, make_module(kind, n_cars, hidden, int(modes), bool(feedforward)), norm)

@@ -85,7 +85,6 @@ class TrainConfig(NamedTuple):
     oversample: int = 1  # windows with the ego 0-20 m behind a rival appear this often per epoch (1 = off)
     modes: int = 1  # e2e_bc: control modes of a mixture head (networks.E2EBC; 1 = one mean, as before)
     feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
-    history: tuple = ()  # e2e_bc: lags (ticks) of its history features (networks.history_features); () = off
     plan_dt: float = 0.0  # s per plan step of the inverse game and of selection (0: the dataset's, CollectConfig.plan_dt)
 
 
@@ -137,7 +136,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     from .data.bags import load_dataset
     from ..racing_game import timing_problem
     from .data.config import CollectConfig, cost_params, race_game
-    from .data.windows import (concat_windows, epoch_order, filled_races, history_stats, interacting, make_windows,
+    from .data.windows import (concat_windows, epoch_order, filled_races, interacting, make_windows,
                                normalisation_stats, opinion_context, pad_windows, ticks_per_step)
     from .select import VAL_SEED, closed_loop_table, describe, select
     from .select import summary as selection_summary
@@ -165,14 +164,12 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
         w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
     stats = normalisation_stats(w_tr, track, n_cars, cfg.model)
-    if cfg.history:  # e2e_bc: the history features' statistics over the training races' ticks
-        stats = history_stats(stats, filled_races([episodes[i] for i in tr_ids], n_cars), track, cfg.history)
     horizon = max(cfg.horizon, cfg.window)
     if cfg.model != "e2e_bc":
         w_tr, w_va = pad_windows(w_tr, horizon), pad_windows(w_va, horizon)
     pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
                                                               np.asarray(stats["feature_std"])), cfg.modes,
-                          cfg.feedforward, cfg.history)
+                          cfg.feedforward)
     game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol, plan_dt)
     sigma = Sigma(tuple(cfg.sigma_x), tuple(cfg.sigma_u))
     mesh = make_mesh(cfg.devices)
@@ -209,20 +206,16 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     extra = None  # [len(w_tr)] bool: the interaction windows (--oversample)
 
     # neural_nod: every window carries the opinions of the race before it (OpinionContext),
-    # from the races unrolled with the current parameters (refreshed every epoch). e2e_bc with
-    # history: every window carries the states of the race's last ticks before it (the same
-    # context, without opinions). DAgger's races join `episodes` and `races`.
+    # from the races unrolled with the current parameters (refreshed every epoch).
     carry = cfg.model == "neural_nod"
-    context = cfg.carry if carry else pred.history_len
-    episodes = list(episodes)
-    races = filled_races(episodes, n_cars) if context else None  # [E, S+1, N, 4]
     if carry:
+        races = filled_races(episodes, n_cars)  # [E, S+1, N, 4]
         unroll = jax.jit(lambda p: jax.vmap(lambda Q: opinion_unroll(pred, game, p, track, Q))(races))
 
     def put(b, Z=None):
         w = to_window(b)
-        if context:
-            w = w._replace(ctx=opinion_context(races, Z, b.episode, b.start, context))
+        if Z is not None:
+            w = w._replace(ctx=opinion_context(races, Z, b.episode, b.start, cfg.carry))
         return jax.device_put(w, shard)
 
     def evaluate(p, w):
@@ -234,8 +227,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         return S / max(C, 1.0)
 
     sidecar_base = dict(
-        n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward,
-        **(dict(history=list(cfg.history)) if cfg.history else {}), cars=manifest["cars"], norm=stats,
+        n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward, cars=manifest["cars"], norm=stats,
         game=None if game is None else dict(horizon=game.horizon, max_iter=game.max_iter, tol=game.tol,
                                             opinion=game.opinion, dt=game.dt, restarts=cfg.restarts),
         cost=dict(v_scale=[ccfg.ego_v_scale, ccfg.rival_v_scale]), sigma=sigma._asdict(),
@@ -269,11 +261,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
                                 name=f"round{have_rounds}")
             have_rounds += 1
             eps = dagger_episodes(out, have_rounds, pred, jax.device_get(params), ccfg, cfg, manifest["seed"])
-            first = len(episodes)
-            episodes += eps
-            w_tr = concat_windows(w_tr, make_windows(episodes, cfg.window, cfg.stride, range(first, len(episodes))))
-            if context:
-                races = np.concatenate([races, filled_races(eps, n_cars)])
+            w_tr = concat_windows(w_tr, make_windows(eps, cfg.window, cfg.stride))
         if r > 0 and epoch == cfg.epochs + (r - 1) * cfg.dagger_epochs:
             state["bad_epochs"] = 0  # a round's patience counts from its own first epoch
         if state["bad_epochs"] >= cfg.patience:
@@ -363,15 +351,6 @@ def _hidden(text: str) -> tuple:
     return tuple(int(h) for h in text.split(","))
 
 
-def _lags(text: str) -> tuple:
-    from .networks import check_history
-
-    try:
-        return check_history([int(t) for t in text.split(",") if t.strip()])
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def build_parser() -> argparse.ArgumentParser:
     d = TrainConfig()
     ap = argparse.ArgumentParser(prog="nnod-train", description=__doc__.split("\n")[0])
@@ -417,9 +396,6 @@ def build_parser() -> argparse.ArgumentParser:
                     help="e2e_bc: control modes of a mixture head (the most probable mode drives; 1 = one mean)")
     ap.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=d.feedforward,
                     help="e2e_bc: the network gives the steering relative to the racing line's feed-forward")
-    ap.add_argument("--history", type=_lags, default=d.history, metavar="L1,L2",
-                    help="e2e_bc: also see how the features changed over these many past ticks, e.g. 5,10 "
-                         "(default: none, one state)")
     ap.add_argument("--plan-dt", type=float, default=d.plan_dt, metavar="S",
                     help="seconds per plan step of the inverse game and of selection, a whole number of control "
                          "periods (default 0: the dataset's, nnod-collect --plan-dt)")
@@ -442,7 +418,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       select_role=a.select_role, dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races,
                       dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
-                      feedforward=a.feedforward, history=a.history, plan_dt=a.plan_dt)
+                      feedforward=a.feedforward, plan_dt=a.plan_dt)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:

@@ -18,7 +18,7 @@ from .bags import Episode, bag_name, load_dataset, manifest_path, read_bag, read
 from .collect import build_parser, collect, collect_one, main
 from .config import CARS, DT_NS, FORMAT, VERSION, CollectConfig, NoisyConfig, cost_params, race_game, race_track
 from .races import demonstrator, race_draws, simulate
-from .windows import (Windows, concat_windows, epoch_order, filled_races, history_stats, interacting, make_windows,
+from .windows import (Windows, concat_windows, epoch_order, filled_races, interacting, make_windows,
                       normalisation_stats, opinion_context, pad_windows, ticks_per_step)
 
 __all__ = [
@@ -26,5 +26,5 @@ __all__ = [
     "race_track", "race_draws", "demonstrator", "simulate", "Episode", "bag_name", "write_bag", "read_bag",
     "manifest_path", "read_manifest", "load_dataset", "collect_one", "collect", "build_parser", "main", "Windows",
     "make_windows", "concat_windows", "pad_windows", "filled_races", "opinion_context", "normalisation_stats",
-    "history_stats", "interacting", "epoch_order", "ticks_per_step",
+    "interacting", "epoch_order", "ticks_per_step",
 ]

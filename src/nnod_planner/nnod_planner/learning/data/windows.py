@@ -115,10 +115,11 @@ def epoch_order(n: int, rng: np.random.Generator, extra: np.ndarray | None = Non
 
 
 def concat_windows(a: Windows, b: Windows) -> Windows:
-    """The windows of a then b; both index one episode list (make_windows' episode_ids)."""
+    """The windows of a then b (b's episode indices shifted past a's)."""
+    off = int(a.episode.max()) + 1 if len(a) else 0
     cat = lambda f: np.concatenate([getattr(a, f), getattr(b, f)])
-    return Windows(cat("x"), cat("mask_x"), cat("u"), cat("mask_u"), cat("episode"), cat("start"),
-                   a.skipped + b.skipped)
+    return Windows(cat("x"), cat("mask_x"), cat("u"), cat("mask_u"), np.concatenate([a.episode, b.episode + off]),
+                   cat("start"), a.skipped + b.skipped)
 
 
 def pad_windows(w: Windows, horizon: int) -> Windows:
@@ -148,17 +149,15 @@ def filled_races(episodes: Sequence[Episode], n_cars: int = 2) -> np.ndarray:
     return X.reshape(X.shape[0], X.shape[1], n_cars, 4)
 
 
-def opinion_context(races: np.ndarray, Z: np.ndarray | None, episode, start, L: int):
+def opinion_context(races: np.ndarray, Z: np.ndarray, episode, start, L: int):
     """`inverse_game.OpinionContext` of windows (episode [B], start [B] ticks) from the filled
-    races [E, S+1, N, 4] and their unrolled opinions Z [E, S+1, N, K] (numpy arrays; None: no
-    opinions, z_hist zeros [B, N, 1], the states only, as E2E-BC's history needs). Ticks before
-    the race are its first state."""
+    races [E, S+1, N, 4] and their unrolled opinions Z [E, S+1, N, K] (numpy arrays)."""
     from ..inverse_game import OpinionContext
 
     episode, start = np.asarray(episode), np.asarray(start)
     ticks = start[:, None] - L + np.arange(L)[None]  # [B, L]
     q_hist = races[episode[:, None], np.maximum(ticks, 0)]
-    z_hist = np.zeros((len(episode), races.shape[2], 1)) if Z is None else Z[episode, np.maximum(start - L, 0)]
+    z_hist = Z[episode, np.maximum(start - L, 0)]
     return OpinionContext(z_hist, q_hist, ticks >= 0, ticks == 0, start == 0)
 
 
@@ -177,21 +176,3 @@ def normalisation_stats(windows: Windows, track, n_cars: int = 2, kind: str = "n
     return dict(feature_mean=f.mean(0).tolist(), feature_std=np.maximum(f.std(0), std_floor(n_cars, ahead)).tolist(),
                 u_mean=np.nanmean(u, 0).tolist(), u_std=np.nanstd(u, 0).tolist(),
                 windows=int(len(windows)), states=int(Q.shape[0]))
-
-
-def history_stats(stats: dict, races: np.ndarray, track, history) -> dict:
-    """`normalisation_stats` of E2E-BC (`stats`) extended to its history features
-    (`networks.history_features`, lags `history` in ticks) over every tick of the filled races
-    [E, S+1, N, 4] (ticks before a race are its first state): the current features keep their
-    statistics, each lag's feature changes their own."""
-    from ..networks import features, std_floor
-
-    E, S1, N, _ = races.shape
-    f = np.asarray(jax.jit(jax.vmap(lambda Q: features(track, Q, True)))(jnp.asarray(races)))  # [E, S+1, F]
-    mean, std = list(stats["feature_mean"]), list(stats["feature_std"])
-    for lag in history:
-        past = f[:, np.maximum(np.arange(S1) - int(lag), 0)]
-        d = (f - past).reshape(-1, f.shape[-1])
-        mean += d.mean(0).tolist()
-        std += np.maximum(d.std(0), 0.1 * std_floor(N, True)).tolist()
-    return dict(stats, feature_mean=mean, feature_std=std, history=list(history))
