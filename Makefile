@@ -69,6 +69,10 @@ eval: $(STAMP)
 	  --no-progress --json docs/results/heldout/eval_id_100_trialseed1.json
 	$(VENV)/bin/nnod-eval --setting id --methods neural_nod,mlp_ig,e2e_bc,game --trials 50 --batch 10 --duration 20 --seed 0 \
 	  --track random:101 --no-progress --json docs/results/heldout/eval_id_50_random101.json  # held out: other starts, an unseen circuit
+	for t in Monza Spa; do \
+	  $(VENV)/bin/nnod-eval --setting id --methods neural_nod,mlp_ig,e2e_bc,game --trials 50 --batch 10 --duration 20 --seed 0 \
+	    --track $$t --no-progress --json docs/results/heldout/eval_id_50_$$(echo $$t | tr A-Z a-z).json || exit 1; \
+	done  # held out: two real circuits no model was trained or selected on
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods game --scales 0.7,1.0 --random 20 --json docs/results/laps_game.json --no-progress  # resumable
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods neural_nod,mlp_ig,e2e_bc --scales 0.7 --random 0 --json docs/results/laps_learned.json --no-progress
