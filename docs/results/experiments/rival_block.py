@@ -7,7 +7,10 @@ weight each learner predicts (Neural NOD: costs.opinion_weights of the carried z
 theta = h(x)), averaged over the race's ticks, with the truth. Writes rival_block[_TAG].json
 and rival_block[_TAG].txt (CHECKPOINT_DIR: one with neural_nod/ and mlp_ig/; default the shipped).
 
-  .venv/bin/python docs/results/experiments/rival_block.py [N] [CHECKPOINT_DIR TAG]
+  .venv/bin/python docs/results/experiments/rival_block.py [N] [CHECKPOINT_DIR TAG [PLAN_DT]]
+
+PLAN_DT (s): the plan step of the expert's and the rival's games (default 0.1, the step of the
+committed 2026-12-21 results; the planners' default since is defaults.PLAN_DT = 0.2).
 """
 import json
 import pathlib
@@ -39,7 +42,7 @@ def main():
     tag = f"_{sys.argv[3]}" if len(sys.argv) > 3 else ""
     track = trk.load_track("default")
     cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
-    game = RacingGame(n_cars=2, horizon=21)
+    game = RacingGame(n_cars=2, horizon=21, dt=float(sys.argv[4]) if len(sys.argv) > 4 else 0.1)
     rival = game_policy(game, 1, None, cost)
     q0s, thetas, blocks = draw_trials(0, n, track, "id", 2)
     q0s, thetas = q0s.astype(jnp.float64), thetas.astype(jnp.float64)
