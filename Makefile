@@ -48,7 +48,9 @@ bench: $(STAMP)
 EVAL := $(VENV)/bin/nnod-eval --trials 100 --batch 10 --duration 20 --seed 0 --no-progress
 eval: $(STAMP)
 	$(EVAL) --setting id --methods neural_nod,expert,game,nod_prior,neural_nod_unguarded,mlp_ig,e2e_bc --json docs/results/eval_id_100.json
+	$(EVAL) --setting id --methods option_search --json docs/results/option_search/eval_id_100.json  # ours only: beside the id table
 	$(EVAL) --setting ood --methods neural_nod,mlp_ig,e2e_bc,game,expert --json docs/results/eval_ood_100.json
+	$(EVAL) --setting ood --methods option_search --json docs/results/option_search/eval_ood_100.json
 	$(EVAL) --setting bc_rival --methods neural_nod,mlp_ig,e2e_bc,game --json docs/results/eval_bc_rival_100.json
 	$(EVAL) --setting noisy_data --methods neural_nod,mlp_ig,e2e_bc --json docs/results/eval_noisy_data_100.json
 	for s in 1 2; do \
@@ -73,12 +75,16 @@ eval: $(STAMP)
 	  $(VENV)/bin/nnod-eval --setting id --methods neural_nod,mlp_ig,e2e_bc,game --trials 50 --batch 10 --duration 20 --seed 0 \
 	    --track $$t --no-progress --json docs/results/heldout/eval_id_50_$$(echo $$t | tr A-Z a-z).json || exit 1; \
 	done  # held out: two real circuits no model was trained or selected on
+	$(VENV)/bin/nnod-eval --setting id --methods option_search --trials 50 --batch 10 --duration 20 --seed 0 --track Monza \
+	  --no-progress --json docs/results/option_search/eval_id_50_monza.json
 	$(VENV)/bin/nnod-indecision --out docs/results/indecision.png
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods game --scales 0.7,1.0 --random 20 --json docs/results/laps_game.json --no-progress  # resumable
 	$(VPY) -m nnod_planner.evaluation.lap_table --methods neural_nod,mlp_ig,e2e_bc --scales 0.7 --random 0 --json docs/results/laps_learned.json --no-progress
 	for m in game neural_nod mlp_ig e2e_bc; do \
 	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --json docs/results/endurance_thunderhill_$$m.json --out-dir docs/results || exit 1; \
 	done
+	$(VENV)/bin/nnod-endurance --track thunderhill --method option_search \
+	  --json docs/results/option_search/endurance_thunderhill_option_search.json --out-dir docs/results/option_search
 	for m in game neural_nod mlp_ig e2e_bc; do for k in 0 1 2; do \
 	  $(VENV)/bin/nnod-endurance --track thunderhill --method $$m --rival-draw $$k --out-dir docs/results/endurance_drawn \
 	    --json docs/results/endurance_drawn/endurance_thunderhill_$${m}_draw$$k.json || exit 1; \

@@ -110,7 +110,7 @@ def test_learned_methods_load_checkpoints(tmp_path):
     from nnod_planner.racing_game import RacingGame
 
     game = RacingGame()
-    for kind in ("neural_nod", "mlp_ig", "e2e_bc"):
+    for kind in ("neural_nod", "mlp_ig", "e2e_bc", "option_search"):
         pol = METHODS[kind](game, 0, EvalContext())
         assert callable(pol.init) and callable(pol.act)
     pol = bc_rival(game, EvalContext())  # the bc_rival setting's rival ships too
@@ -122,6 +122,8 @@ def test_learned_methods_load_checkpoints(tmp_path):
     blob.write_bytes(blob.read_bytes()[:-10])
     with pytest.raises(MethodUnavailable, match="sha256"):
         METHODS["mlp_ig"](game, 0, EvalContext(checkpoint_dir=str(tmp_path)))
+    with pytest.raises(MethodUnavailable, match="option_search.*MLP-IG.*sha256"):  # its rival model
+        METHODS["option_search"](game, 0, EvalContext(checkpoint_dir=str(tmp_path)))
     assert main(["--setting", "noisy_data", "--methods", "mlp_ig", "--trials", "2", "--checkpoint-dir", str(tmp_path)]) == 2
     assert main(["--setting", "bc_rival", "--methods", "mlp_ig", "--trials", "2", "--checkpoint-dir", str(tmp_path)]) == 2
     assert main(["--methods", "nope"]) == 2

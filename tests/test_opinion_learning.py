@@ -227,3 +227,23 @@ def test_dagger_labels_are_the_experts_controls_on_the_policys_states(track):
         u, mem, _ = act(mem, st)
         np.testing.assert_allclose(np.asarray(res.info[0][k]), np.asarray(u), atol=1e-6)
     assert np.abs(np.asarray(res.u[:, 0]) - np.asarray(res.info[0])).max() > 1e-3  # the two differ
+
+
+def test_option_search_is_the_expert_with_a_rival_model(track):
+    """learning.expert.option_search_policy: with a rival model that returns the rival's true
+    weights it drives exactly as the expert; it reads no params (a race that hands it other
+    weights drives the same); with another rival model it drives differently."""
+    from nnod_planner.learning.expert import expert_policy, option_search_policy
+
+    game = RacingGame(n_cars=2, horizon=6, max_iter=3)
+    cost = CostParams(v_scale=jnp.array([0.7, 0.55]))
+    q0 = grid_start(track, 100.0, jnp.array([0.0, 12.0]), jnp.array([0.5, -0.5]), jnp.array([14.0, 13.0]))
+    th = jnp.asarray(np.array([[0, 0, 1.0, 0], [10.0, 0.5, 0, 0]]))
+    rival = game_policy(game, 1, None, cost)
+    race = lambda ego, p: run_race(track, q0, (ego, rival), 8, params=(p, th)).q[:, 0]
+    ex = race(expert_policy(game, cost), th)
+    truth = option_search_policy(game, lambda track, q: th, cost)
+    np.testing.assert_array_equal(np.asarray(race(truth, None)), np.asarray(ex))
+    np.testing.assert_array_equal(np.asarray(race(truth, th * 3.0)), np.asarray(ex))
+    other = option_search_policy(game, lambda track, q: th.at[1, 0].set(0.0).at[1, 1].set(2.0), cost)
+    assert np.abs(np.asarray(race(other, None)) - np.asarray(ex)).max() > 1e-3

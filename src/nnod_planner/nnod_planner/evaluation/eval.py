@@ -20,6 +20,8 @@ Methods (METHODS, each `(game, car, ctx) -> Policy`):
   nod_prior   the untrained Neural NOD (its prior: the fixed-weight game's weights as a stable
               opinion equilibrium, networks.prior_params): what neural_nod is without learning
   expert      the demonstrator (learning.expert): it knows the rival's weights; the ceiling
+  option_search  the expert's option search without its knowledge: the rival's rows from the
+              trained MLP-IG at the current state (learning.expert.option_search_policy)
 --start settled keeps each trial's rival and weights but starts the ego settled behind it (10 m,
 both on the racing line at the rival's speed: scenario.settled_start), which measures passing from
 following, the endurance lap's skill; --ego-circles N gives every ego planner's game N collision
@@ -118,8 +120,8 @@ def main(argv=None) -> int:
         print(f"{prog}: unknown method(s) {unknown}; choose from {', '.join(METHODS)}", file=sys.stderr)
         return 2
     if args.ros and any(m not in ROS_POLICY for m in methods):
-        print(f"{prog}: --ros races {', '.join(ROS_POLICY)} only (the expert and the untrained prior run "
-              f"headless)", file=sys.stderr)
+        print(f"{prog}: --ros races {', '.join(ROS_POLICY)} only (the expert, the option search and the "
+              f"untrained prior run headless)", file=sys.stderr)
         return 2
 
     from race_sim.jax_setup import configure

@@ -94,6 +94,23 @@ def _expert(game, car, ctx: EvalContext):
     return expert_policy(game._replace(stall_stop=SCENARIO_STALL_STOP), ctx.cost)
 
 
+def _option_search(game, car, ctx: EvalContext):
+    """The expert's option search (learning.expert.option_search_policy: one game per option set
+    every tick, the plan that leads most without coming close) with the rival modelled by the
+    trained MLP-IG at the current state, not by its true weights: no privileged information."""
+    from ..learning.checkpoint import CheckpointError
+    from ..learning.expert import option_search_policy
+    from ..learning.learned_policy import load_model
+
+    if car != 0:
+        raise MethodUnavailable("the option search drives the ego (car 0) only")
+    try:
+        pred, params, _ = load_model("mlp_ig", method_checkpoint("mlp_ig", ctx), plan_dt=game.dt)
+    except CheckpointError as e:
+        raise MethodUnavailable(f"method 'option_search' (its rival model is MLP-IG): {e}") from None
+    return option_search_policy(game, lambda track, q: pred.theta(params, track, q), ctx.cost)
+
+
 def _nod_prior(game, car, ctx: EvalContext):
     """The untrained Neural NOD: its exact prior (`networks.prior_params`, output layers zero,
     so the network size and normalisation do not matter), opinions carried, guard on."""
@@ -115,6 +132,7 @@ METHODS: dict[str, Callable] = {
     "game": _game,
     "nod_prior": _nod_prior,
     "expert": _expert,
+    "option_search": _option_search,
 }
 # Methods whose policy params are the rival's true weights theta_r (privileged information);
 # every other ego ignores its params.
@@ -128,5 +146,8 @@ def method_label(name: str, ctx: EvalContext) -> str:
         return "game (fixed weights, overtake 2)"
     if name == "expert":
         return "expert (knows the rival's weights; the demonstrator)"
+    if name == "option_search":
+        where = "shipped" if not ctx.checkpoint_dir else ctx.checkpoint_dir
+        return f"option search (the expert's, the rival modelled by MLP-IG, {where}{'/' + ctx.subdir if ctx.subdir else ''} checkpoint)"
     where = "shipped" if not ctx.checkpoint_dir else ctx.checkpoint_dir
     return f"{name} ({where}{'/' + ctx.subdir if ctx.subdir else ''} checkpoint)"

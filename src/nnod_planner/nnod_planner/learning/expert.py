@@ -128,3 +128,22 @@ def expert_policy(game: RacingGame, cost: CostParams = CostParams(), cfg: Expert
         return u, (U_next, new, J), info
 
     return Policy(init, act)
+
+
+def option_search_policy(game: RacingGame, rival_model, cost: CostParams = CostParams(),
+                         cfg: ExpertConfig = ExpertConfig()) -> Policy:
+    """The expert's option search without its privileged knowledge, as a Policy of car 0 that
+    reads no params: the rival rows of every option game come from `rival_model(track, q)` ->
+    theta [N, K] at the current state q [N, 4] (only rows 1: are used) instead of the rival's
+    true weights. With a model that returns the truth it is the expert, bit for bit. It solves
+    len(cfg.options) games per tick, as the expert does (docs/results/experiments/block_profile/)."""
+    ex = expert_policy(game, cost, cfg)
+
+    def init(_, q0, track):
+        return ex.init(None, q0, track)
+
+    def act(_, mem, state, track):
+        qs = jnp.where(jnp.isfinite(state.q), state.q, 0.0)
+        return ex.act(rival_model(track, qs), mem, state, track)
+
+    return Policy(init, act)
