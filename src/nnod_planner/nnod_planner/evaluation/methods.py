@@ -146,8 +146,7 @@ def method_label(name: str, ctx: EvalContext) -> str:
         return "game (fixed weights, overtake 2)"
     if name == "expert":
         return "expert (knows the rival's weights; the demonstrator)"
+    where = ("shipped" if not ctx.checkpoint_dir else ctx.checkpoint_dir) + (f"/{ctx.subdir}" if ctx.subdir else "")
     if name == "option_search":
-        where = "shipped" if not ctx.checkpoint_dir else ctx.checkpoint_dir
-        return f"option search (the expert's, the rival modelled by MLP-IG, {where}{'/' + ctx.subdir if ctx.subdir else ''} checkpoint)"
-    where = "shipped" if not ctx.checkpoint_dir else ctx.checkpoint_dir
-    return f"{name} ({where}{'/' + ctx.subdir if ctx.subdir else ''} checkpoint)"
+        return f"option search (the expert's, the rival modelled by MLP-IG, {where} checkpoint)"
+    return f"{name} ({where} checkpoint)"
