@@ -35,30 +35,22 @@ from race_sim.track import load_track  # noqa: E402
 SCALE = np.array([[1.0, 1.0, 1.0, 1.0], [10.0, 1.0, 1.0, 1.0]])
 
 
-def main():
-    ref = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "runs/carry/setmlp/mlp_ig")
-    out = pathlib.Path(sys.argv[2] if len(sys.argv) > 2 else "runs/wclone")
-    data = pathlib.Path("bags/expert")
-    manifest, episodes = load_dataset(data)
+def expert_ticks(data, manifest, episodes, ids):
+    """(X [M, N, 4], T [M, N, K]): the states and recorded weights of every tick of races `ids`."""
     races = sorted(manifest["races"].values(), key=lambda r: r["index"])
-    ck = load_checkpoint(ref, "mlp_ig")
-    pred = ck.predictor()
-    track = load_track(manifest["config"]["track"])
-    tr_ids, va_ids = split_episodes(len(episodes), 0.2, 0)
     S = episodes[0].u.shape[0]
+    X, T = [], []
+    for i in ids:
+        th = recorded_weights(data / races[i]["bag"], S)
+        x = episodes[i].x[:-1].reshape(S, 2, 4)
+        ok = np.isfinite(th).all(axis=(1, 2)) & np.isfinite(x).all(axis=(1, 2))
+        X.append(x[ok]), T.append(th[ok])
+    return jnp.asarray(np.concatenate(X)), jnp.asarray(np.concatenate(T))
 
-    def samples(ids):
-        X, T = [], []
-        for i in ids:
-            th = recorded_weights(data / races[i]["bag"], S)
-            x = episodes[i].x[:-1].reshape(S, 2, 4)
-            ok = np.isfinite(th).all(axis=(1, 2)) & np.isfinite(x).all(axis=(1, 2))
-            X.append(x[ok]), T.append(th[ok])
-        return jnp.asarray(np.concatenate(X)), jnp.asarray(np.concatenate(T))
 
-    Xtr, Ttr = samples(tr_ids)
-    Xva, Tva = samples(va_ids)
-    print(f"{len(Xtr)} training ticks, {len(Xva)} validation ticks", flush=True)
+def fit(pred, track, Xtr, Ttr, Xva, Tva, seed=0, epochs=60, patience=5):
+    """The regression of the module docstring from a fresh init -> (best params, best val loss,
+    history); X [M, N, 4] states, T [M, N, K] recorded weights."""
     mask = jnp.asarray(option_mask(2))
     scale = jnp.asarray(SCALE)
 
@@ -67,7 +59,7 @@ def main():
         r = jnp.where(mask, (th - T) / scale, 0.0)
         return jnp.sum(r * r) / (X.shape[0] * jnp.sum(mask))
 
-    params = pred.init(jax.random.PRNGKey(0))
+    params = pred.init(jax.random.PRNGKey(seed))
     tx = optax.adamw(1e-3, weight_decay=1e-4)
     opt = tx.init(params)
 
@@ -78,11 +70,11 @@ def main():
         return optax.apply_updates(params, upd), opt, v
 
     val = jax.jit(loss)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     best, best_val, bad, hist = params, float(val(params, Xva, Tva)), 0, []
     print(f"epoch 0: val {best_val:.4f}", flush=True)
     t0 = time.perf_counter()
-    for epoch in range(1, 61):
+    for epoch in range(1, epochs + 1):
         perm = rng.permutation(len(Xtr))
         tl = []
         for k in range(0, len(perm) - 255, 256):
@@ -96,8 +88,24 @@ def main():
             best, best_val, bad = params, v, 0
         else:
             bad += 1
-            if bad >= 5:
+            if bad >= patience:
                 break
+    return best, best_val, hist
+
+
+def main():
+    ref = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "runs/carry/setmlp/mlp_ig")
+    out = pathlib.Path(sys.argv[2] if len(sys.argv) > 2 else "runs/wclone")
+    data = pathlib.Path("bags/expert")
+    manifest, episodes = load_dataset(data)
+    ck = load_checkpoint(ref, "mlp_ig")
+    pred = ck.predictor()
+    track = load_track(manifest["config"]["track"])
+    tr_ids, va_ids = split_episodes(len(episodes), 0.2, 0)
+    Xtr, Ttr = expert_ticks(data, manifest, episodes, tr_ids)
+    Xva, Tva = expert_ticks(data, manifest, episodes, va_ids)
+    print(f"{len(Xtr)} training ticks, {len(Xva)} validation ticks", flush=True)
+    best, best_val, hist = fit(pred, track, Xtr, Ttr, Xva, Tva)
     side = {k: v for k, v in ck.config.items() if k not in ("sha256", "format", "version", "model", "params_file",
                                                              "selection")}
     side["summary"] = dict(best_val=best_val, note="weight cloning (docs/results/experiments/block_profile/wclone.py): "
