@@ -243,7 +243,8 @@ def test_option_search_is_the_expert_with_a_rival_model(track):
     race = lambda ego, p: run_race(track, q0, (ego, rival), 8, params=(p, th)).q[:, 0]
     ex = race(expert_policy(game, cost), th)
     truth = option_search_policy(game, lambda track, q: th, cost)
-    np.testing.assert_array_equal(np.asarray(race(truth, None)), np.asarray(ex))
+    # params of one pytree structure, so that the two races share one compile
+    np.testing.assert_array_equal(np.asarray(race(truth, jnp.zeros_like(th))), np.asarray(ex))
     np.testing.assert_array_equal(np.asarray(race(truth, th * 3.0)), np.asarray(ex))
     other = option_search_policy(game, lambda track, q: th.at[1, 0].set(0.0).at[1, 1].set(2.0), cost)
-    assert np.abs(np.asarray(race(other, None)) - np.asarray(ex)).max() > 1e-3
+    assert np.abs(np.asarray(race(other, th)) - np.asarray(ex)).max() > 1e-3
