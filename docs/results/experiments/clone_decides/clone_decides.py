@@ -2,7 +2,8 @@
 warm-started option games are solved (the rival's row from the inverse-game MLP-IG of IG_DIR), and
 the option played is the one whose ego weights are nearest to the weight clone's (CLONE_DIR)
 predicted ego row. clone_snapped: one warm-started game per tick with that option's weights.
-Registers both methods and runs nnod-eval.
+ig_snapped: the same with IG_DIR's own
+ego row. Registers the methods and runs nnod-eval.
 
   .venv/bin/python docs/results/experiments/clone_decides/clone_decides.py IG_DIR CLONE_DIR -- NNOD_EVAL_ARGS...
 """
@@ -103,7 +104,12 @@ def main():
         return clone_snapped_policy(game, ctx.cost, lambda track, q: p_r.theta(w_r, track, q),
                                     lambda track, q: p_c.theta(w_c, track, q)[0, :4])
 
-    methods.METHODS.update(clone_decides=clone_decides, clone_snapped=clone_snapped)
+    def ig_snapped(game, car, ctx):  # the inverse-game MLP-IG's own ego row, snapped
+        p_r, w_r, _ = load_model("mlp_ig", ig, plan_dt=game.dt)
+        return clone_snapped_policy(game, ctx.cost, lambda track, q: p_r.theta(w_r, track, q),
+                                    lambda track, q: p_r.theta(w_r, track, q)[0, :4])
+
+    methods.METHODS.update(clone_decides=clone_decides, clone_snapped=clone_snapped, ig_snapped=ig_snapped)
     return nnod_eval.main(rest)
 
 
