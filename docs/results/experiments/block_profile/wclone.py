@@ -9,7 +9,7 @@ slots and 10 for the rival's block; AdamW 1e-3, weight decay 1e-4, batch 256, ea
 (patience 5) on the validation races (the 80/20 split of nnod-train, seed 0). Writes an mlp_ig
 checkpoint to OUT/mlp_ig.
 
-  .venv/bin/python docs/results/experiments/block_profile/wclone.py [REF] [OUT]
+  .venv/bin/python docs/results/experiments/block_profile/wclone.py [REF] [OUT] [SEED]
 """
 import json
 import pathlib
@@ -96,6 +96,7 @@ def fit(pred, track, Xtr, Ttr, Xva, Tva, seed=0, epochs=60, patience=5):
 def main():
     ref = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "runs/carry/setmlp/mlp_ig")
     out = pathlib.Path(sys.argv[2] if len(sys.argv) > 2 else "runs/wclone")
+    seed = int(sys.argv[3]) if len(sys.argv) > 3 else 0  # init and batch order
     data = pathlib.Path("bags/expert")
     manifest, episodes = load_dataset(data)
     ck = load_checkpoint(ref, "mlp_ig")
@@ -105,7 +106,7 @@ def main():
     Xtr, Ttr = expert_ticks(data, manifest, episodes, tr_ids)
     Xva, Tva = expert_ticks(data, manifest, episodes, va_ids)
     print(f"{len(Xtr)} training ticks, {len(Xva)} validation ticks", flush=True)
-    best, best_val, hist = fit(pred, track, Xtr, Ttr, Xva, Tva)
+    best, best_val, hist = fit(pred, track, Xtr, Ttr, Xva, Tva, seed=seed)
     side = {k: v for k, v in ck.config.items() if k not in ("sha256", "format", "version", "model", "params_file",
                                                              "selection")}
     side["summary"] = dict(best_val=best_val, note="weight cloning (docs/results/experiments/block_profile/wclone.py): "
