@@ -108,7 +108,9 @@ def _option_search(game, car, ctx: EvalContext):
         pred, params, _ = load_model("mlp_ig", method_checkpoint("mlp_ig", ctx), plan_dt=game.dt)
     except CheckpointError as e:
         raise MethodUnavailable(f"method 'option_search' (its rival model is MLP-IG): {e}") from None
-    return option_search_policy(game, lambda track, q: pred.theta(params, track, q), ctx.cost)
+    # the expert's solver rule (_expert), whatever the ego planners' --stall-stop
+    return option_search_policy(game._replace(stall_stop=SCENARIO_STALL_STOP),
+                                lambda track, q: pred.theta(params, track, q), ctx.cost)
 
 
 def _nod_prior(game, car, ctx: EvalContext):
