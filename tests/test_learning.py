@@ -188,6 +188,34 @@ def test_masked_entries_contribute_nothing(block_problem, track):
         D.make_windows([ep], 4, 2)
 
 
+def test_weight_error_scores_the_ego_row_against_the_recorded_weights(track):
+    """`inverse_game.weight_error` (nnod-train --weight-loss): the squared error of the 4 ego
+    weights at each window's first tick against the recorded ones; windows without a recorded
+    ego row count nothing; its gradient pulls the weights to the recorded ones."""
+    base = default_weights(2)
+    base[0, :4] = (2.0, 0.0, 0.0, 0.0)
+    model = ig.ConstantWeights(base, ((0, 2),))  # the ego's inside weight free
+    rec = np.full((3, 2, 4), np.nan)
+    rec[0, 0], rec[1, 0] = (2.0, 0.0, 3.0, 0.0), (3.0, 0.0, 0.0, 3.0)
+    rec[:2, 1] = base[1]  # the rival row does not enter
+    rec[1, 1, 0] = 99.0
+    B, T = 3, 4
+    q0 = grid_start(track, 100.0, jnp.array([0.0, 10.0]), jnp.zeros(2), jnp.array([15.0, 14.0]))
+    x = np.tile(np.asarray(q0).reshape(1, 1, 8), (B, T + 1, 1))
+    w = ig.Window(jnp.asarray(x), jnp.ones((B, T + 1, 8), bool), jnp.zeros((B, T, 2, 2)),
+                  jnp.zeros((B, T, 2, 2), bool), theta=jnp.asarray(rec))
+    f = jax.jit(lambda p: ig.weight_error(model, None, p, track, w))
+    v = 1.0
+    sse, n = f(model.init(v))
+    assert float(n) == 8.0  # two recorded windows, 4 ego slots each
+    np.testing.assert_allclose(float(sse), (v - 3) ** 2 + (1 + v ** 2 + 9), rtol=1e-12)
+    g = jax.jit(jax.grad(lambda p: f(p)[0]))(model.init(v))["theta"]
+    np.testing.assert_allclose(np.asarray(g), [2 * (v - 3) + 2 * v], rtol=1e-12)
+    sse0, n0 = jax.jit(lambda p: ig.weight_error(model, None, p, track, w._replace(theta=jnp.full((B, 2, 4), jnp.nan))))(
+        model.init(v))
+    assert float(sse0) == 0.0 and float(n0) == 0.0
+
+
 def test_windows_of_longer_plan_steps_sample_the_recorded_ticks():
     """every = 2 (0.2 s plan steps over 0.1 s ticks): a window of L steps holds the states of
     ticks k, k + 2, ..., k + 2 L and the controls of ticks k, k + 2, ...; starts every `stride`
@@ -354,6 +382,10 @@ def test_noisy_observation_model_becomes_masks(tmp_path):
     err = np.where(ep.mask_x, ep.x - q.reshape(S + 1, 8), 0.0)
     assert 0 < np.abs(err).max() < 1.0, "observation noise, small"
     np.testing.assert_array_equal(ep.u[ep.mask_u], race["u"][ep.mask_u])
+    # the recorded weights are read back on the ticks that were kept, NaN on the dropped ones
+    rec = np.isfinite(ep.theta).all(axis=(1, 2))
+    assert rec.any() and not rec.all() and (rec <= ep.mask_x[:-1].any(1)).all()
+    np.testing.assert_array_equal(ep.theta[rec], race["theta"][rec])
     # a reverse-gear control (stall manoeuvre) is recorded as such and read back as missing
     race["reverse"] = np.zeros((S, 2), bool)
     race["reverse"][3:6, 0] = True
@@ -407,6 +439,7 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
         np.testing.assert_allclose(np.asarray(states[0].position).reshape(2, 8)[:, :4], np.asarray(entry["q0"]))
     _, eps = D.load_dataset(out)
     assert eps[0].x.shape == (6, 8) and eps[0].mask_x.all() and eps[0].mask_u.all()
+    assert eps[0].theta.shape == (5, 2, 4) and np.isfinite(eps[0].theta).all()  # /ego/cost_weights
     stamps = {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap")}
     capsys.readouterr()
     assert D.main(args + ["--races", "2"]) == 0
@@ -435,6 +468,8 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
     for model, bad in (("mlp_ig", "0.15"), ("e2e_bc", "0.05")):  # refused before anything is compiled
         assert TR.main([*targs[:1], model, *targs[2:], "--plan-dt", bad]) == 2
         assert "plan_dt" in capsys.readouterr().err
+    assert TR.main(targs + ["--weight-loss", "1"]) == 2  # e2e_bc has no weights: refused
+    assert "weight_loss" in capsys.readouterr().err
     assert TR.main(targs + ["--epochs", "2", "--select-races", "0"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f

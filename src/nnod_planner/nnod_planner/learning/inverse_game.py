@@ -78,6 +78,7 @@ class Window(NamedTuple):
     u_warm: jax.Array | None = None  # [T, N, 2] warm start of the forward solve (previous equilibrium)
     warm: jax.Array | None = None  # [] bool: start the forward solve from u_warm
     ctx: "OpinionContext | None" = None  # neural_nod: where the window's carried opinions come from
+    theta: jax.Array | None = None  # [N, K] the recorded weights at the first tick (NaN: none; `weight_error`)
 
 
 class OpinionContext(NamedTuple):
@@ -258,6 +259,27 @@ def opinion_inputs(pred: Predictor, game: RacingGame, params, track, Qf, ctx=Non
     if pred.kind == "mlp_ig":
         return pred.theta(params, track, Qf[0]), None
     raise ValueError(f"{pred.kind} plays no game")
+
+
+def weight_error(pred: Predictor, game: RacingGame, params, track, batch: Window):
+    """The ego's option weights as a training signal (`nnod-train --weight-loss`): over a batch
+    (leading axis B) of windows, (sse, count) of the model's 4 ego weights at each window's first
+    tick against the recorded ones (batch.theta [B, N, K], /ego/cost_weights; a window whose ego
+    row is not recorded counts 0). Neural NOD's weights are the bounded map of its carried opinions
+    (`opinion_inputs`), MLP-IG's h(x_0). Units: weight^2 and entries."""
+    from ..costs import opinion_weights
+
+    def one(w):
+        Qf = filled_states(w, pred.n_cars)
+        z, _ = opinion_inputs(pred, game, params, track, Qf, w.ctx)
+        th = opinion_weights(z) if pred.kind == "neural_nod" else z
+        rec = w.theta[0, :4]
+        ok = jnp.all(jnp.isfinite(rec))
+        r = jnp.where(ok, th[0, :4] - jnp.where(ok, rec, 0.0), 0.0)
+        return jnp.sum(r * r), 4.0 * ok
+
+    sse, n = jax.vmap(one)(batch)
+    return jnp.sum(sse), jnp.sum(n)
 
 
 class ConstantWeights(NamedTuple):

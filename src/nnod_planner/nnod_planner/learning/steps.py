@@ -34,20 +34,23 @@ def make_mesh(devices: int = 0):
     return Mesh(np.asarray(devs[:n]), ("data",))
 
 
-def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
+def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8, weight_loss: float = 0.0):
     """Jitted (train_step, eval_terms) on `mesh`: batch sharded on 'data', the rest replicated.
 
     train_step(params, opt_state, track, batch) -> (params, opt_state, loss, U [B, T, N, 2]), U the
     predicted controls (for the game models: the forward equilibrium, a warm start for the
     window's next visit, `inverse_game.Window.u_warm`);
-    eval_terms(params, track, batch) -> (sse sum, observed count).
+    eval_terms(params, track, batch) -> (sse sum, observed count), with `weight_loss` > 0
+    (sse, count, weight sse, weight count) of `inverse_game.weight_error`.
+    The loss is the NLL per observed entry, plus weight_loss x the ego weights' mean squared
+    error per recorded entry when weight_loss > 0 (the batch then carries theta).
     Both share one compiled loss-and-gradient function (the expensive compile: the forward
     solve and the differentiable LQ game); the optimiser update is a second, small jit."""
     import jax
     import optax
     from jax.sharding import NamedSharding, PartitionSpec as P
 
-    from .inverse_game import batch_loss
+    from .inverse_game import batch_loss, weight_error
 
     repl = NamedSharding(mesh, P())
     shard = NamedSharding(mesh, P("data"))
@@ -55,11 +58,15 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
     def loss_fn(params, track, batch):
         loss, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
                                         restarts=restarts, mesh=mesh)
-        return loss, (S, C, jax.lax.stop_gradient(U))
+        if weight_loss <= 0:
+            return loss, (S, C, jax.lax.stop_gradient(U))
+        Sw, Cw = weight_error(pred, game, params, track, batch)
+        return loss + weight_loss * Sw / jax.numpy.maximum(Cw, 1.0), (S, C, jax.lax.stop_gradient(U), Sw, Cw)
 
-    # ((loss, (S, C, U)), grad): U [B, ...] stays sharded like the batch it may warm-start
+    # ((loss, (S, C, U[, Sw, Cw])), grad): U [B, ...] stays sharded like the batch it may warm-start
+    aux = (repl, repl, shard) + ((repl, repl) if weight_loss > 0 else ())
     grad_fn = jax.jit(jax.value_and_grad(loss_fn, has_aux=True), in_shardings=(repl, repl, shard),
-                      out_shardings=((repl, (repl, repl, shard)), repl))
+                      out_shardings=((repl, aux), repl))
 
     def _update(params, opt_state, g):
         updates, opt_state = tx.update(g, opt_state, params)
@@ -71,23 +78,26 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8):
         # Placed as the step's outputs are, so that fresh arrays (e.g. pred.init's) and the
         # step's own outputs share one compiled executable (a no-op once they are).
         params, opt_state = jax.device_put((params, opt_state), repl)
-        (loss, (_, _, U)), g = grad_fn(params, track, batch)
+        (loss, (_, _, U, *_)), g = grad_fn(params, track, batch)
         params, opt_state = update(params, opt_state, g)
         return params, opt_state, loss, U
 
     def eval_terms(params, track, batch):
-        return grad_fn(params, track, batch)[0][1][:2]
+        a = grad_fn(params, track, batch)[0][1]
+        return a[:2] + a[3:]
 
     return train_step, eval_terms
 
 
-def to_window(w):
-    """data.windows.Windows (or a slice) -> inverse_game.Window of jnp arrays."""
+def to_window(w, theta: bool = False):
+    """data.windows.Windows (or a slice) -> inverse_game.Window of jnp arrays; with `theta`
+    also the recorded weights (`make_steps`' weight_loss)."""
     import jax.numpy as jnp
 
     from .inverse_game import Window
 
-    return Window(jnp.asarray(w.x), jnp.asarray(w.mask_x), jnp.asarray(w.u), jnp.asarray(w.mask_u))
+    th = jnp.asarray(w.theta) if theta else None
+    return Window(jnp.asarray(w.x), jnp.asarray(w.mask_x), jnp.asarray(w.u), jnp.asarray(w.mask_u), theta=th)
 
 
 def padded_batches(w, B: int):
@@ -99,9 +109,10 @@ def padded_batches(w, B: int):
         b = w.take(idx)
         if len(idx) < B:
             pad = w.take(np.zeros(B - len(idx), int))
+            th = None if b.theta is None else np.concatenate([b.theta, np.full_like(pad.theta, np.nan)])
             b = type(b)(np.concatenate([b.x, pad.x]), np.concatenate([b.mask_x, np.zeros_like(pad.mask_x)]),
                         np.concatenate([b.u, pad.u]), np.concatenate([b.mask_u, np.zeros_like(pad.mask_u)]),
-                        np.concatenate([b.episode, pad.episode]), np.concatenate([b.start, pad.start]), 0)
+                        np.concatenate([b.episode, pad.episode]), np.concatenate([b.start, pad.start]), 0, th)
         yield b
 
 

@@ -14,7 +14,9 @@ with a 10-step window) plays the game the demonstrators played and compares its 
 `--window` steps with the data (the remaining steps are masked). Optimiser: optax Adam after global-norm gradient clipping. Each epoch visits the
 training windows in a seeded order (numpy default_rng([seed, epoch])), so a resumed run
 continues exactly where it stopped. Early stopping after `--patience` epochs without a better
-validation loss; the best parameters are the checkpoint.
+validation loss; the best parameters are the checkpoint. `--weight-loss W` (game models) adds W x
+the mean squared error of the ego's 4 weights at each window's first tick against the recorded
+/ego/cost_weights (`inverse_game.weight_error`); the validation loss is then that sum too.
 
 Data parallel (`steps`): the batch axis is sharded over a 1-D mesh ('data') of `--devices`
 devices, parameters and optimiser state are replicated, so the step equals the single-device
@@ -86,6 +88,7 @@ class TrainConfig(NamedTuple):
     modes: int = 1  # e2e_bc: control modes of a mixture head (networks.E2EBC; 1 = one mean, as before)
     feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
     plan_dt: float = 0.0  # s per plan step of the inverse game and of selection (0: the dataset's, CollectConfig.plan_dt)
+    weight_loss: float = 0.0  # game models: x the ego weights' squared error against /ego/cost_weights (0 = off)
 
 
 def split_episodes(n: int, val_frac: float, seed: int) -> tuple[list, list]:
@@ -143,6 +146,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     if cfg.oversample < 1:
         raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
+    if cfg.weight_loss < 0 or (cfg.weight_loss > 0 and cfg.model == "e2e_bc"):
+        raise ValueError(f"weight_loss must be >= 0, and 0 for e2e_bc, which has no weights (got {cfg.weight_loss})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest, episodes = load_dataset(data_dir)
@@ -163,6 +168,9 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     if max_windows:
         w_tr = w_tr.take(np.arange(min(max_windows, len(w_tr))))
         w_va = w_va.take(np.arange(min(max(1, max_windows // 4), len(w_va))))
+    if cfg.weight_loss > 0 and not np.isfinite(w_tr.theta[:, 0, :4]).all(-1).any():
+        raise ValueError(f"{data_dir}: no training window starts on a recorded /ego/cost_weights; "
+                         f"--weight-loss needs a dataset recorded by nnod-collect")
     stats = normalisation_stats(w_tr, track, n_cars, cfg.model)
     horizon = max(cfg.horizon, cfg.window)
     if cfg.model != "e2e_bc":
@@ -176,7 +184,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     n_dev = mesh.devices.size
     B = max(n_dev, (min(cfg.batch, len(w_tr)) // n_dev) * n_dev)
     tx = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adamw(cfg.lr, weight_decay=cfg.weight_decay))
-    train_step, eval_terms = make_steps(pred, game, cost, sigma, tx, mesh, cfg.restarts)
+    train_step, eval_terms = make_steps(pred, game, cost, sigma, tx, mesh, cfg.restarts, cfg.weight_loss)
     repl = NamedSharding(mesh, P())
     shard = NamedSharding(mesh, P("data"))
     track_d = jax.device_put(track, repl)
@@ -213,18 +221,19 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         unroll = jax.jit(lambda p: jax.vmap(lambda Q: opinion_unroll(pred, game, p, track, Q))(races))
 
     def put(b, Z=None):
-        w = to_window(b)
+        w = to_window(b, theta=cfg.weight_loss > 0)
         if Z is not None:
             w = w._replace(ctx=opinion_context(races, Z, b.episode, b.start, cfg.carry))
         return jax.device_put(w, shard)
 
     def evaluate(p, w):
-        S = C = 0.0
+        """The training objective on windows w: NLL per observed entry (+ the weight term)."""
+        tot = np.zeros(4)
         Z = np.asarray(unroll(p)) if carry else None
         for b in padded_batches(w, B):
-            s, c = eval_terms(p, track_d, put(b, Z))
-            S, C = S + float(s), C + float(c)
-        return S / max(C, 1.0)
+            terms = eval_terms(p, track_d, put(b, Z))
+            tot[:len(terms)] += [float(t) for t in terms]
+        return tot[0] / max(tot[1], 1.0) + cfg.weight_loss * tot[2] / max(tot[3], 1.0)
 
     sidecar_base = dict(
         n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward, cars=manifest["cars"], norm=stats,
@@ -399,6 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--plan-dt", type=float, default=d.plan_dt, metavar="S",
                     help="seconds per plan step of the inverse game and of selection, a whole number of control "
                          "periods (default 0: the dataset's, nnod-collect --plan-dt)")
+    ap.add_argument("--weight-loss", type=float, default=d.weight_loss, metavar="W",
+                    help="neural_nod / mlp_ig: add W x the squared error of the ego's 4 weights at each window's "
+                         "first tick against the recorded /ego/cost_weights (the expert's option; 0 = off)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -418,7 +430,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       select_role=a.select_role, dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races,
                       dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
-                      feedforward=a.feedforward, plan_dt=a.plan_dt)
+                      feedforward=a.feedforward, plan_dt=a.plan_dt, weight_loss=a.weight_loss)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:

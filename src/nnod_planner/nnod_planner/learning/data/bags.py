@@ -142,13 +142,15 @@ def write_manifest(out: Path, m: dict) -> None:
 
 class Episode(NamedTuple):
     """One race on the 10 Hz grid; NaN where unobserved.
-    x [S+1, N*4], mask_x [S+1, N*4], u [S, N, 2], mask_u [S, N, 2]."""
+    x [S+1, N*4], mask_x [S+1, N*4], u [S, N, 2], mask_u [S, N, 2]; theta [S, N, K] the ego's
+    recorded /ego/cost_weights per tick (NaN where not recorded; None: not read)."""
 
     name: str
     x: np.ndarray
     mask_x: np.ndarray
     u: np.ndarray
     mask_u: np.ndarray
+    theta: np.ndarray | None = None
 
 
 def read_bag(path: Path | str, cars: Sequence[str] = CARS, steps: int | None = None) -> Episode:
@@ -156,19 +158,25 @@ def read_bag(path: Path | str, cars: Sequence[str] = CARS, steps: int | None = N
     steps from `steps` or the last /clock."""
     from nnod_msgs_py.bag import BagReader
     from nnod_msgs_py.topics import topic_name
-    from nnod_msgs_py.wrappers import Control, RaceState
+    from nnod_msgs_py.wrappers import Control, LabelledVector, RaceState
+
+    from ...costs import option_mask
 
     path = Path(path)
     reader = BagReader(path)
     t_state, t_clock = topic_name("race_state"), topic_name("clock")
     t_ctrl = {topic_name("control", c): i for i, c in enumerate(cars)}
-    states, ctrls, last = {}, {}, 0
-    for m in reader.messages(topics=[t_state, t_clock, *t_ctrl]):
+    t_w = topic_name("cost_weights", cars[0])
+    states, ctrls, weights, last = {}, {}, {}, 0
+    for m in reader.messages(topics=[t_state, t_clock, t_w, *t_ctrl]):
         if m.topic == t_clock:
             last = max(last, int(m.msg.clock.sec) * 10**9 + int(m.msg.clock.nanosec))
         elif m.topic == t_state:
             st = RaceState.from_msg(m.msg, m.topic)
             states[int(round(st.stamp_ns / DT_NS))] = st
+        elif m.topic == t_w:
+            lv = LabelledVector.from_msg(m.msg, m.topic)
+            weights[int(round(lv.stamp_ns / DT_NS))] = np.asarray(lv.values, float)
         else:
             c = Control.from_msg(m.msg, m.topic)
             # a reverse-gear control (a stall manoeuvre, not a move of the game) counts as missing
@@ -188,7 +196,13 @@ def read_bag(path: Path | str, cars: Sequence[str] = CARS, steps: int | None = N
     for (k, i), v in ctrls.items():
         if 0 <= k < S:
             u[k, i] = v
-    return Episode(path.stem, x, np.isfinite(x), u, np.isfinite(u))
+    mask = option_mask(N)
+    theta = np.full((S,) + mask.shape, np.nan)
+    for k, v in weights.items():
+        if 0 <= k < S and v.size == mask.sum():  # a vector of another layout counts as not recorded
+            theta[k] = 0.0  # slots no option has
+            theta[k][mask] = v
+    return Episode(path.stem, x, np.isfinite(x), u, np.isfinite(u), theta)
 
 
 def load_dataset(folder: Path | str) -> tuple[dict, list[Episode]]:

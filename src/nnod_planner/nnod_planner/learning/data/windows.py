@@ -9,13 +9,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ...costs import K_OPTIONS
 from .bags import Episode
 
 
 class Windows(NamedTuple):
     """Fixed-length windows (numpy): x [B, W+1, N*4], mask_x, u [B, W, N, 2], mask_u;
     episode [B] (index into the episode list), start [B] (first tick); skipped = windows left
-    out because some state entry is never observed in them (the game cannot be started)."""
+    out because some state entry is never observed in them (the game cannot be started);
+    theta [B, N, K] the recorded weights at the first tick (NaN where not recorded)."""
 
     x: np.ndarray
     mask_x: np.ndarray
@@ -24,6 +26,7 @@ class Windows(NamedTuple):
     episode: np.ndarray
     start: np.ndarray
     skipped: int = 0
+    theta: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -31,7 +34,7 @@ class Windows(NamedTuple):
     def take(self, idx) -> "Windows":
         idx = np.asarray(idx)
         return Windows(self.x[idx], self.mask_x[idx], self.u[idx], self.mask_u[idx], self.episode[idx],
-                       self.start[idx], 0)
+                       self.start[idx], 0, None if self.theta is None else self.theta[idx])
 
 
 def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = None,
@@ -50,7 +53,7 @@ def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = 
         raise ValueError("window length, stride and ticks per plan step must be >= 1")
     ids = range(len(episodes)) if episode_ids is None else episode_ids
     span = length * every  # ticks a window covers
-    xs, mxs, us, mus, ep, st = [], [], [], [], [], []
+    xs, mxs, us, mus, ep, st, th = [], [], [], [], [], [], []
     skipped = 0
     for e_i in ids:
         e = episodes[e_i]
@@ -68,9 +71,11 @@ def make_windows(episodes: Sequence[Episode], length: int, stride: int | None = 
             mus.append(mu)
             ep.append(e_i)
             st.append(k)
+            th.append(np.full(e.u.shape[1:2] + (K_OPTIONS,), np.nan) if e.theta is None else e.theta[k])
     if not xs:
         raise ValueError(f"no usable window of {length} steps ({span} ticks) in {len(list(ids))} episode(s)")
-    return Windows(np.stack(xs), np.stack(mxs), np.stack(us), np.stack(mus), np.asarray(ep), np.asarray(st), skipped)
+    return Windows(np.stack(xs), np.stack(mxs), np.stack(us), np.stack(mus), np.asarray(ep), np.asarray(st), skipped,
+                   np.stack(th))
 
 
 def ticks_per_step(plan_dt: float) -> int:
@@ -118,8 +123,9 @@ def concat_windows(a: Windows, b: Windows) -> Windows:
     """The windows of a then b (b's episode indices shifted past a's)."""
     off = int(a.episode.max()) + 1 if len(a) else 0
     cat = lambda f: np.concatenate([getattr(a, f), getattr(b, f)])
+    nan = lambda w: np.full(w.u.shape[:1] + w.u.shape[2:3] + (K_OPTIONS,), np.nan) if w.theta is None else w.theta
     return Windows(cat("x"), cat("mask_x"), cat("u"), cat("mask_u"), np.concatenate([a.episode, b.episode + off]),
-                   cat("start"), a.skipped + b.skipped)
+                   cat("start"), a.skipped + b.skipped, np.concatenate([nan(a), nan(b)]))
 
 
 def pad_windows(w: Windows, horizon: int) -> Windows:
@@ -133,7 +139,7 @@ def pad_windows(w: Windows, horizon: int) -> Windows:
         return w
     pad = lambda a, n: np.concatenate([a, np.zeros((B, n) + a.shape[2:], a.dtype)], 1)
     return Windows(pad(w.x, extra), pad(w.mask_x, extra), pad(w.u, extra), pad(w.mask_u, extra), w.episode,
-                   w.start, w.skipped)
+                   w.start, w.skipped, w.theta)
 
 
 def filled_races(episodes: Sequence[Episode], n_cars: int = 2) -> np.ndarray:
