@@ -468,8 +468,9 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
     for model, bad in (("mlp_ig", "0.15"), ("e2e_bc", "0.05")):  # refused before anything is compiled
         assert TR.main([*targs[:1], model, *targs[2:], "--plan-dt", bad]) == 2
         assert "plan_dt" in capsys.readouterr().err
-    assert TR.main(targs + ["--weight-loss", "1"]) == 2  # e2e_bc has no weights: refused
-    assert "weight_loss" in capsys.readouterr().err
+    for bad in (["--weight-loss", "1"], ["--model", "mlp_ig", "--weight-loss", "nan"]):  # e2e_bc has no weights
+        assert TR.main(targs + bad) == 2
+        assert "weight_loss" in capsys.readouterr().err
     assert TR.main(targs + ["--epochs", "2", "--select-races", "0"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f

@@ -146,7 +146,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     if cfg.oversample < 1:
         raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
-    if cfg.weight_loss < 0 or (cfg.weight_loss > 0 and cfg.model == "e2e_bc"):
+    if not np.isfinite(cfg.weight_loss) or cfg.weight_loss < 0 or (cfg.weight_loss > 0 and cfg.model == "e2e_bc"):
         raise ValueError(f"weight_loss must be >= 0, and 0 for e2e_bc, which has no weights (got {cfg.weight_loss})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
