@@ -49,11 +49,13 @@ def test_respawn_and_reset(tmp_path):
 
         passed = lis.wait_for(lambda: events("passed"), 120, "a respawn of the passed rival", alive=(sim,))
         assert passed[0].cars == ("rival",)
-        states = [RaceState.from_msg(m) for m in lis.get("/race/state")]
-        first = states[0]
+        # The sim publishes a tick's events before its state, on another topic: the state that
+        # flags the respawn may arrive after the event (a race seen once in a plain-clone proof).
+        flagged_states = lambda: [s for s in (RaceState.from_msg(m) for m in lis.get("/race/state"))
+                                  if int(s.status[1]) & int(CarStatus.RESPAWNED)]
+        flagged = lis.wait_for(flagged_states, 10, "a /race/state flagging the respawned rival", alive=(sim,))
+        first = RaceState.from_msg(lis.get("/race/state")[0])
         np.testing.assert_allclose(first.x, q0, atol=1e-9)  # the sim started from initial_state
-        flagged = [s for s in states if int(s.status[1]) & int(CarStatus.RESPAWNED)]
-        assert flagged, "no /race/state flagged the respawned rival"
         s_ego, _ = trk.frenet(track, jnp.asarray(flagged[0].x[:, :2]))
         gap = float(trk.wrap_ds(track, s_ego[1] - s_ego[0]))
         assert 25.0 < gap < 35.0, gap  # 30 m ahead of the ego (less what it moved in one tick)
