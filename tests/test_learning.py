@@ -361,6 +361,19 @@ def test_checkpoint_round_trip_and_clear_errors(tmp_path, track):
     (tmp_path / "c" / "model.json").unlink()
     with pytest.raises(TR.CheckpointError, match="missing"):
         TR.load_checkpoint(tmp_path / "c")
+    # The NOD prior is part of the model: read back from the sidecar, a bad one refused.
+    pn = make_predictor("neural_nod", 2, (8, 8), nod_prior="neutral")
+    TR.save_checkpoint(tmp_path / "n", "neural_nod", params, dict(side, nod_prior="neutral"))
+    ckn = TR.load_checkpoint(tmp_path / "n")
+    assert ckn.predictor().module.prior == "neutral"
+    zn = np.asarray(ckn.predictor().z0(ckn.params, track, q0))
+    np.testing.assert_allclose(zn, np.asarray(pn.z0(params, track, q0)), atol=1e-6)
+    assert np.abs(zn - np.asarray(z0(params, q0))).max() > 0.5  # another prior than the first checkpoint's
+    s = json.loads((tmp_path / "n" / "model.json").read_text())
+    s["nod_prior"] = "decided"
+    (tmp_path / "n" / "model.json").write_text(json.dumps(s))
+    with pytest.raises(TR.CheckpointError, match="bad model config.*nod_prior"):
+        TR.load_checkpoint(tmp_path / "n")
 
 
 def test_noisy_observation_model_becomes_masks(tmp_path):
@@ -471,6 +484,8 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
     for bad in (["--weight-loss", "1"], ["--model", "mlp_ig", "--weight-loss", "nan"]):  # e2e_bc has no weights
         assert TR.main(targs + bad) == 2
         assert "weight_loss" in capsys.readouterr().err
+    assert TR.main([*targs[:1], "mlp_ig", *targs[2:], "--nod-prior", "neutral"]) == 2  # only neural_nod has a NOD
+    assert "nod_prior" in capsys.readouterr().err
     assert TR.main(targs + ["--epochs", "2", "--select-races", "0"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f

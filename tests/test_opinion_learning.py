@@ -8,6 +8,7 @@ import pytest
 
 from nnod_planner.costs import (CostParams, GameArgs, _term_layout, _weight_bounds, opinion_weights, option_mask, racing_cost,
                                 weight_opinions)
+from nnod_planner import nod as nodm
 from nnod_planner.ilq_game import quadratize
 from nnod_planner.learning import data as D
 from nnod_planner.learning import inverse_game as ig
@@ -95,6 +96,39 @@ def test_training_and_deployment_share_one_opinion_rollout(track):
     zc = jax.vmap(lambda c, q: ig.carried_opinions(pred, ig_game, params, track, c, q))(
         jax.tree_util.tree_map(jnp.asarray, ctx), jnp.asarray(races[0, starts]))
     np.testing.assert_allclose(np.asarray(zc), Z_train[starts], atol=1e-9, rtol=0)
+
+
+def test_neutral_prior_starts_undecided_and_its_branches_are_the_expert_options(track):
+    """The neutral NOD prior: the ego's options at z = 0 with b = 0 (an equilibrium) and lam =
+    NEUTRAL_LAM; the stable branches of z = lam tanh z map to the expert's option values (on) and
+    to nearly 0 (off); a small bias commits the carried opinion to its branch."""
+    from nnod_planner.learning.expert import EXPERT_OPTIONS
+    from nnod_planner.learning.networks import NEUTRAL_LAM
+
+    pred = make_predictor("neural_nod", 2, (8, 8), nod_prior="neutral")
+    p0 = prior_params(pred.init(jax.random.PRNGKey(0), jnp.float64))
+    q = grid_start(track, 500.0, jnp.array([0.0, 10.0]), jnp.array([0.0, 0.0]), jnp.array([14.0, 14.0]))
+    eta = pred.eta(p0, track, q[None])
+    np.testing.assert_allclose(np.asarray(eta.lam), [NEUTRAL_LAM], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(eta.b)[0, 0, :4], 0.0, atol=1e-9)
+    zp = np.asarray(pred.z0(p0, track, q))
+    np.testing.assert_allclose(zp[0, :4], 0.0, atol=1e-12)
+    np.testing.assert_allclose(zp[1], prior_opinions(2)[1], atol=1e-9)  # the rival's row as in the game prior
+    zs = 3.0
+    for _ in range(100):  # the stable branch of z = lam tanh z (d = alpha = 1)
+        zs = NEUTRAL_LAM * np.tanh(zs)
+    on = np.asarray(opinion_weights(jnp.full((2, 4), zs)))[0, :4]
+    off = np.asarray(opinion_weights(jnp.full((2, 4), -zs)))[0, :4]
+    lanes = max(w for _, o in EXPERT_OPTIONS for w in o)
+    assert np.all(np.abs(on - lanes) < 0.6) and np.all(off < 0.1), (on, off)
+    # Carried from the neutral point, a bias of +-0.05 on one option settles on its branch.
+    mask = option_mask(2)
+    e = eta._replace(b=eta.b.at[0, 0, 2].set(0.05).at[0, 0, 3].set(-0.05))
+    e = jax.tree_util.tree_map(lambda a: a[0], e)
+    z = jnp.asarray(zp)
+    for _ in range(100):
+        z = nodm.nod_step(z, e, mask, 0.1)
+    assert float(z[0, 2]) > 0.9 * zs and float(z[0, 3]) < -0.9 * zs
 
 
 def test_untrained_prior_holds_the_fixed_game_weights(track):

@@ -38,7 +38,8 @@ class Checkpoint(NamedTuple):
         c = self.config
         return make_predictor(self.kind, c["n_cars"], tuple(c["hidden"]),
                               Norm(np.asarray(c["norm"]["feature_mean"]), np.asarray(c["norm"]["feature_std"])),
-                              int(c.get("modes", 1)), bool(c.get("feedforward", False)))
+                              int(c.get("modes", 1)), bool(c.get("feedforward", False)),
+                              str(c.get("nod_prior", "game")))
 
     def game(self):
         """The racing game of the inverse game it was trained with (None for e2e_bc)."""
@@ -146,6 +147,10 @@ def load_checkpoint(path: Path | str, kind: str | None = None) -> Checkpoint:
     try:
         template = _template(got, int(side["n_cars"]), tuple(side["hidden"]), int(side.get("modes", 1)),
                              bool(side.get("feedforward", False)))
+        from .networks import make_predictor
+
+        make_predictor(got, int(side["n_cars"]), tuple(side["hidden"]), modes=int(side.get("modes", 1)),
+                       feedforward=bool(side.get("feedforward", False)), nod_prior=side.get("nod_prior", "game"))
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{js_path}: bad model config ({exc})") from None
     _match(template, raw)

@@ -119,6 +119,15 @@ PRIOR_LAM = 1.5  # the prior's attention: 1.5 x lam* (= 1 for d = alpha = 1), aw
 # reaches 0: 0.01).
 NOD_RAW_OFFSET = {"d": _softplus_inv(1.0 - 1e-3), "alpha": _softplus_inv(1.0), "lam": _softplus_inv(PRIOR_LAM - 1e-3),
                   "beta": _softplus_inv(0.01)}
+# The "neutral" NOD prior (`NeuralNOD.prior`, `nnod-train --nod-prior neutral`): the ego's four
+# option opinions start undecided (z_p = 0, b = 0: the bifurcation's neutral point) and the
+# attention is NEUTRAL_LAM = 3 lam*. The stable branches of z = 3 tanh z, z = +-2.98, are what the
+# weight map sends to "on" (overtake / follow 3.5, inside / outside 2.95) and "off" (0.03-0.07):
+# the expert's option values (learning/expert.py), so that committing an opinion is choosing an
+# option. In the "game" prior (the default) an option that is off sits at z_p = -2.7 to -3.5, deep
+# in tanh's saturation, where the NOD is linear and lam cannot move it.
+NOD_PRIORS = ("game", "neutral")
+NEUTRAL_LAM = 3.0
 
 
 def nod_sizes(n_cars: int) -> dict:
@@ -151,12 +160,25 @@ def _unflatten_active(v, n_cars):
 
 
 class NeuralNOD(nn.Module):
-    """h_eta: features(x_t) -> NOD parameters eta_t; h_z0: features(x_0) -> z_0 [N, K]."""
+    """h_eta: features(x_t) -> NOD parameters eta_t; h_z0: features(x_0) -> z_0 [N, K].
+    `prior`: the untrained model's NOD (`NOD_PRIORS`; "game" the fixed-weight game's opinions as
+    an equilibrium at lam = PRIOR_LAM, "neutral" the ego's options undecided at NEUTRAL_LAM)."""
 
     n_cars: int = 2
     hidden: Sequence[int] = DEFAULT_HIDDEN
+    prior: str = "game"
+
+    def prior_z(self) -> np.ndarray:
+        """The prior opinions z_p [N, K] (numpy)."""
+        zp = prior_opinions(self.n_cars)
+        if self.prior == "neutral":
+            zp = zp.copy()
+            zp[0, :4] = 0.0
+        return zp
 
     def setup(self):
+        if self.prior not in NOD_PRIORS:
+            raise ValueError(f"unknown NOD prior {self.prior!r}; known: {', '.join(NOD_PRIORS)}")
         self.sizes = nod_sizes(self.n_cars)
         n_eta = int(sum(np.prod(s, dtype=int) for s in self.sizes.values()))
         self.h_eta = MLP(self.hidden, n_eta)
@@ -177,18 +199,21 @@ class NeuralNOD(nn.Module):
             n = int(np.prod(shape, dtype=int))
             leaves[name] = raw[:, o:o + n].reshape((raw.shape[0],) + tuple(shape))
             o += n
-        for name, off in NOD_RAW_OFFSET.items():
+        offsets = dict(NOD_RAW_OFFSET)
+        if self.prior == "neutral":
+            offsets["lam"] = _softplus_inv(NEUTRAL_LAM - 1e-3)
+        for name, off in offsets.items():
             leaves[name] = leaves[name] + jnp.asarray(off, raw.dtype)
         p = nodm.constrain(nodm.NODParams(**leaves))
         mask = option_mask(self.n_cars)
-        zp = jnp.asarray(prior_opinions(self.n_cars), raw.dtype)
+        zp = jnp.asarray(self.prior_z(), raw.dtype)
         sat = jax.vmap(lambda q: nodm.saturation(zp, q, mask))(p)
         p = p._replace(b=p.b + p.d * zp - p.lam[:, None, None] * sat)
         return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), p)
 
     def z0(self, f):
         z = _unflatten_active(self.h_z0(f), self.n_cars)
-        return jnp.asarray(prior_opinions(self.n_cars), z.dtype) + z
+        return jnp.asarray(self.prior_z(), z.dtype) + z
 
 
 class MLPIG(nn.Module):
@@ -285,11 +310,11 @@ class Norm(NamedTuple):
 
 
 def make_module(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN, modes: int = 1,
-                feedforward: bool = False) -> nn.Module:
+                feedforward: bool = False, nod_prior: str = "game") -> nn.Module:
     """The Flax module of a model kind (`MODEL_KINDS`)."""
     hidden = tuple(int(h) for h in hidden)
     if kind == "neural_nod":
-        return NeuralNOD(n_cars, hidden)
+        return NeuralNOD(n_cars, hidden, nod_prior)
     if kind == "mlp_ig":
         return MLPIG(n_cars, hidden)
     if kind == "e2e_bc":
@@ -347,10 +372,15 @@ class Predictor(NamedTuple):
 
 
 def make_predictor(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_HIDDEN,
-                   norm: Norm | None = None, modes: int = 1, feedforward: bool = False) -> Predictor:
-    """`modes`, `feedforward`: e2e_bc's control head (E2EBC); the game models have neither."""
+                   norm: Norm | None = None, modes: int = 1, feedforward: bool = False,
+                   nod_prior: str = "game") -> Predictor:
+    """`modes`, `feedforward`: e2e_bc's control head (E2EBC); the game models have neither.
+    `nod_prior`: neural_nod's prior NOD (`NOD_PRIORS`)."""
     if int(modes) < 1 or (kind != "e2e_bc" and (int(modes) != 1 or feedforward)):
         raise ValueError(f"modes must be >= 1, and 1 without feedforward for {kind!r} (only e2e_bc has a "
                          f"control head), got modes={modes!r}, feedforward={feedforward!r}")
+    if nod_prior not in NOD_PRIORS or (kind != "neural_nod" and nod_prior != "game"):
+        raise ValueError(f"nod_prior must be one of {', '.join(NOD_PRIORS)}, and 'game' for {kind!r} (only "
+                         f"neural_nod has a NOD), got {nod_prior!r}")
     norm = Norm.identity_for(kind, n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
-    return Predictor(kind, make_module(kind, n_cars, hidden, int(modes), bool(feedforward)), norm)
+    return Predictor(kind, make_module(kind, n_cars, hidden, int(modes), bool(feedforward), nod_prior), norm)

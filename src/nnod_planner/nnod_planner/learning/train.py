@@ -89,6 +89,7 @@ class TrainConfig(NamedTuple):
     feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
     plan_dt: float = 0.0  # s per plan step of the inverse game and of selection (0: the dataset's, CollectConfig.plan_dt)
     weight_loss: float = 0.0  # game models: x the ego weights' squared error against /ego/cost_weights (0 = off)
+    nod_prior: str = "game"  # neural_nod: the untrained NOD (networks.NOD_PRIORS; "game" as before)
 
 
 def split_episodes(n: int, val_frac: float, seed: int) -> tuple[list, list]:
@@ -148,6 +149,9 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
     if not np.isfinite(cfg.weight_loss) or cfg.weight_loss < 0 or (cfg.weight_loss > 0 and cfg.model == "e2e_bc"):
         raise ValueError(f"weight_loss must be >= 0, and 0 for e2e_bc, which has no weights (got {cfg.weight_loss})")
+    if cfg.nod_prior not in ("game", "neutral") or (cfg.nod_prior != "game" and cfg.model != "neural_nod"):
+        raise ValueError(f"nod_prior must be 'game' or 'neutral', and 'game' for {cfg.model} (only neural_nod has "
+                         f"a NOD), got {cfg.nod_prior!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest, episodes = load_dataset(data_dir)
@@ -177,7 +181,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         w_tr, w_va = pad_windows(w_tr, horizon), pad_windows(w_va, horizon)
     pred = make_predictor(cfg.model, n_cars, cfg.hidden, Norm(np.asarray(stats["feature_mean"]),
                                                               np.asarray(stats["feature_std"])), cfg.modes,
-                          cfg.feedforward)
+                          cfg.feedforward, cfg.nod_prior)
     game = None if cfg.model == "e2e_bc" else game_for(cfg.model, n_cars, horizon, cfg.max_iter, cfg.tol, plan_dt)
     sigma = Sigma(tuple(cfg.sigma_x), tuple(cfg.sigma_u))
     mesh = make_mesh(cfg.devices)
@@ -236,7 +240,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         return tot[0] / max(tot[1], 1.0) + cfg.weight_loss * tot[2] / max(tot[3], 1.0)
 
     sidecar_base = dict(
-        n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward, cars=manifest["cars"], norm=stats,
+        n_cars=n_cars, hidden=list(cfg.hidden), modes=cfg.modes, feedforward=cfg.feedforward, nod_prior=cfg.nod_prior,
+        cars=manifest["cars"], norm=stats,
         game=None if game is None else dict(horizon=game.horizon, max_iter=game.max_iter, tol=game.tol,
                                             opinion=game.opinion, dt=game.dt, restarts=cfg.restarts),
         cost=dict(v_scale=[ccfg.ego_v_scale, ccfg.rival_v_scale]), sigma=sigma._asdict(),
@@ -411,6 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--weight-loss", type=float, default=d.weight_loss, metavar="W",
                     help="neural_nod / mlp_ig: add W x the squared error of the ego's 4 weights at each window's "
                          "first tick against the recorded /ego/cost_weights (the expert's option; 0 = off)")
+    ap.add_argument("--nod-prior", choices=("game", "neutral"), default=d.nod_prior,
+                    help="neural_nod: the untrained NOD: the fixed-weight game's opinions as an equilibrium (game), "
+                         "or the ego's options undecided on the bifurcation at 3 lam* (neutral; networks.NOD_PRIORS)")
     ap.add_argument("--max-windows", type=int, default=0, help="cap the training windows (0 = all)")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -430,7 +438,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                       select_role=a.select_role, dagger_rounds=a.dagger_rounds, dagger_races=a.dagger_races,
                       dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
-                      feedforward=a.feedforward, plan_dt=a.plan_dt, weight_loss=a.weight_loss)
+                      feedforward=a.feedforward, plan_dt=a.plan_dt, weight_loss=a.weight_loss,
+                      nod_prior=a.nod_prior)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:
