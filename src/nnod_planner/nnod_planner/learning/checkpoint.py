@@ -147,10 +147,9 @@ def load_checkpoint(path: Path | str, kind: str | None = None) -> Checkpoint:
     try:
         template = _template(got, int(side["n_cars"]), tuple(side["hidden"]), int(side.get("modes", 1)),
                              bool(side.get("feedforward", False)))
-        from .networks import make_predictor
+        from .networks import check_nod_prior
 
-        make_predictor(got, int(side["n_cars"]), tuple(side["hidden"]), modes=int(side.get("modes", 1)),
-                       feedforward=bool(side.get("feedforward", False)), nod_prior=side.get("nod_prior", "game"))
+        check_nod_prior(got, side.get("nod_prior", "game"))
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{js_path}: bad model config ({exc})") from None
     _match(template, raw)

@@ -130,6 +130,13 @@ NOD_PRIORS = ("game", "neutral")
 NEUTRAL_LAM = 3.0
 
 
+def check_nod_prior(kind: str, nod_prior: str) -> None:
+    """ValueError unless `nod_prior` is one of NOD_PRIORS, and "game" for a model without a NOD."""
+    if nod_prior not in NOD_PRIORS or (kind != "neural_nod" and nod_prior != "game"):
+        raise ValueError(f"nod_prior must be one of {', '.join(NOD_PRIORS)}, and 'game' for {kind} (only "
+                         f"neural_nod has a NOD), got {nod_prior!r}")
+
+
 def nod_sizes(n_cars: int) -> dict:
     """Leaf shapes of one step's NODParams for n_cars agents with K slots."""
     N, K = n_cars, K_OPTIONS
@@ -379,8 +386,6 @@ def make_predictor(kind: str, n_cars: int = 2, hidden: Sequence[int] = DEFAULT_H
     if int(modes) < 1 or (kind != "e2e_bc" and (int(modes) != 1 or feedforward)):
         raise ValueError(f"modes must be >= 1, and 1 without feedforward for {kind!r} (only e2e_bc has a "
                          f"control head), got modes={modes!r}, feedforward={feedforward!r}")
-    if nod_prior not in NOD_PRIORS or (kind != "neural_nod" and nod_prior != "game"):
-        raise ValueError(f"nod_prior must be one of {', '.join(NOD_PRIORS)}, and 'game' for {kind!r} (only "
-                         f"neural_nod has a NOD), got {nod_prior!r}")
+    check_nod_prior(kind, nod_prior)
     norm = Norm.identity_for(kind, n_cars) if norm is None else Norm(jnp.asarray(norm.mean), jnp.asarray(norm.std))
     return Predictor(kind, make_module(kind, n_cars, hidden, int(modes), bool(feedforward), nod_prior), norm)

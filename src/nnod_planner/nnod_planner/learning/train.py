@@ -135,7 +135,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     from .inverse_game import Sigma, game_for
     from .learned_policy import opinion_unroll
-    from .networks import Norm, make_predictor, prior_params
+    from .networks import Norm, check_nod_prior, make_predictor, prior_params
     from .dagger import dagger_episodes
     from .data.bags import load_dataset
     from ..racing_game import timing_problem
@@ -149,9 +149,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
     if not np.isfinite(cfg.weight_loss) or cfg.weight_loss < 0 or (cfg.weight_loss > 0 and cfg.model == "e2e_bc"):
         raise ValueError(f"weight_loss must be >= 0, and 0 for e2e_bc, which has no weights (got {cfg.weight_loss})")
-    if cfg.nod_prior not in ("game", "neutral") or (cfg.nod_prior != "game" and cfg.model != "neural_nod"):
-        raise ValueError(f"nod_prior must be 'game' or 'neutral', and 'game' for {cfg.model} (only neural_nod has "
-                         f"a NOD), got {cfg.nod_prior!r}")
+    check_nod_prior(cfg.model, cfg.nod_prior)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest, episodes = load_dataset(data_dir)
