@@ -48,7 +48,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import logsumexp
-from jax.sharding import PartitionSpec
 
 from race_sim import track as trk
 from race_sim.timing import DT
@@ -320,28 +319,17 @@ def game_for(kind: str, n_cars: int, horizon: int, max_iter: int = 50, tol: floa
                       weight_map="bounded" if kind == "neural_nod" else "identity")
 
 
-def forward_batch(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8, mesh=None):
+def forward_batch(game: RacingGame, track, cost: CostParams, q0, z0, opin, U0, restarts: int = 8):
     """`forward_solve` of every window of a batch (leading axis B of q0, z0, opin, U0) ->
-    GameSolution with leading axis B. With a `mesh` of several devices the solves run inside
-    `jax.shard_map` over its 'data' axis, so each device iterates until its own windows are
-    done: a `vmap`ped `while_loop` under plain SPMD sharding has one global loop condition and
-    keeps every device iterating for the slowest window of the whole batch."""
+    GameSolution with leading axis B. On several devices `steps.make_steps` runs it per device
+    (shard_map), so each device iterates until its own windows are done."""
     sg = jax.lax.stop_gradient
-    q0, z0, opin, U0 = sg(q0), sg(z0), sg(opin), sg(U0)
-
-    def solve(track, cost, q0, z0, opin, U0):
-        one = lambda q, z, o, u: forward_solve(game, track, cost, q, z, o, u, restarts)
-        return jax.vmap(one)(q0, z0, opin, U0)
-
-    if mesh is None or mesh.devices.size == 1:
-        return solve(track, cost, q0, z0, opin, U0)
-    spec, batched = PartitionSpec(), PartitionSpec("data")  # not P: P is the LQ gains here
-    return jax.shard_map(solve, mesh=mesh, in_specs=(spec, spec) + (batched,) * 4, out_specs=batched,
-                         check_vma=False)(track, cost, q0, z0, opin, U0)
+    one = lambda q, z, o, u: forward_solve(game, track, cost, q, z, o, u, restarts)
+    return jax.vmap(one)(sg(q0), sg(z0), sg(opin), sg(U0))
 
 
 def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams, params, track, batch: Window,
-                      restarts: int = 8, mesh=None):
+                      restarts: int = 8):
     """A model's predictions for a batch (leading axis B) of windows: (Q [B, T+1, N, 4],
     U [B, T, N, 2]). The inverse game's equilibrium for neural_nod / mlp_ig (`forward_batch`,
     then `lq_policy_rollout`); for e2e_bc the filled observed states and h(x_t)."""
@@ -358,18 +346,17 @@ def model_predictions(pred: Predictor, game: RacingGame | None, cost: CostParams
         return (Qf[0], U0) + opinion_inputs(pred, game, params, track, Qf, w.ctx)
 
     q0, U0, z0, opin = jax.vmap(inputs)(batch)
-    sol = forward_batch(game, track, cost, q0, z0, opin, U0, restarts, mesh)
+    sol = forward_batch(game, track, cost, q0, z0, opin, U0, restarts)
     return jax.vmap(lambda s, q, z, o: lq_policy_rollout(game, track, cost, s, q, z, o))(sol, q0, z0, opin)
 
 
 def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, track, batch: Window,
-               predictions: bool = False, restarts: int = 8, mesh=None):
+               predictions: bool = False, restarts: int = 8):
     """Mean NLL per observed entry over a batch (leading axis B) of windows: the inverse game
     (neural_nod, mlp_ig) or behaviour cloning (e2e_bc, controls only; with control modes the
     mixture's NLL, `mixture_nll`). Returns (loss, aux) with
     aux = (sse sum, observed count) and, with `predictions`, the predictions Q [B, T+1, N, 4],
-    U [B, T, N, 2]. `restarts` bounds the forward solves (`forward_solve`); `mesh`: see
-    `forward_batch`. Raises ValueError for a window with nothing observed when the masks are
+    U [B, T, N, 2]. `restarts` bounds the forward solves (`forward_solve`). Raises ValueError for a window with nothing observed when the masks are
     concrete (outside jit); under jit such a window simply contributes nothing."""
     if _concrete(batch.mask_x, batch.mask_u):
         check_observed(batch.mask_x, batch.mask_u)
@@ -379,7 +366,7 @@ def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, tr
         Up = mode_control(mu, logits)
         sse, n = jax.vmap(lambda m, lg, w: mixture_nll(m, lg, w, sigma))(mu, logits, batch)
     else:
-        Qp, Up = model_predictions(pred, game, cost, params, track, batch, restarts, mesh)
+        Qp, Up = model_predictions(pred, game, cost, params, track, batch, restarts)
         if pred.kind == "e2e_bc":
             batch = batch._replace(mask_x=jnp.zeros_like(batch.mask_x))
         sse, n = jax.vmap(lambda q, u, w: masked_gaussian(q, u, w, sigma))(Qp, Up, batch)

@@ -2,9 +2,10 @@
 
 The batch axis is sharded over a 1-D mesh ('data') of devices (NamedSharding(mesh,
 P('data'))), parameters and optimiser state are replicated; the loss is a global mean over
-observed entries, so the step equals the single-device step (to rounding). The forward solves
-run per device (`inverse_game.forward_batch`, shard_map). On a CPU-only machine nnod-train
-splits the host into one XLA device per core (`host_devices`).
+observed entries, so the step equals the single-device step (to rounding). On several devices
+the loss's sums are computed per device (shard_map) and reduced after it, so that no collective
+sits inside a loop (`make_steps`). On a CPU-only machine nnod-train splits the host into one XLA
+device per core (`host_devices`).
 """
 from __future__ import annotations
 # JAX is imported inside the functions that use it: nnod-train's main() sets JAX's precision
@@ -55,13 +56,42 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8, weight_loss
     repl = NamedSharding(mesh, P())
     shard = NamedSharding(mesh, P("data"))
 
+    def sums(params, track, batch):
+        """(S, C, U[, Sw, Cw]) of the windows in `batch` (one device's shard, or all)."""
+        _, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
+                                     restarts=restarts)
+        out = (S, C, jax.lax.stop_gradient(U))
+        return out + (weight_error(pred, game, params, track, batch) if weight_loss > 0 else ())
+
+    if mesh.devices.size > 1:
+        # Every device computes its own windows' sums inside shard_map and only the sums are
+        # reduced, after it. Under plain SPMD sharding a vmapped while_loop over the sharded batch
+        # (the Theorem-1 guard's doubling loop in every carried-opinion tick) reduces its
+        # condition across devices, a collective inside a loop, which XLA:CPU can order against an
+        # independent collective outside the loop differently on each device: both then wait
+        # forever at different rendezvous (bench_train hung so, with op_ids 1 and 16).
+        def local(params, track, batch):
+            out = sums(params, track, batch)
+            return tuple(a[None] if a.ndim == 0 else a for a in out)
+
+        n_out = 5 if weight_loss > 0 else 3
+        specs = tuple(P("data") for _ in range(n_out))
+        sharded = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P("data")), out_specs=specs, check_vma=False)
+
+        def total(params, track, batch):
+            out = sharded(params, track, batch)
+            red = tuple(jax.numpy.sum(a) for a in out[:2]) + (out[2],) + tuple(jax.numpy.sum(a) for a in out[3:])
+            return red
+    else:
+        total = sums
+
     def loss_fn(params, track, batch):
-        loss, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
-                                        restarts=restarts, mesh=mesh)
+        S, C, U, *w = total(params, track, batch)
+        loss = S / jax.numpy.maximum(C, 1.0)
         if weight_loss <= 0:
-            return loss, (S, C, jax.lax.stop_gradient(U))
-        Sw, Cw = weight_error(pred, game, params, track, batch)
-        return loss + weight_loss * Sw / jax.numpy.maximum(Cw, 1.0), (S, C, jax.lax.stop_gradient(U), Sw, Cw)
+            return loss, (S, C, U)
+        Sw, Cw = w
+        return loss + weight_loss * Sw / jax.numpy.maximum(Cw, 1.0), (S, C, U, Sw, Cw)
 
     # ((loss, (S, C, U[, Sw, Cw])), grad): U [B, ...] stays sharded like the batch it may warm-start
     aux = (repl, repl, shard) + ((repl, repl) if weight_loss > 0 else ())
