@@ -89,6 +89,19 @@ TWO_DEVICE = textwrap.dedent("""
     n_first = len(compiles)
     step(p, o, track, batch)
     res["compiles"] = [n_first, len(compiles) - n_first]
+    # With the weight term (recorded weights on every window): the per-device sums, reduced after
+    # the shard_map, give the one-device step too.
+    wb = batch._replace(theta=jnp.asarray(rng.uniform(0.0, 3.0, (B, 2, 4))))
+    res["weight_loss"] = {}
+    for n in (1, 2):
+        mesh = TR.make_mesh(n)
+        tx = optax.sgd(1e-2)
+        step, _ = TR.make_steps(pred, game, cost, ig.Sigma(), tx, mesh, weight_loss=1.0)
+        repl = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+        b = jax.device_put(wb, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("data")))
+        p = jax.device_put(jax.tree_util.tree_map(jnp.array, params0), repl)
+        p, _, loss, _ = step(p, tx.init(p), jax.device_put(track, repl), b)
+        res["weight_loss"][n] = dict(loss=float(loss), params=[np.asarray(a).tolist() for a in jax.tree_util.tree_leaves(p)])
     json.dump(res, open(sys.argv[1], "w"))
 """)
 
@@ -538,6 +551,11 @@ def test_two_device_sharded_step_equals_single_device(two_device_run):
     assert moved > 1e-3, "the step changed the parameters"
     first, second = res["compiles"]
     assert first >= 1 and second == 0, res["compiles"]
+    w1, w2 = res["weight_loss"]["1"], res["weight_loss"]["2"]
+    assert w1["loss"] > one["loss"] + 1e-3, "the weight term is in the loss"
+    assert abs(w1["loss"] - w2["loss"]) <= 1e-9 * abs(w1["loss"])
+    for a, b in zip(w1["params"], w2["params"]):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-6, atol=1e-7)
 
 
 def test_shipped_checkpoints_load_and_predict(track):
