@@ -356,8 +356,9 @@ def batch_loss(pred: Predictor, game, cost: CostParams, sigma: Sigma, params, tr
     (neural_nod, mlp_ig) or behaviour cloning (e2e_bc, controls only; with control modes the
     mixture's NLL, `mixture_nll`). Returns (loss, aux) with
     aux = (sse sum, observed count) and, with `predictions`, the predictions Q [B, T+1, N, 4],
-    U [B, T, N, 2]. `restarts` bounds the forward solves (`forward_solve`). Raises ValueError for a window with nothing observed when the masks are
-    concrete (outside jit); under jit such a window simply contributes nothing."""
+    U [B, T, N, 2]. `restarts` bounds the forward solves (`forward_solve`). Raises ValueError
+    for a window with nothing observed when the masks are concrete (outside jit); under jit such
+    a window simply contributes nothing."""
     if _concrete(batch.mask_x, batch.mask_u):
         check_observed(batch.mask_x, batch.mask_u)
     if pred.kind == "e2e_bc" and pred.module.modes > 1:  # one network pass for the loss and the controls

@@ -78,10 +78,9 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8, weight_loss
         specs = tuple(P("data") for _ in range(n_out))
         sharded = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P("data")), out_specs=specs, check_vma=False)
 
-        def total(params, track, batch):
+        def total(params, track, batch):  # U stays per window; every other output is a sum
             out = sharded(params, track, batch)
-            red = tuple(jax.numpy.sum(a) for a in out[:2]) + (out[2],) + tuple(jax.numpy.sum(a) for a in out[3:])
-            return red
+            return tuple(a if k == 2 else jax.numpy.sum(a) for k, a in enumerate(out))
     else:
         total = sums
 
