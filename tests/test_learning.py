@@ -229,6 +229,64 @@ def test_weight_error_scores_the_ego_row_against_the_recorded_weights(track):
     assert float(sse0) == 0.0 and float(n0) == 0.0
 
 
+def test_option_target_reads_each_ego_opinion_as_the_log_odds_of_its_option(track):
+    """`weight_error(..., target="options")` (nnod-train --weight-target options): per recorded
+    window, sum_l log(1 + exp(-y_l z_l)) over the ego's 4 carried opinions, y_l = +1 where the
+    recorded weight is on (> OPTION_ON) and -1 where off; its gradient pushes each opinion towards
+    its option's sign; unrecorded windows count nothing; the neutral prior scores log 2 per slot;
+    refused for a model without opinions."""
+    from typing import NamedTuple
+
+    from nnod_planner.learning.networks import prior_params
+
+    net = make_predictor("neural_nod", 2, (8, 8), nod_prior="neutral")
+
+    class FreeOpinions(NamedTuple):  # neural_nod whose carried opinions are free parameters
+        inner: object
+        kind: str = "neural_nod"
+        n_cars: int = 2
+
+        def z0(self, params, track, q):
+            return params["z"]
+
+        def eta(self, params, track, q):
+            return self.inner.eta(params["net"], track, q)
+
+    rec = np.full((3, 2, 4), np.nan)
+    rec[0, 0], rec[1, 0] = (3.0, 0.0, 3.0, 0.0), (0.0, 2.0, 0.0, 0.0)  # inside, follow; window 2 unrecorded
+    rec[:2, 1] = default_weights(2)[1]
+    B, T = 3, 4
+    q0 = grid_start(track, 100.0, jnp.array([0.0, 10.0]), jnp.zeros(2), jnp.array([15.0, 14.0]))
+    x = np.tile(np.asarray(q0).reshape(1, 1, 8), (B, T + 1, 1))
+    w = ig.Window(jnp.asarray(x), jnp.ones((B, T + 1, 8), bool), jnp.zeros((B, T, 2, 2)),
+                  jnp.zeros((B, T, 2, 2), bool), theta=jnp.asarray(rec))
+    p_net = prior_params(net.init(jax.random.PRNGKey(0), jnp.float64))
+    z = jnp.zeros((2, 4)).at[0].set(jnp.array([1.0, -2.0, 0.5, 3.0]))
+    model = FreeOpinions(net)
+    f = jax.jit(lambda p: ig.weight_error(model, None, p, track, w, "options"))
+    err, n = f(dict(z=z, net=p_net))
+    assert float(n) == 8.0
+    sp = lambda a: np.log1p(np.exp(a))
+    zl = np.array([1.0, -2.0, 0.5, 3.0])
+    want = sp(-zl * [1, -1, 1, -1]).sum() + sp(-zl * [-1, 1, -1, -1]).sum()  # y of inside, of follow
+    np.testing.assert_allclose(float(err), want, rtol=1e-12)
+    g = np.asarray(jax.jit(jax.grad(lambda p: f(p)[0]))(dict(z=z, net=p_net))["z"])
+    sig = lambda a: 1 / (1 + np.exp(-a))
+    y1, y2 = np.array([1, -1, 1, -1]), np.array([-1, 1, -1, -1])
+    gw = -y1 * sig(-y1 * zl) - y2 * sig(-y2 * zl)  # d/dz log(1 + exp(-y z)) = -y sigmoid(-y z)
+    np.testing.assert_allclose(g[0], gw, rtol=1e-12)
+    np.testing.assert_allclose(g[1], 0.0)  # the rival's row does not enter
+    # the real network at the neutral prior: every ego option undecided, log 2 per slot
+    err0, n0 = jax.jit(lambda p: ig.weight_error(net, ig.game_for("neural_nod", 2, T), p, track, w, "options"))(p_net)
+    np.testing.assert_allclose(float(err0), 8 * np.log(2.0), rtol=1e-9)
+    assert float(n0) == 8.0
+    with pytest.raises(ValueError, match="weight_target.*only neural_nod"):
+        ig.weight_error(ig.ConstantWeights(default_weights(2), ((0, 2),)), None, {"theta": jnp.ones(1)}, track, w,
+                        "options")
+    with pytest.raises(ValueError, match="weight_target"):
+        ig.check_weight_target("neural_nod", "logits")
+
+
 def test_windows_of_longer_plan_steps_sample_the_recorded_ticks():
     """every = 2 (0.2 s plan steps over 0.1 s ticks): a window of L steps holds the states of
     ticks k, k + 2, ..., k + 2 L and the controls of ticks k, k + 2, ...; starts every `stride`
@@ -499,6 +557,8 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
         assert "weight_loss" in capsys.readouterr().err
     assert TR.main([*targs[:1], "mlp_ig", *targs[2:], "--nod-prior", "neutral"]) == 2  # only neural_nod has a NOD
     assert "nod_prior" in capsys.readouterr().err
+    assert TR.main([*targs[:1], "mlp_ig", *targs[2:], "--weight-loss", "1", "--weight-target", "options"]) == 2
+    assert "weight_target" in capsys.readouterr().err  # only neural_nod has opinions
     assert TR.main(targs + ["--epochs", "2", "--select-races", "0"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f

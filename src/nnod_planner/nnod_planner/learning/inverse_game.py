@@ -260,25 +260,48 @@ def opinion_inputs(pred: Predictor, game: RacingGame, params, track, Qf, ctx=Non
     raise ValueError(f"{pred.kind} plays no game")
 
 
-def weight_error(pred: Predictor, game: RacingGame, params, track, batch: Window):
-    """The ego's option weights as a training signal (`nnod-train --weight-loss`): over a batch
-    (leading axis B) of windows, (sse, count) of the model's 4 ego weights at each window's first
-    tick against the recorded ones (batch.theta [B, N, K], /ego/cost_weights; a window whose ego
-    row is not recorded counts 0). Neural NOD's weights are the bounded map of its carried opinions
-    (`opinion_inputs`), MLP-IG's h(x_0). Units: weight^2 and entries."""
+WEIGHT_TARGETS = ("weights", "options")
+OPTION_ON = 1.0  # a recorded ego weight above this marks its option slot as on (the expert's are 0, 2 or 3)
+
+
+def check_weight_target(kind: str, target: str) -> None:
+    """ValueError unless `target` is one of WEIGHT_TARGETS, and "weights" for a model without opinions."""
+    if target not in WEIGHT_TARGETS or (target == "options" and kind != "neural_nod"):
+        raise ValueError(f"weight_target must be one of {', '.join(WEIGHT_TARGETS)}, and 'weights' for {kind} "
+                         f"(only neural_nod has opinions), got {target!r}")
+
+
+def weight_error(pred: Predictor, game: RacingGame, params, track, batch: Window, target: str = "weights"):
+    """The ego's recorded option as a training signal (`nnod-train --weight-loss`): over a batch
+    (leading axis B) of windows, (sum, count) of a per-slot error of the model's 4 ego slots at
+    each window's first tick against the recorded weights (batch.theta [B, N, K],
+    /ego/cost_weights; a window whose ego row is not recorded counts 0).
+      target "weights": squared error of the weights (weight^2). Neural NOD's weights are the
+        bounded map of its carried opinions (`opinion_inputs`), MLP-IG's h(x_0).
+      target "options" (neural_nod): each carried opinion z_l read as the log-odds that slot l is
+        on (recorded weight > OPTION_ON), the logistic loss log(1 + exp(-y_l z_l)), y_l = +-1
+        (nats). z = 0 is undecided; the sign is the decision, which the NOD's bifurcation commits.
+    Units of the count: entries."""
     from ..costs import opinion_weights
+
+    check_weight_target(pred.kind, target)
 
     def one(w):
         Qf = filled_states(w, pred.n_cars)
         z, _ = opinion_inputs(pred, game, params, track, Qf, w.ctx)
-        th = opinion_weights(z) if pred.kind == "neural_nod" else z
         rec = w.theta[0, :4]
         ok = jnp.all(jnp.isfinite(rec))
-        r = jnp.where(ok, th[0, :4] - jnp.where(ok, rec, 0.0), 0.0)
-        return jnp.sum(r * r), 4.0 * ok
+        rec = jnp.where(ok, rec, 0.0)
+        if target == "options":
+            y = jnp.where(rec > OPTION_ON, 1.0, -1.0)
+            e = jax.nn.softplus(-y * z[0, :4])
+        else:
+            th = opinion_weights(z) if pred.kind == "neural_nod" else z
+            e = (th[0, :4] - rec) ** 2
+        return jnp.sum(jnp.where(ok, e, 0.0)), 4.0 * ok
 
-    sse, n = jax.vmap(one)(batch)
-    return jnp.sum(sse), jnp.sum(n)
+    err, n = jax.vmap(one)(batch)
+    return jnp.sum(err), jnp.sum(n)
 
 
 class ConstantWeights(NamedTuple):

@@ -35,16 +35,17 @@ def make_mesh(devices: int = 0):
     return Mesh(np.asarray(devs[:n]), ("data",))
 
 
-def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8, weight_loss: float = 0.0):
+def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8, weight_loss: float = 0.0,
+               weight_target: str = "weights"):
     """Jitted (train_step, eval_terms) on `mesh`: batch sharded on 'data', the rest replicated.
 
     train_step(params, opt_state, track, batch) -> (params, opt_state, loss, U [B, T, N, 2]), U the
     predicted controls (for the game models: the forward equilibrium, a warm start for the
     window's next visit, `inverse_game.Window.u_warm`);
     eval_terms(params, track, batch) -> (sse sum, observed count), with `weight_loss` > 0
-    (sse, count, weight sse, weight count) of `inverse_game.weight_error`.
-    The loss is the NLL per observed entry, plus weight_loss x the ego weights' mean squared
-    error per recorded entry when weight_loss > 0 (the batch then carries theta).
+    (sse, count, weight error sum, weight count) of `inverse_game.weight_error` (`weight_target`).
+    The loss is the NLL per observed entry, plus weight_loss x the ego slots' mean error per
+    recorded entry when weight_loss > 0 (the batch then carries theta).
     Both share one compiled loss-and-gradient function (the expensive compile: the forward
     solve and the differentiable LQ game); the optimiser update is a second, small jit."""
     import jax
@@ -61,7 +62,7 @@ def make_steps(pred, game, cost, sigma, tx, mesh, restarts: int = 8, weight_loss
         _, (S, C, _, U) = batch_loss(pred, game, cost, sigma, params, track, batch, predictions=True,
                                      restarts=restarts)
         out = (S, C, jax.lax.stop_gradient(U))
-        return out + (weight_error(pred, game, params, track, batch) if weight_loss > 0 else ())
+        return out + (weight_error(pred, game, params, track, batch, weight_target) if weight_loss > 0 else ())
 
     if mesh.devices.size > 1:
         # Every device computes its own windows' sums inside shard_map and only the sums are

@@ -15,8 +15,10 @@ with a 10-step window) plays the game the demonstrators played and compares its 
 training windows in a seeded order (numpy default_rng([seed, epoch])), so a resumed run
 continues exactly where it stopped. Early stopping after `--patience` epochs without a better
 validation loss; the best parameters are the checkpoint. `--weight-loss W` (game models) adds W x
-the mean squared error of the ego's 4 weights at each window's first tick against the recorded
-/ego/cost_weights (`inverse_game.weight_error`); the validation loss is then that sum too.
+the mean error of the ego's 4 slots at each window's first tick against the recorded
+/ego/cost_weights (`inverse_game.weight_error`): with `--weight-target weights` the weights'
+squared error, with `options` (neural_nod) the logistic loss of each carried opinion read as the
+log-odds that its option is on; the validation loss is then that sum too.
 
 Data parallel (`steps`): the batch axis is sharded over a 1-D mesh ('data') of `--devices`
 devices, parameters and optimiser state are replicated, so the step equals the single-device
@@ -88,7 +90,8 @@ class TrainConfig(NamedTuple):
     modes: int = 1  # e2e_bc: control modes of a mixture head (networks.E2EBC; 1 = one mean, as before)
     feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
     plan_dt: float = 0.0  # s per plan step of the inverse game and of selection (0: the dataset's, CollectConfig.plan_dt)
-    weight_loss: float = 0.0  # game models: x the ego weights' squared error against /ego/cost_weights (0 = off)
+    weight_loss: float = 0.0  # game models: x the ego slots' error against /ego/cost_weights (0 = off)
+    weight_target: str = "weights"  # that error: "weights" (squared) or "options" (neural_nod: logistic on z)
     nod_prior: str = "game"  # neural_nod: the untrained NOD (networks.NOD_PRIORS; "game" as before)
 
 
@@ -133,7 +136,7 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
 
     from race_sim.track import load_track
 
-    from .inverse_game import Sigma, game_for
+    from .inverse_game import Sigma, check_weight_target, game_for
     from .learned_policy import opinion_unroll
     from .networks import Norm, check_nod_prior, make_predictor, prior_params
     from .dagger import dagger_episodes
@@ -149,6 +152,9 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
         raise ValueError(f"oversample must be >= 1 (got {cfg.oversample})")
     if not np.isfinite(cfg.weight_loss) or cfg.weight_loss < 0 or (cfg.weight_loss > 0 and cfg.model == "e2e_bc"):
         raise ValueError(f"weight_loss must be >= 0, and 0 for e2e_bc, which has no weights (got {cfg.weight_loss})")
+    check_weight_target(cfg.model, cfg.weight_target)
+    if cfg.weight_target != "weights" and cfg.weight_loss <= 0:
+        raise ValueError(f"weight_target {cfg.weight_target!r} is the error of the weight term: give weight_loss > 0")
     check_nod_prior(cfg.model, cfg.nod_prior)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -186,7 +192,8 @@ def train(data_dir: Path | str, out: Path | str, cfg: TrainConfig, resume: bool 
     n_dev = mesh.devices.size
     B = max(n_dev, (min(cfg.batch, len(w_tr)) // n_dev) * n_dev)
     tx = optax.chain(optax.clip_by_global_norm(cfg.clip), optax.adamw(cfg.lr, weight_decay=cfg.weight_decay))
-    train_step, eval_terms = make_steps(pred, game, cost, sigma, tx, mesh, cfg.restarts, cfg.weight_loss)
+    train_step, eval_terms = make_steps(pred, game, cost, sigma, tx, mesh, cfg.restarts, cfg.weight_loss,
+                                         cfg.weight_target)
     repl = NamedSharding(mesh, P())
     shard = NamedSharding(mesh, P("data"))
     track_d = jax.device_put(track, repl)
@@ -412,8 +419,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds per plan step of the inverse game and of selection, a whole number of control "
                          "periods (default 0: the dataset's, nnod-collect --plan-dt)")
     ap.add_argument("--weight-loss", type=float, default=d.weight_loss, metavar="W",
-                    help="neural_nod / mlp_ig: add W x the squared error of the ego's 4 weights at each window's "
+                    help="neural_nod / mlp_ig: add W x the error (--weight-target) of the ego's 4 slots at each window's "
                          "first tick against the recorded /ego/cost_weights (the expert's option; 0 = off)")
+    ap.add_argument("--weight-target", choices=("weights", "options"), default=d.weight_target,
+                    help="the error of --weight-loss: the weights' squared error (weights), or, neural_nod only, "
+                         "the logistic loss of each ego opinion as the log-odds that its option is on (options)")
     ap.add_argument("--nod-prior", choices=("game", "neutral"), default=d.nod_prior,
                     help="neural_nod: the untrained NOD: the fixed-weight game's opinions as an equilibrium (game), "
                          "or the ego's options undecided on the bifurcation at 3 lam* (neutral; networks.NOD_PRIORS)")
@@ -437,7 +447,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       dagger_epochs=a.dagger_epochs,
                       devices=a.devices, warm_start=a.warm_start, oversample=a.oversample, modes=a.modes,
                       feedforward=a.feedforward, plan_dt=a.plan_dt, weight_loss=a.weight_loss,
-                      nod_prior=a.nod_prior)
+                      weight_target=a.weight_target, nod_prior=a.nod_prior)
     try:
         s = train(a.data, a.out, cfg, resume=a.resume, progress=not a.quiet, max_windows=a.max_windows or None)
     except (ValueError, RuntimeError) as exc:
