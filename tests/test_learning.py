@@ -559,6 +559,8 @@ def test_collect_bags_readable_and_resumable_then_train(tmp_path, capsys, monkey
     assert "nod_prior" in capsys.readouterr().err
     assert TR.main([*targs[:1], "mlp_ig", *targs[2:], "--weight-loss", "1", "--weight-target", "options"]) == 2
     assert "weight_target" in capsys.readouterr().err  # only neural_nod has opinions
+    assert TR.main([*targs[:1], "neural_nod", *targs[2:], "--weight-target", "options"]) == 2
+    assert "give weight_loss > 0" in capsys.readouterr().err  # the target of a term that is off
     assert TR.main(targs + ["--epochs", "2", "--select-races", "0"]) == 0
     for f in ("model.msgpack", "model.json", "state.msgpack", "state.json", "curves.png", "history.json"):
         assert (models / f).is_file(), f
