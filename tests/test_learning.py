@@ -229,12 +229,13 @@ def test_weight_error_scores_the_ego_row_against_the_recorded_weights(track):
     assert float(sse0) == 0.0 and float(n0) == 0.0
 
 
-def test_option_target_reads_each_ego_opinion_as_the_log_odds_of_its_option(track):
+def test_option_targets_score_each_ego_opinion_against_its_recorded_option(track):
     """`weight_error(..., target="options")` (nnod-train --weight-target options): per recorded
     window, sum_l log(1 + exp(-y_l z_l)) over the ego's 4 carried opinions, y_l = +1 where the
     recorded weight is on (> OPTION_ON) and -1 where off; its gradient pushes each opinion towards
-    its option's sign; unrecorded windows count nothing; the neutral prior scores log 2 per slot;
-    refused for a model without opinions."""
+    its option's sign; target "margin": the hinge max(0, m - y_l z_l), 0 on the committed branch;
+    unrecorded windows count nothing; the neutral prior scores log 2 per slot; refused for a model
+    without opinions."""
     from typing import NamedTuple
 
     from nnod_planner.learning.networks import prior_params
@@ -276,6 +277,21 @@ def test_option_target_reads_each_ego_opinion_as_the_log_odds_of_its_option(trac
     gw = -y1 * sig(-y1 * zl) - y2 * sig(-y2 * zl)  # d/dz log(1 + exp(-y z)) = -y sigmoid(-y z)
     np.testing.assert_allclose(g[0], gw, rtol=1e-12)
     np.testing.assert_allclose(g[1], 0.0)  # the rival's row does not enter
+    # target "margin": the hinge max(0, m - y z), m the neutral prior's branch (z = 3 tanh z)
+    m = ig.option_margin()
+    np.testing.assert_allclose(m, 3.0 * np.tanh(m), rtol=1e-12)
+    assert 2.9 < m < 3.0
+    fm = jax.jit(lambda p: ig.weight_error(model, None, p, track, w, "margin"))
+    err_m, n_m = fm(dict(z=z, net=p_net))
+    hinge = lambda y: np.maximum(0.0, m - y * zl)
+    np.testing.assert_allclose(float(err_m), hinge(y1).sum() + hinge(y2).sum(), rtol=1e-12)
+    assert float(n_m) == 8.0
+    gm = np.asarray(jax.jit(jax.grad(lambda p: fm(p)[0]))(dict(z=z, net=p_net))["z"])
+    np.testing.assert_allclose(gm[0], -y1 * (hinge(y1) > 0) - y2 * (hinge(y2) > 0), rtol=1e-12)
+    # committed on the recorded branch, the hinge is 0 (its minimiser is the decision)
+    zb = jnp.zeros((2, 4)).at[0].set(jnp.asarray(m * y1))
+    w1 = w._replace(theta=w.theta.at[1:].set(jnp.nan))  # only the inside window recorded
+    assert float(jax.jit(lambda p: ig.weight_error(model, None, p, track, w1, "margin"))(dict(z=zb, net=p_net))[0]) == 0.0
     # the real network at the neutral prior: every ego option undecided, log 2 per slot
     err0, n0 = jax.jit(lambda p: ig.weight_error(net, ig.game_for("neural_nod", 2, T), p, track, w, "options"))(p_net)
     np.testing.assert_allclose(float(err0), 8 * np.log(2.0), rtol=1e-9)

@@ -260,13 +260,22 @@ def opinion_inputs(pred: Predictor, game: RacingGame, params, track, Qf, ctx=Non
     raise ValueError(f"{pred.kind} plays no game")
 
 
-WEIGHT_TARGETS = ("weights", "options")
+WEIGHT_TARGETS = ("weights", "options", "margin")
 OPTION_ON = 1.0  # a recorded ego weight above this marks its option slot as on (the expert's are 0, 2 or 3)
+
+
+def option_margin(lam: float = 3.0) -> float:
+    """The stable branch z_b > 0 of z = lam tanh z (the neutral NOD prior's, lam = NEUTRAL_LAM:
+    2.98, where the weight map gives the expert's option values): the margin of target "margin"."""
+    z = lam
+    for _ in range(200):
+        z = lam * np.tanh(z)
+    return float(z)
 
 
 def check_weight_target(kind: str, target: str) -> None:
     """ValueError unless `target` is one of WEIGHT_TARGETS, and "weights" for a model without opinions."""
-    if target not in WEIGHT_TARGETS or (target == "options" and kind != "neural_nod"):
+    if target not in WEIGHT_TARGETS or (target != "weights" and kind != "neural_nod"):
         raise ValueError(f"weight_target must be one of {', '.join(WEIGHT_TARGETS)}, and 'weights' for {kind} "
                          f"(only neural_nod has opinions), got {target!r}")
 
@@ -280,11 +289,15 @@ def weight_error(pred: Predictor, game: RacingGame, params, track, batch: Window
         bounded map of its carried opinions (`opinion_inputs`), MLP-IG's h(x_0).
       target "options" (neural_nod): each carried opinion z_l read as the log-odds that slot l is
         on (recorded weight > OPTION_ON), the logistic loss log(1 + exp(-y_l z_l)), y_l = +-1
-        (nats). z = 0 is undecided; the sign is the decision, which the NOD's bifurcation commits.
+        (nats). Its minimiser is the calibrated log-odds, so undecided where the option is hard to
+        predict (docs/results/experiments/option_logits/).
+      target "margin" (neural_nod): the hinge max(0, m - y_l z_l), m = `option_margin()`. Its
+        minimiser is the decision: z = +m where P(on | x) > 1/2, else -m (a committed branch).
     Units of the count: entries."""
     from ..costs import opinion_weights
 
     check_weight_target(pred.kind, target)
+    m = option_margin()
 
     def one(w):
         Qf = filled_states(w, pred.n_cars)
@@ -292,9 +305,11 @@ def weight_error(pred: Predictor, game: RacingGame, params, track, batch: Window
         rec = w.theta[0, :4]
         ok = jnp.all(jnp.isfinite(rec))
         rec = jnp.where(ok, rec, 0.0)
+        y = jnp.where(rec > OPTION_ON, 1.0, -1.0)
         if target == "options":
-            y = jnp.where(rec > OPTION_ON, 1.0, -1.0)
             e = jax.nn.softplus(-y * z[0, :4])
+        elif target == "margin":
+            e = jax.nn.relu(m - y * z[0, :4])
         else:
             th = opinion_weights(z) if pred.kind == "neural_nod" else z
             e = (th[0, :4] - rec) ** 2

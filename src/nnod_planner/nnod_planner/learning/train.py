@@ -18,7 +18,8 @@ validation loss; the best parameters are the checkpoint. `--weight-loss W` (game
 the mean error of the ego's 4 slots at each window's first tick against the recorded
 /ego/cost_weights (`inverse_game.weight_error`): with `--weight-target weights` the weights'
 squared error, with `options` (neural_nod) the logistic loss of each carried opinion read as the
-log-odds that its option is on; the validation loss is then that sum too.
+log-odds that its option is on, with `margin` (neural_nod) the hinge whose minimiser is the
+committed branch; the validation loss is then that sum too.
 
 Data parallel (`steps`): the batch axis is sharded over a 1-D mesh ('data') of `--devices`
 devices, parameters and optimiser state are replicated, so the step equals the single-device
@@ -91,7 +92,7 @@ class TrainConfig(NamedTuple):
     feedforward: bool = False  # e2e_bc: steering relative to the racing line's feed-forward (networks.E2EBC)
     plan_dt: float = 0.0  # s per plan step of the inverse game and of selection (0: the dataset's, CollectConfig.plan_dt)
     weight_loss: float = 0.0  # game models: x the ego slots' error against /ego/cost_weights (0 = off)
-    weight_target: str = "weights"  # that error: "weights" (squared) or "options" (neural_nod: logistic on z)
+    weight_target: str = "weights"  # that error: "weights" (squared), "options" / "margin" (neural_nod: logistic / hinge on z)
     nod_prior: str = "game"  # neural_nod: the untrained NOD (networks.NOD_PRIORS; "game" as before)
 
 
@@ -421,9 +422,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--weight-loss", type=float, default=d.weight_loss, metavar="W",
                     help="neural_nod / mlp_ig: add W x the error (--weight-target) of the ego's 4 slots at each window's "
                          "first tick against the recorded /ego/cost_weights (the expert's option; 0 = off)")
-    ap.add_argument("--weight-target", choices=("weights", "options"), default=d.weight_target,
+    ap.add_argument("--weight-target", choices=("weights", "options", "margin"), default=d.weight_target,
                     help="the error of --weight-loss: the weights' squared error (weights), or, neural_nod only, "
-                         "the logistic loss of each ego opinion as the log-odds that its option is on (options)")
+                         "the logistic loss of each ego opinion as the log-odds that its option is on (options), or "
+                         "the hinge max(0, 2.98 - y z) whose minimiser is the committed branch (margin)")
     ap.add_argument("--nod-prior", choices=("game", "neutral"), default=d.nod_prior,
                     help="neural_nod: the untrained NOD: the fixed-weight game's opinions as an equilibrium (game), "
                          "or the ego's options undecided on the bifurcation at 3 lam* (neutral; networks.NOD_PRIORS)")
