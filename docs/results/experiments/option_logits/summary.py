@@ -1,5 +1,5 @@
 """The option-logits probe's tables (RULE.txt): per arm, pooled over the round's dev seeds (W = 1:
-25-26, W = 10: 27-28, W = 100: 29-30), safe races and passes, and the paired won / lost (exact McNemar) against
+25-26, W = 10: 27-28, W = 100: 29-30, margin: 31-32), safe races and passes, and the paired won / lost (exact McNemar) against
 the reference raced on the same trials.
 
   .venv/bin/python docs/results/experiments/option_logits/summary.py
@@ -13,7 +13,8 @@ from nnod_planner.evaluation.metrics import mcnemar
 
 HERE = pathlib.Path(__file__).parent
 ROUNDS = (("W = 1", (25, 26), ("ref", "neutral", "game")), ("W = 10", (27, 28), ("ref", "w10_neutral", "w10_game")),
-          ("W = 100 (diagnostic)", (29, 30), ("ref", "w100_neutral")))
+          ("W = 100 (diagnostic)", (29, 30), ("ref", "w100_neutral")),
+          ("margin, W = 10", (31, 32), ("ref", "margin_neutral")))
 
 
 def outcomes(seeds, arm):
