@@ -57,7 +57,7 @@ from ..costs import CostParams, GameArgs, option_mask
 from ..ilq_game import GameSolution, feedback_rollout, lq_approximation, solve_lq_approximation
 from ..racing_game import RacingGame, planned_cost
 from .learned_policy import opinion_eta
-from .networks import Predictor, mode_control
+from .networks import NEUTRAL_LAM, Predictor, mode_control
 
 
 class Sigma(NamedTuple):
@@ -264,9 +264,9 @@ WEIGHT_TARGETS = ("weights", "options", "margin")
 OPTION_ON = 1.0  # a recorded ego weight above this marks its option slot as on (the expert's are 0, 2 or 3)
 
 
-def option_margin(lam: float = 3.0) -> float:
-    """The stable branch z_b > 0 of z = lam tanh z (the neutral NOD prior's, lam = NEUTRAL_LAM:
-    2.98, where the weight map gives the expert's option values): the margin of target "margin"."""
+def option_margin(lam: float = NEUTRAL_LAM) -> float:
+    """The stable branch z_b > 0 of z = lam tanh z (the neutral NOD prior's: 2.98, where the weight
+    map gives the expert's option values): the margin of target "margin"."""
     z = lam
     for _ in range(200):
         z = lam * np.tanh(z)
