@@ -297,7 +297,7 @@ def weight_error(pred: Predictor, game: RacingGame, params, track, batch: Window
     from ..costs import opinion_weights
 
     check_weight_target(pred.kind, target)
-    m = option_margin()
+    m = option_margin() if target == "margin" else None
 
     def one(w):
         Qf = filled_states(w, pred.n_cars)
@@ -305,14 +305,12 @@ def weight_error(pred: Predictor, game: RacingGame, params, track, batch: Window
         rec = w.theta[0, :4]
         ok = jnp.all(jnp.isfinite(rec))
         rec = jnp.where(ok, rec, 0.0)
-        y = jnp.where(rec > OPTION_ON, 1.0, -1.0)
-        if target == "options":
-            e = jax.nn.softplus(-y * z[0, :4])
-        elif target == "margin":
-            e = jax.nn.relu(m - y * z[0, :4])
-        else:
+        if target == "weights":
             th = opinion_weights(z) if pred.kind == "neural_nod" else z
             e = (th[0, :4] - rec) ** 2
+        else:
+            yz = jnp.where(rec > OPTION_ON, 1.0, -1.0) * z[0, :4]  # y_l z_l
+            e = jax.nn.softplus(-yz) if target == "options" else jax.nn.relu(m - yz)
         return jnp.sum(jnp.where(ok, e, 0.0)), 4.0 * ok
 
     err, n = jax.vmap(one)(batch)
